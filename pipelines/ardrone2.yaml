@@ -1,0 +1,40 @@
+# tbmpc pipeline config: the AR.Drone 2.0 setup of the paper
+# (Parrot AR.Drone 2.0 in an OptiTrack room, ROS, tau = 0.05 s).
+# Unknown keys are rejected; every key below is documented in README.md.
+
+name: ardrone2            # name of the pipeline (used for build folders and reports)
+tau: 0.05                 # sampling period of the model and controller [s]
+
+log:
+  pose:                   # motion-capture pose (PoseStamped, TransformStamped or Odometry)
+    topic: /vrpn_client_node/ardrone/pose
+    up_axis: z            # which mocap axis points up (vrpn passes raw coordinates through)
+  command:                # commands sent to the drone; dotted field paths, '-' prefix negates
+    topic: /cmd_vel
+    x: linear.x           # +linear.x: pitch reference (forward)
+    y: linear.y           # +linear.y: roll reference (left)
+    scale: 1.0            # multiply commands by this to get U in [-1, 1]
+
+axes: [x, y]              # horizontal axes to identify and control (identical, decoupled)
+
+controller:
+  K: [-0.5, -0.4, -1.0]   # state feedback of law (6); A + B K must be Schur
+  N: 30                   # prediction horizon of QP (10) [steps]
+  Q: [0.8, 1.2, 1.0]      # diagonal state weight of (10)
+  R: 5.0                  # input weight of (10)
+
+constraints:              # X and U of (3)
+  position: [-0.6, 1.8]   # flight zone [m]
+  velocity: 1.0           # |v| bound [m/s]
+  angle: 0.3              # |tilt| bound [rad]
+  input: 0.56             # |U| bound (fraction of euler_angle_max)
+
+identification:
+  alpha: 0.97             # upper bound on a_v in (12)
+  beta: 0.97              # upper bound on a_phi in (12)
+  sweep:                  # grid for tbmpc sweep-alpha-beta: [lo, hi, count]
+    alpha: [0.90, 0.99, 10]
+    beta: [0.90, 0.99, 10]
+
+sets:
+  epsilon: 1.0e-4         # mRPI outer approximation accuracy (inf-norm, scaled states)

@@ -1,0 +1,3 @@
+from tbmpc_cli.cli import main
+
+main()

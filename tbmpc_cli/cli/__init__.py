@@ -1,0 +1,12 @@
+"""Command line of tbmpc: one module per stage registers its command on :data:`app`."""
+
+from __future__ import annotations
+
+from tbmpc_cli.cli.app import app
+
+# Each stage's command module registers itself on import (add one line per stage).
+from tbmpc_cli.cli import sets as _sets  # noqa: F401,E402
+
+
+def main() -> None:
+    app()

@@ -1,0 +1,133 @@
+"""The typer application and what every command shares: global options,
+error handling (one line, the exit code of DESIGN.md §2) and output.
+
+A command module does::
+
+    from tbmpc_cli.cli.app import app, command, out
+
+    @app.command("sets")
+    @command
+    def sets_cmd(...):
+        result = library_function(...)
+        out.result(result.summary(), human_text)
+
+Commands stay thin: parse, call one library function, print.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import sys
+import time
+import traceback
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import typer
+
+from tbmpc_cli import __version__
+from tbmpc_cli.errors import TbmpcError
+
+app = typer.Typer(
+    name="tbmpc",
+    help="Quadrotor flight logs to a deployable Tube-Based MPC, and its validation (see README.md).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+
+INTERNAL_ERROR_EXIT = 3
+
+
+@dataclass
+class Output:
+    """Process-wide output settings from the global options."""
+
+    quiet: bool = False
+    verbose: bool = False
+    debug: bool = False
+    json: bool = False
+
+    def info(self, text: str) -> None:
+        """Human progress/info on stderr (silenced by --quiet and --json)."""
+        if not self.quiet and not self.json:
+            typer.echo(text, err=True)
+
+    def detail(self, text: str) -> None:
+        """Only with --verbose."""
+        if self.verbose and not self.json:
+            typer.echo(text, err=True)
+
+    def warn(self, text: str) -> None:
+        """Warnings always reach stderr, one line each."""
+        typer.echo(f"warning: {text}", err=True)
+
+    def result(self, summary: dict[str, Any], human: str) -> None:
+        """The command's result: JSON summary on stdout with --json, else the human text."""
+        if self.json:
+            typer.echo(json.dumps(summary, indent=1, default=float))
+        elif not self.quiet:
+            typer.echo(human)
+
+    @property
+    def progress(self) -> bool:
+        return not self.quiet and not self.json and sys.stderr.isatty()
+
+
+out = Output()
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"tbmpc {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _global(
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only errors and warnings."),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Print more detail."),
+    debug: bool = typer.Option(False, "--debug", help="Show tracebacks on errors."),
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version."),
+) -> None:
+    out.quiet, out.verbose, out.debug = quiet, verbose, debug
+
+
+def command(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """Wrap a command body: user errors become one line and their exit code; a bug
+    becomes one line and exit 3 (traceback with --debug)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        if "json_out" in kwargs:
+            out.json = bool(kwargs["json_out"])
+        start = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        except typer.Exit:
+            raise
+        except TbmpcError as err:
+            if out.debug:
+                traceback.print_exc()
+            typer.echo(f"error: {err}", err=True)
+            raise typer.Exit(err.exit_code) from None
+        except KeyboardInterrupt:
+            typer.echo("interrupted; earlier artifacts are untouched", err=True)
+            raise typer.Exit(130) from None
+        except Exception as err:  # a bug: say so in one line
+            if out.debug:
+                traceback.print_exc()
+            typer.echo(
+                f"internal error: {type(err).__name__}: {err} (a bug in tbmpc; rerun with --debug for the traceback)",
+                err=True,
+            )
+            raise typer.Exit(INTERNAL_ERROR_EXIT) from None
+        finally:
+            out.detail(f"{fn.__name__} took {time.perf_counter() - start:.2f} s")
+
+    return wrapper
+
+
+JSON_OPTION = typer.Option(False, "--json", help="Print a JSON summary on stdout instead of text.")

@@ -1,0 +1,312 @@
+"""The pipeline config (``pipelines/NAME.yaml``, DESIGN.md §2).
+
+The config is parsed with ``yaml.safe_load`` (anchors/aliases refused, size
+capped) and then mapped onto frozen dataclasses: every key is checked by
+name and type, unknown keys are rejected, and every error names the file and
+the dotted key. Sections are plain dataclasses so that a stage reads
+``cfg.controller.K`` rather than dictionary lookups.
+
+To add a key: add a field with a default to the right dataclass below (and
+document it in ``pipelines/ardrone2.yaml``). Never rename a key of DESIGN.md §2.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Optional, Union
+
+import yaml
+
+from tbmpc_cli.errors import ConfigError
+
+MAX_CONFIG_BYTES = 1 << 20
+
+
+# --------------------------------------------------------------------------- sections
+
+
+@dataclass(frozen=True)
+class PoseTopic:
+    """Motion-capture pose: geometry_msgs PoseStamped, TransformStamped or nav_msgs/Odometry."""
+
+    topic: str
+    up_axis: Literal["x", "y", "z"] = "z"
+    #: sign of each world axis after the up-axis permutation (x, y, z), e.g. [1, -1, 1]
+    signs: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    #: a jump implying a speed above this (m/s) is a mocap glitch
+    max_speed: float = 5.0
+    #: this many identical consecutive poses count as a frozen mocap
+    frozen_samples: int = 12
+
+    def _check(self, where: str) -> None:
+        _require(all(s in (-1.0, 1.0) for s in self.signs), f"{where}.signs", "each sign must be 1 or -1")
+        _require(self.max_speed > 0, f"{where}.max_speed", "must be > 0")
+        _require(self.frozen_samples >= 2, f"{where}.frozen_samples", "must be >= 2")
+
+
+@dataclass(frozen=True)
+class CommandTopic:
+    """Commands: any message type with its definition in the log; dotted field paths, a leading '-' negates."""
+
+    topic: str
+    x: str = "linear.x"
+    y: str = "linear.y"
+    scale: float = 1.0
+
+    def _check(self, where: str) -> None:
+        _require(self.scale != 0, f"{where}.scale", "must be non-zero")
+
+
+@dataclass(frozen=True)
+class VelocityTopic:
+    """Optional world-frame velocity (geometry_msgs/TwistStamped) used instead of differentiating pose."""
+
+    topic: str
+
+
+@dataclass(frozen=True)
+class LogConfig:
+    pose: PoseTopic
+    command: CommandTopic
+    velocity: Optional[VelocityTopic] = None
+    #: "header": header stamps where a message has one, else log time; "log": log time always
+    time: Literal["header", "log"] = "header"
+    #: a gap in any required stream longer than this (s) starts a new segment
+    gap: float = 0.25
+
+    def _check(self, where: str) -> None:
+        _require(self.gap > 0, f"{where}.gap", "must be > 0")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    K: tuple[float, float, float]
+    N: int
+    Q: tuple[float, float, float]
+    R: float
+
+    def _check(self, where: str) -> None:
+        _require(self.N >= 1, f"{where}.N", "the horizon must be >= 1")
+        _require(all(q > 0 for q in self.Q), f"{where}.Q", "diagonal weights must be > 0")
+        _require(self.R > 0, f"{where}.R", "must be > 0")
+
+
+@dataclass(frozen=True)
+class ConstraintsConfig:
+    """X = {position in [lo, hi], |velocity| <= v, |tilt| <= angle}, U = {|u| <= input}."""
+
+    position: tuple[float, float]
+    velocity: float
+    angle: float
+    input: float
+
+    def _check(self, where: str) -> None:
+        lo, hi = self.position
+        _require(lo < hi, f"{where}.position", "needs [lower, upper] with lower < upper")
+        for key in ("velocity", "angle", "input"):
+            _require(getattr(self, key) > 0, f"{where}.{key}", "must be > 0")
+
+
+@dataclass(frozen=True)
+class SweepConfig:
+    #: [lo, hi, n]: n values from lo to hi inclusive
+    alpha: tuple[float, float, int] = (0.90, 0.99, 10)
+    beta: tuple[float, float, int] = (0.90, 0.99, 10)
+
+    def _check(self, where: str) -> None:
+        for key in ("alpha", "beta"):
+            lo, hi, n = getattr(self, key)
+            _require(0 <= lo <= hi <= 1, f"{where}.{key}", "needs 0 <= lo <= hi <= 1")
+            _require(n >= 1, f"{where}.{key}", "the count (third entry) must be >= 1")
+            _require(n > 1 or lo == hi, f"{where}.{key}", "a count of 1 needs lo == hi")
+
+    def grid(self, key: str) -> list[float]:
+        lo, hi, n = getattr(self, key)
+        if n == 1:
+            return [lo]
+        return [lo + (hi - lo) * i / (n - 1) for i in range(n)]
+
+
+@dataclass(frozen=True)
+class IdentificationConfig:
+    alpha: float = 0.97
+    beta: float = 0.97
+    sweep: SweepConfig = field(default_factory=SweepConfig)
+
+    def _check(self, where: str) -> None:
+        for key in ("alpha", "beta"):
+            _require(0 <= getattr(self, key) <= 1, f"{where}.{key}", "must be in [0, 1]")
+
+
+@dataclass(frozen=True)
+class SetsConfig:
+    #: ε of Raković et al. 2005 Algorithm 1, in the ∞-norm of the *scaled* state (see tbmpc_cli.sets.mrpi)
+    epsilon: float = 1.0e-4
+    #: number of well-spread directions of Z's outer polytope (beside ±axes and ±K)
+    directions: int = 200
+    #: condition (8) must hold with this margin (tightened bounds at least this far from empty)
+    margin: float = 1.0e-6
+    #: cap on s in Algorithm 1
+    max_s: int = 5000
+    #: cap on the MOAS determination index
+    moas_max_iter: int = 500
+
+    def _check(self, where: str) -> None:
+        _require(0 < self.epsilon < 1, f"{where}.epsilon", "must be in (0, 1)")
+        _require(self.directions >= 0, f"{where}.directions", "must be >= 0")
+        _require(self.margin >= 0, f"{where}.margin", "must be >= 0")
+        _require(self.max_s >= 1, f"{where}.max_s", "must be >= 1")
+        _require(self.moas_max_iter >= 1, f"{where}.moas_max_iter", "must be >= 1")
+
+
+@dataclass(frozen=True)
+class Config:
+    name: str
+    tau: float
+    log: LogConfig
+    controller: ControllerConfig
+    constraints: ConstraintsConfig
+    axes: tuple[Literal["x", "y"], ...] = ("x", "y")
+    identification: IdentificationConfig = field(default_factory=IdentificationConfig)
+    sets: SetsConfig = field(default_factory=SetsConfig)
+    #: the file it was read from (not a YAML key)
+    path: Optional[str] = field(default=None, compare=False)
+    #: the parsed YAML document (not a YAML key), used for per-section digests
+    raw: Optional[dict] = field(default=None, compare=False, repr=False)
+
+    def _check(self, where: str) -> None:
+        _require(self.tau > 0, "tau", "the sampling period must be > 0 (seconds)")
+        _require(len(self.axes) >= 1 and len(set(self.axes)) == len(self.axes), "axes", "needs distinct axes from [x, y]")
+
+    def section_digest(self, *keys: str) -> str:
+        """sha256 of the named top-level sections (canonical JSON): what a stage's cache keys on."""
+        raw = self.raw or {}
+        doc = {k: raw.get(k) for k in keys}
+        return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+
+
+# Fields that are not YAML keys.
+_INTERNAL = {"path", "raw"}
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def load_config(path: str | Path) -> Config:
+    """Read and validate a pipeline config; raise :class:`ConfigError` naming file and key."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"{p}: config file not found; pass an existing YAML file (e.g. pipelines/ardrone2.yaml)")
+    if p.stat().st_size > MAX_CONFIG_BYTES:
+        raise ConfigError(f"{p}: config is larger than {MAX_CONFIG_BYTES} bytes; is this really a pipeline config?")
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise ConfigError(f"{p}: cannot read config ({err})") from err
+    return parse_config(text, source=str(p))
+
+
+def parse_config(text: str, source: str = "<config>") -> Config:
+    """Validate a config given as YAML text (see :func:`load_config`)."""
+    try:
+        for event in yaml.parse(text, Loader=yaml.SafeLoader):
+            if isinstance(event, yaml.AliasEvent):
+                raise ConfigError(f"{source}: YAML aliases (*name) are not allowed in a pipeline config; write values out")
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{source}: invalid YAML{where}: {getattr(err, 'problem', None) or err}") from err
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: a pipeline config must be a YAML mapping of keys (name, tau, log, ...)")
+    try:
+        cfg = _build(Config, data, "")
+    except ConfigError as err:
+        raise ConfigError(f"{source}: {err}") from None
+    return dataclasses.replace(cfg, path=source, raw=data)
+
+
+def _require(cond: bool, key: str, msg: str) -> None:
+    if not cond:
+        raise ConfigError(f"key '{key}': {msg}")
+
+
+def _describe(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _build(cls: type, data: Any, where: str) -> Any:
+    if not isinstance(data, dict):
+        raise ConfigError(f"key '{where or '<top>'}': expected a mapping, got {_describe(data)}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.name not in _INTERNAL}
+    unknown = sorted(set(map(str, data)) - set(fields))
+    if unknown:
+        key = f"{where}.{unknown[0]}" if where else unknown[0]
+        raise ConfigError(f"unknown key '{key}' (allowed here: {', '.join(sorted(fields))})")
+    kwargs = {}
+    for name, f in fields.items():
+        key = f"{where}.{name}" if where else name
+        if name in data:
+            kwargs[name] = _coerce(hints[name], data[name], key)
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            raise ConfigError(f"missing key '{key}'")
+    obj = cls(**kwargs)
+    check = getattr(obj, "_check", None)
+    if check is not None:
+        check(where)
+    return obj
+
+
+def _coerce(tp: Any, value: Any, key: str) -> Any:
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (Union, getattr(types, "UnionType", Union)):
+        if value is None and type(None) in args:
+            return None
+        (inner,) = [a for a in args if a is not type(None)]
+        return _coerce(inner, value, key)
+    if dataclasses.is_dataclass(tp):
+        return _build(tp, value, key)
+    if origin is Literal:
+        if value not in args:
+            raise ConfigError(f"key '{key}': expected one of {list(args)}, got {_describe(value)}")
+        return value
+    if origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"key '{key}': expected a list, got {_describe(value)}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_coerce(args[0], v, f"{key}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(f"key '{key}': expected a list of {len(args)} values, got {len(value)}")
+        return tuple(_coerce(a, v, f"{key}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"key '{key}': expected true or false, got {_describe(value)}")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"key '{key}': expected an integer, got {_describe(value)}")
+        return value
+    if tp is float:
+        if isinstance(value, str):  # PyYAML reads 1e-4 (no dot) as a string
+            try:
+                value = float(value)
+            except ValueError:
+                pass
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError(f"key '{key}': expected a finite number, got {_describe(value)}")
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str) or not value:
+            raise ConfigError(f"key '{key}': expected a non-empty string, got {_describe(value)}")
+        return value
+    raise TypeError(f"config type {tp!r} of key {key} is not supported")  # a bug, not user input

@@ -1,0 +1,38 @@
+"""The error hierarchy every package of tbmpc raises.
+
+Each package has its own subclass and wraps what it calls
+(``raise LogError(...) from err``), so the command line can turn every user
+error into one clear line and the exit code of DESIGN.md §2:
+
+* exit 2 — bad input or usage (:class:`TbmpcError` and subclasses by default);
+* exit 1 — the check or the design failed (:class:`DesignError`, :class:`CheckFailed`).
+"""
+
+from __future__ import annotations
+
+
+class TbmpcError(Exception):
+    """A user-facing error: the message is one or two plain lines naming the file,
+    key or topic and what to do."""
+
+    exit_code: int = 2
+
+
+class ConfigError(TbmpcError):
+    """The pipeline config is missing, unreadable or invalid."""
+
+
+class ArtifactError(TbmpcError):
+    """An artifact (JSON/NPZ written by a stage) is missing, tampered or malformed."""
+
+
+class DesignError(TbmpcError):
+    """The design is infeasible (condition (8) fails, no feasible sweep cell, ...)."""
+
+    exit_code = 1
+
+
+class CheckFailed(TbmpcError):
+    """A validation check failed (replay found a violation)."""
+
+    exit_code = 1
