@@ -91,11 +91,24 @@ class ControllerConfig:
     N: int
     Q: tuple[float, float, float]
     R: float
+    #: OSQP tolerance (eps_abs = eps_rel) of the online QP (10) (tbmpc_cli.controller.qp)
+    qp_eps: float = 1.0e-6
+    #: OSQP iteration budget per step; when exceeded the controller falls back to the previous plan's tail
+    qp_max_iter: int = 4000
+    #: wall-clock budget per solve [s] (Python runtime only; the generated C code has no clock); 0 disables
+    qp_time_limit: float = 0.004
+    #: X̄, Ū and the terminal set are tightened by this much inside the QP so that OSQP's
+    #: tolerance-level constraint residuals never leave the true sets
+    qp_margin: float = 1.0e-5
 
     def _check(self, where: str) -> None:
         _require(self.N >= 1, f"{where}.N", "the horizon must be >= 1")
         _require(all(q > 0 for q in self.Q), f"{where}.Q", "diagonal weights must be > 0")
         _require(self.R > 0, f"{where}.R", "must be > 0")
+        _require(0 < self.qp_eps < 1e-2, f"{where}.qp_eps", "must be in (0, 0.01)")
+        _require(self.qp_max_iter >= 1, f"{where}.qp_max_iter", "must be >= 1")
+        _require(self.qp_time_limit >= 0, f"{where}.qp_time_limit", "must be >= 0 (0 disables it)")
+        _require(0 <= self.qp_margin < 1e-2, f"{where}.qp_margin", "must be in [0, 0.01)")
 
 
 @dataclass(frozen=True)
