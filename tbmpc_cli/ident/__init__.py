@@ -1,0 +1,1 @@
+"""Identification of (A, B) by problem (12), the α/β sweep and the disturbance set W."""

@@ -1,0 +1,271 @@
+"""The ε-outer approximation of the minimal RPI set of Z⁺ = A_K Z + W, eq. (7), (9).
+
+Algorithm 1 of S. V. Raković, E. C. Kerrigan, K. I. Kouramas, D. Q. Mayne,
+"Invariant approximations of the minimal robust positively invariant set",
+IEEE TAC 50(3), 2005. With W = {w | f_iᵀ w <= g_i} containing the origin in
+its interior (Assumption 1 of the paper):
+
+* α°(s) = max_i h_W((A_K^s)ᵀ f_i) / g_i, the smallest α with A_K^s W ⊆ α W;
+* M(s) = max_j max( Σ_{i<s} h_W((A_K^i)ᵀ e_j), Σ_{i<s} h_W(−(A_K^i)ᵀ e_j) ) —
+  built from the *rows* of A_K^i (h_W((A_K^i)ᵀ e_j) = max_{w∈W} (A_K^i w)_j);
+* increase s until α°(s) <= ε / (ε + M(s)); α := α°(s). Then
+  Z = (1 − α)⁻¹ ⊕_{i<s} A_K^i W is RPI and Z ⊆ F_∞ ⊕ B_∞(ε) (Theorem 3 there).
+
+Traps handled here (DESIGN.md §4): α°(s) is not monotone, so the loop never
+stops early on it; ε is absolute in the ∞-norm, so it is applied to the scaled
+state x̃ = diag(scale)⁻¹ x (the ∞-ball becomes the box Π[−ε·scale_j, ε·scale_j]:
+ε means the same fraction of every state's range); Z is never built: all that
+is needed is its support function
+
+    h_Z(d) = (1 − α)⁻¹ Σ_{i<s} h_W((A_K^i)ᵀ d),   h_W(d) = max over W's vertices,
+
+an outer polytope over many directions (each face an exact support value),
+and exact membership z ∈ Z by an LP over the generators A_K^i w_v.
+Scaling does not change Z, α°(s) or s's stopping rule except through M(s):
+A_K^s W ⊆ α W is coordinate-free and T⁻¹ ⊕ Ã^i W̃ = ⊕ A^i W.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.optimize import linprog
+from scipy.spatial import ConvexHull, QhullError
+
+from tbmpc_cli.sets.errors import SetsError
+from tbmpc_cli.sets.polytope import Polytope, spread_directions
+
+#: how deep inside a facet W's offsets must be (relative to W's size) for "origin in the interior"
+INTERIOR_TOL = 1e-9
+#: directions per einsum chunk (bounds memory: chunk × s × n_vertices floats)
+_CHUNK_ELEMS = 4_000_000
+
+
+def spectral_radius(M: np.ndarray) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(M))))
+
+
+def require_schur(AK: np.ndarray, what: str = "A_K = A + B K") -> float:
+    """Spectral radius of A_K, or :class:`SetsError` when it is not < 1."""
+    rho = spectral_radius(AK)
+    if not rho < 1.0:
+        eig = ", ".join(f"{e:.4g}" for e in np.linalg.eigvals(AK))
+        raise SetsError(
+            f"{what} is not Schur (spectral radius {rho:.5f} >= 1; eigenvalues {eig}): "
+            "choose a stabilising K (controller.K) or check the model"
+        )
+    return rho
+
+
+@dataclass
+class MRPI:
+    """Z = (1 − α)⁻¹ ⊕_{i<s} A_K^i W, given by its generators (never enumerated)."""
+
+    AK: np.ndarray
+    W: Polytope
+    s: int
+    alpha: float
+    epsilon: float
+    scale: np.ndarray
+    M: float
+    #: α°(1), ..., α°(s): the (non-monotone) sequence the loop went through
+    alpha_history: list[float] = field(default_factory=list, repr=False)
+    #: extra directions (e.g. ±Kᵀ) always included in the outer polytope
+    extra_directions: np.ndarray | None = None
+    n_directions: int = 200
+
+    @property
+    def dim(self) -> int:
+        return self.AK.shape[0]
+
+    @property
+    def factor(self) -> float:
+        """(1 − α)⁻¹."""
+        return 1.0 / (1.0 - self.alpha)
+
+    @cached_property
+    def generators(self) -> np.ndarray:
+        """(s, n_v, n): the vertices of A_K^i W for i < s (rows A_K^i w_v)."""
+        V = self.W.vertices
+        out = np.empty((self.s, V.shape[0], self.dim))
+        P = np.eye(self.dim)
+        for i in range(self.s):
+            out[i] = V @ P.T
+            P = self.AK @ P
+        return out
+
+    # ------------------------------------------------------------------ support
+
+    def support(self, D: np.ndarray) -> np.ndarray | float:
+        """h_Z(d) = (1 − α)⁻¹ Σ_{i<s} max_v dᵀ A_K^i w_v, vectorised over the rows of D."""
+        D = np.asarray(D, dtype=float)
+        single = D.ndim == 1
+        D2 = np.atleast_2d(D)
+        G = self.generators
+        step = max(1, _CHUNK_ELEMS // max(1, G.shape[0] * G.shape[1]))
+        vals = np.empty(len(D2))
+        for a in range(0, len(D2), step):
+            vals[a : a + step] = np.einsum("kn,svn->ksv", D2[a : a + step], G).max(axis=2).sum(axis=1)
+        vals *= self.factor
+        return float(vals[0]) if single else vals
+
+    def support_points(self, D: np.ndarray) -> np.ndarray:
+        """For each row d of D a point of Z attaining h_Z(d) (sum of the maximising generators)."""
+        D2 = np.atleast_2d(np.asarray(D, dtype=float))
+        G = self.generators
+        idx = np.einsum("kn,svn->ksv", D2, G).argmax(axis=2)  # (k, s)
+        pts = G[np.arange(self.s)[None, :], idx].sum(axis=1)  # (k, n)
+        return self.factor * pts
+
+    # ------------------------------------------------------------------ polytopes
+
+    def directions(self) -> np.ndarray:
+        """±axes, the extra directions (±Kᵀ), and ``n_directions`` spread directions taken
+        uniformly in the scaled state and mapped back (normal d̃ ↦ diag(scale)⁻¹ d̃)."""
+        n = self.dim
+        parts = [np.eye(n), -np.eye(n)]
+        if self.extra_directions is not None and len(self.extra_directions):
+            E = np.atleast_2d(self.extra_directions)
+            parts += [E, -E]
+        S = spread_directions(n, self.n_directions) / self.scale
+        parts.append(S)
+        D = np.vstack(parts)
+        return D / np.linalg.norm(D, axis=1, keepdims=True)
+
+    @cached_property
+    def outer(self) -> Polytope:
+        """Outer polytope {x | dᵀx <= h_Z(d)} over :meth:`directions` (each face exact)."""
+        D = self.directions()
+        return Polytope(D, self.support(D), note=f"outer polytope of Z over {len(D)} directions")
+
+    def outer_polytope(self) -> Polytope:
+        return self.outer
+
+    @cached_property
+    def _inner(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """H-rep of the hull of support points (⊆ Z): a quick 'inside' test."""
+        pts = self.support_points(self.directions())
+        try:
+            hull = ConvexHull(pts)
+        except (QhullError, ValueError):
+            return None
+        return hull.equations[:, :-1], -hull.equations[:, -1]
+
+    # ------------------------------------------------------------------ membership
+
+    def contains(self, z: np.ndarray, tol: float = 1e-9) -> np.ndarray | bool:
+        """Exact z ∈ Z ⊕ B_∞(tol).
+
+        Outside the outer polytope (by more than tol) is outside; strictly inside
+        the hull of support points is inside; anything in between is decided by
+        the LP  z = (1−α)⁻¹ Σ_i Σ_v λ_iv A_K^i w_v + e,  λ_i ∈ simplex, |e|_∞ <= tol.
+        """
+        Z = np.asarray(z, dtype=float)
+        single = Z.ndim == 1
+        Z2 = np.atleast_2d(Z)
+        out = self.outer
+        result = np.zeros(len(Z2), dtype=bool)
+        undecided = np.all(Z2 @ out.H.T <= out.h + tol * np.abs(out.H).sum(axis=1), axis=1)
+        inner = self._inner
+        if inner is not None:
+            Hi, hi = inner
+            deep = np.all(Z2 @ Hi.T <= hi - 1e-12, axis=1) & undecided
+            result[deep] = True
+            undecided &= ~deep
+        for k in np.flatnonzero(undecided):
+            result[k] = self._lp_member(Z2[k], tol)
+        return bool(result[0]) if single else result
+
+    def _lp_member(self, z: np.ndarray, tol: float) -> bool:
+        G = self.generators * self.factor  # (s, nv, n)
+        s, nv, n = G.shape
+        A_gen = sp.csr_matrix(G.transpose(2, 0, 1).reshape(n, s * nv))
+        A_eq = sp.vstack(
+            [
+                sp.hstack([A_gen, sp.eye(n)]),
+                sp.hstack([sp.kron(sp.eye(s), np.ones((1, nv))), sp.csr_matrix((s, n))]),
+            ],
+            format="csr",
+        )
+        b_eq = np.concatenate([z, np.ones(s)])
+        bounds = [(0, None)] * (s * nv) + [(-tol, tol)] * n
+        res = linprog(np.zeros(s * nv + n), A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs")
+        if res.status not in (0, 2):
+            raise SetsError(f"membership LP failed: {res.message}")
+        return res.status == 0
+
+
+def mrpi_outer(
+    AK: np.ndarray,
+    W: Polytope,
+    epsilon: float,
+    *,
+    scale: np.ndarray | None = None,
+    max_s: int = 5000,
+    extra_directions: np.ndarray | None = None,
+    n_directions: int = 200,
+) -> MRPI:
+    """Raković et al. 2005, Algorithm 1 (see the module docstring).
+
+    ``scale`` (n,) makes ε a bound in the ∞-norm of x̃ = x / scale (default: no
+    scaling). Raises :class:`SetsError` when A_K is not Schur, when W does not
+    contain the origin in its interior (a flat W, or one offset from 0), or when
+    s exceeds ``max_s``.
+    """
+    AK = np.atleast_2d(np.asarray(AK, dtype=float))
+    n = AK.shape[0]
+    if AK.shape != (n, n) or W.dim != n:
+        raise SetsError(f"mRPI: A_K is {AK.shape} but W lives in R^{W.dim}")
+    if not 0 < epsilon < 1:
+        raise SetsError(f"mRPI: epsilon must be in (0, 1), got {epsilon}")
+    rho = require_schur(AK)
+    scale = np.ones(n) if scale is None else np.asarray(scale, dtype=float).reshape(n)
+    if not np.all(scale > 0):
+        raise SetsError("mRPI: every state scale must be > 0")
+
+    W = W if W.vertices is not None else Polytope(W.H, W.h, vertices=W.vertex_enumeration(), note=W.note)
+    V = W.vertices
+    size = max(float(np.abs(V).max()), 1e-300)
+    g = W.h
+    if np.min(g) <= INTERIOR_TOL * size:
+        i = int(np.argmin(g))
+        why = W.note or f"the facet with normal {np.round(W.H[i], 4).tolist()} passes at {g[i]:.3g} from the origin"
+        raise SetsError(
+            "W must contain the origin in its interior (Assumption 1 of the paper; Raković 2005 needs it): "
+            f"{why}. Inflate W (tbmpc hull --inflate m) or check the model's residuals"
+        )
+    F = W.H
+
+    msum_pos = np.zeros(n)
+    msum_neg = np.zeros(n)
+    P = np.eye(n)  # A_K^(s−1) at the top of the loop
+    history: list[float] = []
+    for s in range(1, max_s + 1):
+        G = V @ P.T  # vertices of A_K^(s−1) W
+        msum_pos += G.max(axis=0)
+        msum_neg += (-G).max(axis=0)
+        P = AK @ P  # A_K^s
+        alpha0 = float(((F @ P @ V.T).max(axis=1) / g).max())
+        alpha0 = max(alpha0, 0.0)
+        history.append(alpha0)
+        M = float(np.max(np.maximum(msum_pos, msum_neg) / scale))
+        if alpha0 <= epsilon / (epsilon + M):
+            return MRPI(
+                AK=AK,
+                W=W,
+                s=s,
+                alpha=alpha0,
+                epsilon=epsilon,
+                scale=scale,
+                M=M,
+                alpha_history=history,
+                extra_directions=extra_directions,
+                n_directions=n_directions,
+            )
+    raise SetsError(
+        f"mRPI: Algorithm 1 did not terminate within s = {max_s} (spectral radius of A_K {rho:.5f}, "
+        f"last alpha°(s) = {history[-1]:.3g}); raise sets.max_s or loosen sets.epsilon"
+    )
