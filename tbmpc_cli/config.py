@@ -180,6 +180,124 @@ class SetsConfig:
 
 
 @dataclass(frozen=True)
+class SimulateConfig:
+    """The flight simulator of ``tbmpc simulate`` (``tbmpc_cli.sim``), per horizontal axis.
+
+    Truth per axis in the heading frame (x uses pitch, y uses minus roll)::
+
+        φ̇ = sat_ω(−C (φ − φ_r)),   φ_r = G · clip(U, −1, 1)   (auto-hover: φ_r = clip(−k_h v, ±G))
+        v̇ = g tan φ − d₁ v − d₂ v|v| + f_gust,   ẋ = v
+
+    The defaults are argued from the paper's AR.Drone 2.0 indoors (τ = 0.05 s) and
+    its identified model A = [[1, .049, .0524], [0, .97, .4294], [0, 0, .9389]],
+    B = [.005, .01, .0695]ᵀ: e^{−Cτ} = 0.9389 gives C ≈ 1.26 /s; e^{−d₁τ} = 0.97
+    gives d₁ ≈ 0.6 /s; g·τ ≈ 0.49 ~ a_vφ = 0.43. G is the firmware's
+    ``euler_angle_max`` at its ceiling (0.52 rad = 30°): the paper's |U| ≤ 0.56
+    then means |φ_r| ≤ 0.29 rad, its |φ| ≤ 0.3 constraint (the paper's own
+    b_φ/(1 − a_φ) ≈ 1.14 is not reachable by the firmware). See tbmpc_cli/sim.
+    """
+
+    # --- vehicle (truth) ---
+    #: integration rate [Hz]; >= 500 and a multiple of mocap_rate and of 1/tau
+    rate: float = 1200.0
+    #: G: tilt reference per unit U [rad] (firmware euler_angle_max; 0.52 rad is its maximum)
+    euler_angle_max: float = 0.52
+    #: C: bandwidth of the onboard attitude loop [1/s] (paper: a_φ = e^{−Cτ} = 0.9389)
+    tilt_bandwidth: float = 1.26
+    #: |φ̇| limit of the attitude loop [rad/s] (motor saturation); rarely reached at C·2G ≈ 1.3
+    tilt_rate_max: float = 3.0
+    #: g [m/s²]
+    gravity: float = 9.81
+    #: d₁: linear (rotor/induced) drag [1/s] (paper: a_v = e^{−d₁τ} = 0.97)
+    drag_linear: float = 0.6
+    #: d₂: quadratic (parasitic) drag [1/m]: ½ρ c_d S / m ≈ ½·1.2·1.0·0.07/0.42 ≈ 0.1 for the indoor hull
+    drag_quadratic: float = 0.1
+    #: stationary standard deviation of the gust acceleration (Ornstein–Uhlenbeck) [m/s²]; indoor air, prop wash
+    gust_sigma: float = 0.04
+    #: correlation time of the gusts [s]
+    gust_time: float = 1.5
+    #: the gust acceleration is clipped to this bound [m/s²] (a bounded disturbance)
+    gust_max: float = 0.12
+    #: auto-hover (all-zero Twist) braking gain k_h [rad per m/s]: the firmware's optical-flow velocity loop
+    hover_gain: float = 0.3
+    #: constant flight altitude [m]
+    altitude: float = 1.0
+    # --- command link (ground PC -> WiFi -> drone) ---
+    #: transport delay of each command, uniform in [lo, hi] [s]; an older command arriving late is dropped (AT sequence numbers)
+    delay: tuple[float, float] = (0.02, 0.08)
+    # --- motion capture ---
+    #: mocap frame rate [Hz]
+    mocap_rate: float = 120.0
+    #: position noise, standard deviation per coordinate [m] (OptiTrack: sub-millimetre)
+    mocap_noise: float = 0.0002
+    #: orientation noise, standard deviation of roll, pitch and yaw [rad] (0.2 mm over a 0.2 m marker base)
+    mocap_angle_noise: float = 0.001
+    #: probability that a single frame is dropped
+    mocap_drop: float = 0.01
+    #: probability per frame that an occlusion burst starts
+    mocap_burst: float = 0.002
+    #: an occlusion burst drops 2..this many consecutive frames
+    mocap_burst_frames: int = 8
+    #: pose log time = header stamp + a latency uniform in [lo, hi] [s] (VRPN over the network)
+    mocap_latency: tuple[float, float] = (0.002, 0.006)
+    #: the controller's causal estimate: least-squares line through the frames received in this window [s]
+    estimator_window: float = 0.1
+    # --- flight ---
+    #: constant heading ψ [rad] (overridden by tbmpc simulate --yaw)
+    yaw: float = 0.0
+    #: ROS time of the first mocap frame [s]
+    start_time: float = 1.7e9
+    #: mocap-only time before the first command [s]
+    lead: float = 0.25
+    #: all-zero Twist (auto-hover) at the start of the flight [s]
+    hover_start: float = 1.0
+    #: identification flights hover again every this many seconds (0: never) ...
+    hover_interval: float = 30.0
+    #: ... for this long [s]
+    hover_duration: float = 0.5
+    #: identification waypoints (x, y) [m] in the heading frame, visited in sequence and cyclically (paper Fig. 3)
+    waypoints: tuple[tuple[float, float], ...] = (
+        (0.0, 0.0), (0.8, 0.4), (1.2, 1.2), (0.4, 1.0), (-0.2, 0.4), (0.6, -0.2),
+    )
+    #: time spent at each identification waypoint [s]
+    waypoint_hold: float = 5.0
+    #: validation waypoints: close to one another so that the TBMPC problems stay feasible
+    validation_waypoints: tuple[tuple[float, float], ...] = (
+        (0.0, 0.0), (0.3, 0.0), (0.3, 0.3), (0.6, 0.3), (0.6, 0.6), (0.3, 0.6), (0.0, 0.3),
+    )
+    #: time spent at each validation waypoint [s]
+    validation_hold: float = 6.0
+    #: PRBS excitation amplitude added to U in identification flights (0: none)
+    excitation: float = 0.06
+    #: PRBS bit period [s] (a multiple of tau): each bit keeps or flips the sign with probability 1/2
+    excitation_hold: float = 0.1
+    #: the flight starts at rest within this distance (per axis) of the first waypoint [m]
+    start_offset: float = 0.05
+
+    def _check(self, where: str) -> None:
+        _require(self.rate >= 500, f"{where}.rate", "the truth is integrated at >= 500 Hz")
+        for key in ("euler_angle_max", "tilt_bandwidth", "tilt_rate_max", "gravity", "gust_time", "mocap_rate",
+                    "estimator_window", "waypoint_hold", "validation_hold", "excitation_hold"):
+            _require(getattr(self, key) > 0, f"{where}.{key}", "must be > 0")
+        _require(self.euler_angle_max < 1.5, f"{where}.euler_angle_max", "must be below pi/2 rad")
+        for key in ("drag_linear", "drag_quadratic", "gust_sigma", "gust_max", "hover_gain", "mocap_noise",
+                    "mocap_angle_noise", "lead", "hover_start", "hover_interval", "hover_duration", "excitation",
+                    "start_offset"):
+            _require(getattr(self, key) >= 0, f"{where}.{key}", "must be >= 0")
+        for key in ("delay", "mocap_latency"):
+            lo, hi = getattr(self, key)
+            _require(0 <= lo <= hi <= 1, f"{where}.{key}", "needs [lo, hi] seconds with 0 <= lo <= hi <= 1")
+        _require(self.mocap_latency[1] < 1 / self.mocap_rate, f"{where}.mocap_latency",
+                 "the latency must stay below one mocap frame period")
+        for key in ("mocap_drop", "mocap_burst"):
+            _require(0 <= getattr(self, key) < 0.5, f"{where}.{key}", "is a probability in [0, 0.5)")
+        _require(self.mocap_burst_frames >= 2, f"{where}.mocap_burst_frames", "must be >= 2")
+        _require(self.excitation < 1, f"{where}.excitation", "must be < 1 (U is clipped to [-1, 1])")
+        for key in ("waypoints", "validation_waypoints"):
+            _require(len(getattr(self, key)) >= 1, f"{where}.{key}", "needs at least one (x, y) waypoint")
+
+
+@dataclass(frozen=True)
 class Config:
     name: str
     tau: float
@@ -189,6 +307,7 @@ class Config:
     axes: tuple[Literal["x", "y"], ...] = ("x", "y")
     identification: IdentificationConfig = field(default_factory=IdentificationConfig)
     sets: SetsConfig = field(default_factory=SetsConfig)
+    simulate: SimulateConfig = field(default_factory=SimulateConfig)
     #: the file it was read from (not a YAML key)
     path: Optional[str] = field(default=None, compare=False)
     #: the parsed YAML document (not a YAML key), used for per-section digests
