@@ -152,10 +152,16 @@ class IdentificationConfig:
     alpha: float = 0.97
     beta: float = 0.97
     sweep: SweepConfig = field(default_factory=SweepConfig)
+    #: W from residuals (tbmpc hull, sweep): drop this fraction of most extreme residuals first (0: off)
+    trim_quantile: float = 0.0
+    #: W from residuals: add this margin per state [position, velocity, tilt] (W ⊕ box; 0: off)
+    inflate: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def _check(self, where: str) -> None:
         for key in ("alpha", "beta"):
             _require(0 <= getattr(self, key) <= 1, f"{where}.{key}", "must be in [0, 1]")
+        _require(0 <= self.trim_quantile < 0.5, f"{where}.trim_quantile", "must be in [0, 0.5) (a fraction dropped)")
+        _require(all(m >= 0 for m in self.inflate), f"{where}.inflate", "margins must be >= 0")
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,171 @@
+"""The disturbance set W from identification residuals (paper eq. (11), DESIGN.md §4).
+
+W = conv{W_k}, W_k = X_{k+1} − A X_k − B U_k over the usable one-step pairs.
+The hull is :meth:`Polytope.from_points` of the invariant-set engine (Qhull;
+a flat cloud — e.g. an exact kinematic row — is hulled in its affine subspace
+and the equalities kept as two inequalities; its ``note`` says so).
+
+Two options, both off by default:
+
+* ``trim_quantile`` q ∈ [0, 0.5): drop the fraction q of most extreme residuals
+  before the hull. A residual's score is max_j |W_kj − median_j| / σ_j (σ_j the
+  standard deviation of state j; a coordinate with σ_j = 0 does not count);
+  the points scoring above the (1 − q)-quantile are dropped. W then no longer
+  covers every recorded residual: a trade of guarantee for size, to be stated.
+* ``inflate`` m (one value or one per state, ≥ 0): W ⊕ {‖w_j‖ ≤ m_j}, computed
+  exactly as the hull of every vertex of W plus every corner of the box.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from itertools import product
+from typing import Any, Sequence
+
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+
+from tbmpc_cli.ident.errors import IdentError
+from tbmpc_cli.ident.identify import residuals
+from tbmpc_cli.ident.model import LinearModel
+from tbmpc_cli.logs.dataset import Dataset
+from tbmpc_cli.sets.polytope import FLAT_TOL, Polytope
+
+
+@dataclass
+class Disturbance:
+    W: Polytope
+    n_points: int  # residuals recorded
+    n_used: int  # residuals hulled (after trimming)
+    trim_quantile: float
+    inflate: np.ndarray  # (3,)
+    lo: np.ndarray  # bounding box of W
+    hi: np.ndarray
+    residual_lo: np.ndarray  # bounding box of the residual cloud
+    residual_hi: np.ndarray
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def n_vertices(self) -> int:
+        return 0 if self.W.vertices is None else len(self.W.vertices)
+
+    @property
+    def n_facets(self) -> int:
+        return int(self.W.H.shape[0])
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "n_points": self.n_points,
+            "n_used": self.n_used,
+            "n_vertices": self.n_vertices,
+            "n_facets": self.n_facets,
+            "trim_quantile": self.trim_quantile,
+            "inflate": self.inflate.tolist(),
+            "bbox": {"lo": self.lo.tolist(), "hi": self.hi.tolist()},
+            "residual_bbox": {"lo": self.residual_lo.tolist(), "hi": self.residual_hi.tolist()},
+            "notes": self.notes,
+        }
+
+
+def trim(points: np.ndarray, q: float) -> np.ndarray:
+    """Drop the fraction ``q`` of most extreme points (score of the module docstring)."""
+    if q <= 0:
+        return points
+    sigma = points.std(axis=0)
+    sigma = np.where(sigma > 0, sigma, np.inf)
+    score = np.max(np.abs(points - np.median(points, axis=0)) / sigma, axis=1)
+    return points[score <= np.quantile(score, 1.0 - q)]
+
+
+def hull_candidates(points: np.ndarray) -> np.ndarray:
+    """A subset of ``points`` holding every vertex of their convex hull (exact, fast for large clouds).
+
+    Qhull in the cloud's affine span (thin SVD, the flatness threshold of
+    :meth:`Polytope.from_points`), keeping the vertex points; the hull itself
+    is then taken by :meth:`Polytope.from_points` on this small subset, which
+    has the same affine span and the same hull.
+    """
+    pts = np.asarray(points, dtype=float)
+    if len(pts) <= 64:
+        return pts
+    c = pts.mean(axis=0)
+    _, sv, vt = np.linalg.svd(pts - c, full_matrices=False)
+    r = int(np.sum(sv > FLAT_TOL * sv[0])) if sv[0] > 0 else 0
+    if r == 0:
+        return pts[:1]
+    y = (pts - c) @ vt[:r].T
+    if r == 1:
+        return pts[[int(np.argmin(y[:, 0])), int(np.argmax(y[:, 0]))]]
+    try:
+        return pts[ConvexHull(y).vertices]
+    except QhullError:  # degenerate beyond the threshold: let from_points decide on the whole cloud
+        return pts
+
+
+def hull(points: np.ndarray) -> Polytope:
+    """conv(points) as a :class:`Polytope` with vertices (flat clouds in their subspace, see ``note``)."""
+    return Polytope.from_points(hull_candidates(points))
+
+
+def _margin(inflate: float | Sequence[float] | None) -> np.ndarray:
+    m = np.zeros(3) if inflate is None else np.broadcast_to(np.asarray(inflate, dtype=float), (3,)).copy()
+    if not (np.all(np.isfinite(m)) and np.all(m >= 0)):
+        raise IdentError(f"--inflate {inflate}: the margin must be finite and >= 0 (one value, or one per state)")
+    return m
+
+
+def disturbance_from_points(
+    points: np.ndarray, *, trim_quantile: float = 0.0, inflate: float | Sequence[float] | None = None
+) -> Disturbance:
+    """W = conv(points) with the optional trimming and inflation of the module docstring."""
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
+        raise IdentError(f"need a cloud of residuals (m×3), got shape {pts.shape}")
+    if not np.all(np.isfinite(pts)):
+        raise IdentError("the residuals contain NaN or Inf; check the model and the dataset")
+    if not 0.0 <= trim_quantile < 0.5:
+        raise IdentError(f"--trim-quantile {trim_quantile:g}: must be in [0, 0.5) (the fraction of residuals dropped)")
+    m = _margin(inflate)
+    used = trim(pts, trim_quantile)
+    notes: list[str] = []
+    W = hull(used)
+    if getattr(W, "note", None):
+        notes.append(str(W.note))
+    if np.any(m > 0):
+        V = W.vertices if W.vertices is not None else used
+        corners = np.array(list(product((-1.0, 1.0), repeat=3))) * m
+        W = hull((V[:, None, :] + corners[None, :, :]).reshape(-1, 3))
+        notes.append(f"inflated by the box |w_j| <= {m.tolist()}")
+    if trim_quantile > 0:
+        notes.append(f"trimmed: {len(pts) - len(used)} of {len(pts)} residuals outside W (quantile {trim_quantile:g})")
+    V = W.vertices if W.vertices is not None else used
+    return Disturbance(
+        W=W,
+        n_points=len(pts),
+        n_used=len(used),
+        trim_quantile=float(trim_quantile),
+        inflate=m,
+        lo=V.min(axis=0),
+        hi=V.max(axis=0),
+        residual_lo=pts.min(axis=0),
+        residual_hi=pts.max(axis=0),
+        notes=notes,
+    )
+
+
+def disturbance_set(
+    ds: Dataset,
+    model: LinearModel,
+    axes: Sequence[str],
+    *,
+    trim_quantile: float = 0.0,
+    inflate: float | Sequence[float] | None = None,
+) -> Disturbance:
+    """W of ``model`` on the usable pairs of ``ds`` (pooled ``axes``)."""
+    where = str(ds.path or "dataset")
+    if abs(model.tau - ds.tau) > 1e-9 * max(1.0, ds.tau):
+        raise IdentError(f"{where}: sampled at τ = {ds.tau:g} s but the model has tau = {model.tau:g} s; use matching files")
+    Wk = residuals(ds, axes, model.A, model.B)
+    if len(Wk) < 4:
+        raise IdentError(f"{where}: only {len(Wk)} usable one-step pairs; a disturbance set needs many more")
+    return disturbance_from_points(Wk, trim_quantile=trim_quantile, inflate=inflate)

@@ -1,0 +1,376 @@
+"""Identification of (A, B) by problem (12) of the paper (§4.2).
+
+Problem (12)::
+
+    minimise   Σ_k ‖W_k‖²,   W_k = X_{k+1} − A X_k − B U_k
+    subject to A = [[1, a_xv, a_xφ], [0, a_v, a_vφ], [0, 0, a_φ]],  B = [b_x, b_v, b_φ]ᵀ,
+               a_xv, a_xφ, a_vφ, b_x, b_v, b_φ ≥ 0,  0 ≤ a_v ≤ α,  0 ≤ a_φ ≤ β.
+
+The cost is the sum of the squared residuals of the three state rows and every
+coefficient appears in one row only, so (12) separates into three bounded
+linear least-squares problems (DESIGN.md §3)::
+
+    row 1 (position):  x_{k+1} − x_k = a_xv v_k + a_xφ φ_k + b_x U_k
+    row 2 (velocity):  v_{k+1}       = a_v  v_k + a_vφ φ_k + b_v U_k
+    row 3 (tilt):      φ_{k+1}       = a_φ  φ_k            + b_φ U_k
+
+Each row ``min ‖Φ θ − y‖²  s.t.  0 ≤ θ ≤ θ_max`` is solved by
+``scipy.optimize.lsq_linear`` (bounded-variable least squares, Stark & Parker
+1995) on its QR-reduced form: with the thin QR factorisation Φ = Q R,
+``‖Φθ − y‖² = ‖Rθ − Qᵀy‖² + (‖y‖² − ‖Qᵀy‖²)``, so the p×p problem
+``min ‖Rθ − Qᵀy‖²`` has the same minimiser. R and Qᵀy are formed once per row
+(:class:`Regression`) and reused for every (α, β) of the sweep; only the upper
+bounds change.
+
+Data: one-step pairs (X_k, U_k, X_{k+1}) pooled over the selected axes, where
+samples k and k+1 are both valid and in the same segment
+(:meth:`~tbmpc_cli.logs.dataset.Dataset.pairs`).
+
+Held-out errors (:func:`split_by_segment`): the data are split by segment — with
+five or more segments every fifth segment (the 5th, 10th, ...) is held out; with
+two to four the last one is; a single segment is cut at 80 % of its usable
+pairs and the tail is held out. The model is refitted on the training part
+and evaluated on the held-out part: one-step RMS of W_k per state and the RMS
+of the n-step (default 20) open-loop prediction error X_{k+n} − X̂_{k+n}, with
+X̂_k = X_k and X̂_{j+1} = A X̂_j + B U_j, over every window of n usable pairs.
+The model written to ``model.json`` is the fit on all the data.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+from scipy.optimize import lsq_linear
+
+from tbmpc_cli.config import Config
+from tbmpc_cli.ident.errors import IdentError
+from tbmpc_cli.ident.model import LinearModel
+from tbmpc_cli.logs.dataset import Dataset
+
+#: fewer usable one-step pairs than this cannot identify 8 coefficients with any confidence
+MIN_PAIRS = 30
+#: largest condition number of a row's column-normalised regressor matrix
+MAX_CONDITION = 1.0e8
+#: default open-loop horizon of the held-out prediction error [steps]
+HORIZON = 20
+
+ROW_NAMES = ("position", "velocity", "tilt")
+REGRESSORS: tuple[tuple[str, ...], ...] = (("v", "φ", "U"), ("v", "φ", "U"), ("φ", "U"))
+PARAMETERS: tuple[tuple[str, ...], ...] = (("a_xv", "a_xφ", "b_x"), ("a_v", "a_vφ", "b_v"), ("a_φ", "b_φ"))
+
+
+# --------------------------------------------------------------------------- the three rows
+
+
+def row_data(X: np.ndarray, U: np.ndarray, Xn: np.ndarray, row: int) -> tuple[np.ndarray, np.ndarray]:
+    """Regressors Φ (m×p) and target y (m,) of row ``row`` (0, 1, 2) of (12)."""
+    if row == 0:
+        return np.column_stack([X[:, 1], X[:, 2], U]), Xn[:, 0] - X[:, 0]
+    if row == 1:
+        return np.column_stack([X[:, 1], X[:, 2], U]), Xn[:, 1]
+    return np.column_stack([X[:, 2], U]), Xn[:, 2]
+
+
+def row_upper(row: int, alpha: float, beta: float) -> np.ndarray:
+    """Upper bounds θ_max of row ``row``: a_v ≤ α (row 2), a_φ ≤ β (row 3), else +∞ (lower bounds 0)."""
+    upper = np.full(len(PARAMETERS[row]), np.inf)
+    if row == 1:
+        upper[0] = alpha
+    elif row == 2:
+        upper[0] = beta
+    return upper
+
+
+def check_excitation(Phi: np.ndarray, row: int, where: str) -> float:
+    """Condition number of the column-normalised Φ; :class:`IdentError` when it is not excited."""
+    names = REGRESSORS[row]
+    norms = np.linalg.norm(Phi, axis=0)
+    scale = max(1.0, float(np.max(norms)))
+    for name, nrm in zip(names, norms):
+        if nrm <= 1e-12 * scale:
+            raise IdentError(
+                f"{where}: regressor {name} of row {row + 1} ({ROW_NAMES[row]}) of (12) is zero in every usable sample; "
+                "the data have no excitation — fly with varied commands (steps, doublets, chirps)"
+            )
+    Phis = Phi / norms
+    _, sv, vt = np.linalg.svd(Phis, full_matrices=False)
+    cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else np.inf
+    if not cond <= MAX_CONDITION:
+        combo = " + ".join(f"{c:+.2f}·{n}" for c, n in zip(vt[-1], names) if abs(c) > 0.05)
+        raise IdentError(
+            f"{where}: regressors {', '.join(names)} of row {row + 1} ({ROW_NAMES[row]}) of (12) are (nearly) collinear "
+            f"(condition number {cond:.3g} > {MAX_CONDITION:.0e}; {combo} ≈ 0 in the data): the data are not exciting "
+            "enough — fly with commands that vary independently of the state (steps, doublets, chirps)"
+        )
+    return cond
+
+
+@dataclass(frozen=True)
+class ReducedRow:
+    """One row of (12) in QR-reduced form (see the module docstring)."""
+
+    Phi: np.ndarray  # (m, p)
+    y: np.ndarray  # (m,)
+    R: np.ndarray  # (p, p)
+    qty: np.ndarray  # (p,)
+    condition: float
+
+    @classmethod
+    def build(cls, Phi: np.ndarray, y: np.ndarray, row: int, where: str) -> "ReducedRow":
+        cond = check_excitation(Phi, row, where)
+        Q, R = np.linalg.qr(Phi, mode="reduced")
+        return cls(Phi=Phi, y=y, R=R, qty=Q.T @ y, condition=cond)
+
+    def solve(self, upper: np.ndarray) -> np.ndarray:
+        """The minimiser θ of ‖Φθ − y‖² over 0 ≤ θ ≤ upper (BVLS on the reduced p×p problem)."""
+        res = lsq_linear(self.R, self.qty, bounds=(np.zeros_like(upper), upper), method="bvls", tol=1e-14, max_iter=200)
+        return np.clip(res.x, 0.0, upper)
+
+    def residual(self, theta: np.ndarray) -> np.ndarray:
+        return self.y - self.Phi @ theta
+
+
+def assemble(theta: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) of the structure of (12) from the three rows' coefficients."""
+    t1, t2, t3 = theta
+    A = np.array([[1.0, t1[0], t1[1]], [0.0, t2[0], t2[1]], [0.0, 0.0, t3[0]]])
+    B = np.array([[t1[2]], [t2[2]], [t3[1]]])
+    return A, B
+
+
+@dataclass(frozen=True)
+class Regression:
+    """The three reduced rows of (12) for one pool of one-step pairs."""
+
+    rows: tuple[ReducedRow, ReducedRow, ReducedRow]
+    n_pairs: int
+
+    @classmethod
+    def from_pairs(cls, X: np.ndarray, U: np.ndarray, Xn: np.ndarray, where: str = "data") -> "Regression":
+        m = len(U)
+        if m < MIN_PAIRS:
+            raise IdentError(
+                f"{where}: only {m} usable one-step pairs (both samples valid, same segment); at least {MIN_PAIRS} "
+                "are needed — record a longer flight or check why samples are flagged"
+            )
+        rows = tuple(ReducedRow.build(*row_data(X, U, Xn, r), r, where) for r in range(3))
+        return cls(rows=rows, n_pairs=m)  # type: ignore[arg-type]
+
+    def solve(self, row: int, alpha: float, beta: float) -> np.ndarray:
+        return self.rows[row].solve(row_upper(row, alpha, beta))
+
+    def fit(self, alpha: float, beta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(A, B, W) for the bounds (α, β); W (m×3) are the residuals W_k of (12)."""
+        theta = [self.solve(r, alpha, beta) for r in range(3)]
+        A, B = assemble(theta)
+        W = np.column_stack([self.rows[r].residual(theta[r]) for r in range(3)])
+        return A, B, W
+
+
+# --------------------------------------------------------------------------- data handling
+
+
+def usable_pairs(ds: Dataset, axes: Sequence[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pooled one-step pairs; :class:`IdentError` when every sample is flagged."""
+    where = str(ds.path or "dataset")
+    if not ds.valid.any():
+        raise IdentError(
+            f"{where}: all {len(ds.valid)} samples are flagged not usable (key 'valid': auto-hover all-zero commands, "
+            "mocap glitches or gaps); nothing to identify — check the command topic and the log"
+        )
+    return ds.pairs(axes)
+
+
+def split_by_segment(ds: Dataset) -> tuple[Dataset, Dataset, str]:
+    """(training, held-out, description): the split of the module docstring."""
+    pm = ds.pair_mask()
+    seg = ds.segment.copy()
+    order = list(dict.fromkeys(seg[:-1][pm].tolist()))
+    if len(order) >= 5:
+        held = set(order[4::5])
+        text = f"every 5th of {len(order)} segments held out ({len(held)})"
+    elif len(order) >= 2:
+        held = {order[-1]}
+        text = f"last of {len(order)} segments held out"
+    elif len(order) == 1:
+        idx = np.flatnonzero(pm)
+        cut = int(idx[int(0.8 * len(idx))]) + 1
+        new = int(seg.max()) + 1
+        seg[cut:][seg[cut:] == order[0]] = new
+        held = {new}
+        text = "one segment: last 20 % of its pairs held out"
+    else:
+        held, text = set(), "no usable pairs"
+    val = np.isin(seg, list(held))
+
+    def part(mask: np.ndarray) -> Dataset:
+        return Dataset(t=ds.t, segment=seg, valid=ds.valid & mask, X=ds.X, U=ds.U, tau=ds.tau, path=ds.path)
+
+    return part(~val), part(val), text
+
+
+def prediction_rms(ds: Dataset, axes: Sequence[str], A: np.ndarray, B: np.ndarray, n: int) -> tuple[np.ndarray | None, int]:
+    """RMS per state of the n-step open-loop prediction error over every window of n usable pairs."""
+    pm = ds.pair_mask().astype(int)
+    if len(pm) < n:
+        return None, 0
+    ok = np.convolve(pm, np.ones(n, dtype=int), mode="valid") == n
+    starts = np.flatnonzero(ok)
+    if len(starts) == 0:
+        return None, 0
+    errs = []
+    for a in axes:
+        Xa, Ua = ds.X[a], ds.U[a]
+        xh = Xa[starts].copy()
+        for j in range(n):
+            xh = xh @ A.T + Ua[starts + j][:, None] * B.T
+        errs.append(Xa[starts + n] - xh)
+    e = np.vstack(errs)
+    return np.sqrt(np.mean(e**2, axis=0)), len(e)
+
+
+def rms(W: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.mean(W**2, axis=0))
+
+
+def residuals(ds: Dataset, axes: Sequence[str], A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """W_k = X_{k+1} − A X_k − B U_k (m×3) over the usable pairs of ``axes``."""
+    X, U, Xn = usable_pairs(ds, axes)
+    return Xn - X @ A.T - U[:, None] * B.reshape(1, 3)
+
+
+# --------------------------------------------------------------------------- the stage
+
+
+@dataclass(frozen=True)
+class Validation:
+    split: str
+    n_train_pairs: int
+    n_pairs: int
+    one_step_rms: np.ndarray
+    horizon: int
+    n_windows: int
+    multi_step_rms: np.ndarray | None
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "split": self.split,
+            "n_train_pairs": self.n_train_pairs,
+            "n_pairs": self.n_pairs,
+            "one_step_rms": self.one_step_rms.tolist(),
+            "horizon": self.horizon,
+            "n_windows": self.n_windows,
+            "multi_step_rms": None if self.multi_step_rms is None else self.multi_step_rms.tolist(),
+        }
+
+
+@dataclass
+class Identification:
+    model: LinearModel
+    W: np.ndarray  # residuals (m, 3)
+    axes: list[str]
+    active: list[str]
+    condition: tuple[float, ...]
+    validation: Validation | None
+    notes: list[str] = field(default_factory=list)
+
+    def summary(self) -> dict[str, Any]:
+        m = self.model
+        return {
+            "tau": m.tau,
+            "alpha": m.alpha,
+            "beta": m.beta,
+            "A": m.A.tolist(),
+            "B": m.B.ravel().tolist(),
+            "n_samples": m.n_samples,
+            "axes": self.axes,
+            "residual_rms": m.residual_rms.tolist() if m.residual_rms is not None else None,
+            "active_bounds": self.active,
+            "condition": list(self.condition),
+            "validation": None if self.validation is None else self.validation.summary(),
+            "notes": self.notes,
+        }
+
+
+def active_bounds(theta: Sequence[np.ndarray], alpha: float, beta: float, tol: float = 1e-9) -> list[str]:
+    """Coefficients of (12) that sit on a bound, e.g. ``["a_v = α", "b_x = 0"]``."""
+    out = []
+    for r, th in enumerate(theta):
+        up = row_upper(r, alpha, beta)
+        for name, val, hi in zip(PARAMETERS[r], th, up):
+            if val <= tol:
+                out.append(f"{name} = 0")
+            elif np.isfinite(hi) and val >= hi - tol:
+                out.append(f"{name} = {'α' if r == 1 else 'β'}")
+    return out
+
+
+def identify(
+    ds: Dataset,
+    cfg: Config | None = None,
+    *,
+    alpha: float | None = None,
+    beta: float | None = None,
+    axes: Sequence[str] | None = None,
+    horizon: int = HORIZON,
+) -> Identification:
+    """Solve (12) on ``ds`` (pooled ``axes``); bounds from the arguments, else from ``cfg.identification``."""
+    alpha = alpha if alpha is not None else (cfg.identification.alpha if cfg else 1.0)
+    beta = beta if beta is not None else (cfg.identification.beta if cfg else 1.0)
+    for name, val in (("alpha", alpha), ("beta", beta)):
+        if not 0.0 <= val <= 1.0:
+            raise IdentError(f"--{name} {val:g}: must be in [0, 1] (an upper bound on a diagonal entry of A)")
+    axes = list(axes or ds.axes)
+    where = str(ds.path or "dataset")
+    reg = Regression.from_pairs(*usable_pairs(ds, axes), where=where)
+    theta = [reg.solve(r, alpha, beta) for r in range(3)]
+    A, B = assemble(theta)
+    W = np.column_stack([reg.rows[r].residual(theta[r]) for r in range(3)])
+    notes: list[str] = []
+    validation = _validate(ds, axes, alpha, beta, horizon, notes)
+    active = active_bounds(theta, alpha, beta)
+    coeffs = {n: float(v) for r in range(3) for n, v in zip(PARAMETERS[r], theta[r])}
+    extra: dict[str, Any] = {"axes": axes, "coefficients": coeffs, "active_bounds": active}
+    if validation is not None:
+        extra["validation"] = validation.summary()
+    model = LinearModel(
+        tau=ds.tau, A=A, B=B, alpha=alpha, beta=beta, n_samples=reg.n_pairs, residual_rms=rms(W), extra=extra
+    )
+    return Identification(
+        model=model,
+        W=W,
+        axes=axes,
+        active=active,
+        condition=tuple(row.condition for row in reg.rows),
+        validation=validation,
+        notes=notes,
+    )
+
+
+def _validate(ds: Dataset, axes: list[str], alpha: float, beta: float, horizon: int, notes: list[str]) -> Validation | None:
+    train, val, text = split_by_segment(ds)
+    try:
+        reg = Regression.from_pairs(*train.pairs(axes), where="training part")
+    except IdentError as err:
+        notes.append(f"no held-out errors: the training part cannot be identified ({err})")
+        return None
+    A, B, _ = reg.fit(alpha, beta)
+    Xv, Uv, Xnv = val.pairs(axes)
+    if len(Uv) == 0:
+        notes.append("no held-out errors: the held-out part has no usable pairs")
+        return None
+    one = rms(Xnv - Xv @ A.T - Uv[:, None] * B.reshape(1, 3))
+    multi, nwin = prediction_rms(val, axes, A, B, horizon)
+    if multi is None:
+        notes.append(f"no {horizon}-step error: no held-out window of {horizon} consecutive usable pairs")
+    return Validation(
+        split=text,
+        n_train_pairs=reg.n_pairs,
+        n_pairs=len(Uv),
+        one_step_rms=one,
+        horizon=horizon,
+        n_windows=nwin,
+        multi_step_rms=multi,
+    )

@@ -1,0 +1,41 @@
+"""Synthetic data for the identification tests (no conftest: imported by tests/test_ident_*.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tbmpc_cli.logs.dataset import Dataset
+
+#: the paper's published model (DESIGN.md §3)
+PAPER_A = np.array([[1.0, 0.049, 0.0524], [0.0, 0.97, 0.4294], [0.0, 0.0, 0.9389]])
+PAPER_B = np.array([[0.005], [0.01], [0.0695]])
+PAPER_K = np.array([[-0.5, -0.4, -1.0]])
+
+
+def simulate_dataset(
+    A: np.ndarray = PAPER_A,
+    B: np.ndarray = PAPER_B,
+    *,
+    n: int = 2000,
+    noise: tuple[float, float, float] = (1e-4, 1e-3, 1e-3),
+    segments: int = 6,
+    seed: int = 0,
+    tau: float = 0.05,
+    axes: tuple[str, ...] = ("x", "y"),
+) -> Dataset:
+    """A dataset from X⁺ = A X + B U + W, U = K X + random steps (both axes, ``segments`` equal segments)."""
+    rng = np.random.default_rng(seed)
+    seg = np.repeat(np.arange(segments), int(np.ceil(n / segments)))[:n]
+    X, U = {}, {}
+    for a in axes:
+        x = np.zeros((n, 3))
+        u = np.zeros(n)
+        step = 0.0
+        for k in range(n - 1):
+            if k % 15 == 0:
+                step = rng.uniform(-0.4, 0.4)
+            u[k] = float(np.clip(PAPER_K[0] @ x[k] + step, -1, 1))
+            x[k + 1] = A @ x[k] + B[:, 0] * u[k] + rng.normal(0, noise)
+        u[-1] = u[-2]
+        X[a], U[a] = x, u
+    return Dataset(t=np.arange(n) * tau, segment=seg, valid=np.ones(n, bool), X=X, U=U, tau=tau)
