@@ -1,0 +1,37 @@
+"""Shared set-ups of the controller tests (not a conftest): the paper's system designed with
+the real invariant-set engine, turned into a controller artifact."""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import numpy as np
+
+import paper
+from tbmpc_cli.config import Config, load_config
+from tbmpc_cli.controller.artifact import ControllerArtifact, from_design
+from tbmpc_cli.ident.model import LinearModel
+from tbmpc_cli.sets.design import SetsDesign, design_sets
+from tbmpc_cli.sets.polytope import Polytope
+
+ROOT = Path(__file__).resolve().parents[1]
+W_SCALE = 0.7
+
+
+def paper_config() -> Config:
+    return load_config(ROOT / paper.CONFIG)
+
+
+@functools.lru_cache(maxsize=None)
+def paper_design() -> SetsDesign:
+    """The paper's A, B, K, Q, R with a data-like W: the hull of a residual-like cloud, scaled
+    (0.7) so that the tube is about the paper's (X̄ ≈ {|v| ≤ 0.3, |φ| ≤ 0.1}, Ū ≈ 0.28)."""
+    model = LinearModel(tau=paper.TAU, A=paper.A, B=paper.B)
+    W = Polytope.from_points(W_SCALE * paper.residual_cloud(n=400))
+    return design_sets(model, W, paper_config())
+
+
+def paper_controller() -> ControllerArtifact:
+    """A fresh artifact each call (tests may replace fields)."""
+    return from_design(paper_design(), paper_config())
