@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
-from tbmpc_cli.errors import TbmpcError
+from tbmpc_cli.errors import DesignError, TbmpcError
 
 
 class IdentError(TbmpcError):
     """The data cannot identify the model: too few samples, no excitation, all samples flagged,
     inconsistent τ or axes, or an unreadable disturbance artifact."""
+
+
+class NoFeasibleCell(DesignError):
+    """No (α, β) of the sweep grid gives a design satisfying condition (8) (exit 1)."""

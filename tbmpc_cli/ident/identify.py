@@ -132,6 +132,12 @@ class ReducedRow:
         return self.y - self.Phi @ theta
 
 
+def solve_direct(Phi: np.ndarray, y: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """The same row problem solved on the full m×p data (no reduction): the straightforward path."""
+    res = lsq_linear(Phi, y, bounds=(np.zeros_like(upper), upper), method="bvls", tol=1e-14, max_iter=200)
+    return np.clip(res.x, 0.0, upper)
+
+
 def assemble(theta: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """(A, B) of the structure of (12) from the three rows' coefficients."""
     t1, t2, t3 = theta

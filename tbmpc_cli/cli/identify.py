@@ -1,0 +1,61 @@
+"""`tbmpc identify`: (A, B) by problem (12) from logs or datasets."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List, Optional
+
+import numpy as np
+import typer
+
+from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
+from tbmpc_cli.config import load_config
+from tbmpc_cli.ident.identify import Identification
+from tbmpc_cli.ident.stage import run_identify
+
+STATES = ("position", "velocity", "tilt")
+
+
+def _vec(v: np.ndarray, fmt: str = "{:.3e}") -> str:
+    return "  ".join(f"{n} {fmt.format(x)}" for n, x in zip(STATES, v))
+
+
+def describe(r: Identification) -> list[str]:
+    """Human lines for an identification (shared with sweep-alpha-beta)."""
+    m = r.model
+    lines = [f"(12) on {m.n_samples} one-step pairs from axes {', '.join(r.axes)}, α = {m.alpha:g}, β = {m.beta:g}"]
+    lines += ["A = " + np.array2string(m.A, precision=5, suppress_small=True).replace("\n", "\n    ")]
+    lines += ["B = " + np.array2string(m.B.ravel(), precision=5, suppress_small=True)]
+    lines += [f"residual RMS:       {_vec(m.residual_rms)}"]
+    v = r.validation
+    if v is not None:
+        lines += [f"held out ({v.split}; {v.n_pairs} pairs, model refitted on {v.n_train_pairs}):"]
+        lines += [f"  one-step RMS:     {_vec(v.one_step_rms)}"]
+        if v.multi_step_rms is not None:
+            lines += [f"  {v.horizon}-step RMS:     {_vec(v.multi_step_rms)}  ({v.n_windows} windows)"]
+    if r.active:
+        lines += ["on a bound: " + ", ".join(r.active)]
+    lines += [f"note: {n}" for n in r.notes]
+    return lines
+
+
+@app.command("identify")
+@command
+def identify_cmd(
+    inputs: List[Path] = typer.Argument(..., help="Flight logs (ingested on the fly) and/or dataset .npz files."),
+    config: Path = typer.Option(..., "--config", help="Pipeline config (tau, log topics, identification.alpha/beta)."),
+    out_path: Path = typer.Option(Path("model.json"), "--out", help="Where to write model.json."),
+    alpha: Optional[float] = typer.Option(None, "--alpha", help="Upper bound on a_v (default: identification.alpha)."),
+    beta: Optional[float] = typer.Option(None, "--beta", help="Upper bound on a_φ (default: identification.beta)."),
+    axis: Optional[str] = typer.Option(None, "--axis", help="Use one axis only (x or y); default: both pooled."),
+    json_out: bool = JSON_OPTION,
+) -> None:
+    """Identify A, B of X⁺ = A X + B U + W with the paper's structure and bounds (problem (12)).
+
+    Prints A, B, the residual RMS per state and the held-out one-step and 20-step
+    prediction errors (split by segment: every 5th segment held out; see README).
+
+    Example: tbmpc identify data/ident.mcap --config pipelines/ardrone2.yaml --out build/model.json
+    """
+    r = run_identify(inputs, load_config(config), out_path, alpha=alpha, beta=beta, axis=axis)
+    out.result({"out": str(out_path), **r.summary()}, "\n".join([f"wrote {out_path}", *describe(r)]))

@@ -1,0 +1,82 @@
+"""`tbmpc sweep-alpha-beta`: choose (α, β) of (12) by the smallest position width of Z."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from tbmpc_cli.ident.options import parse_grid, parse_margin
+from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
+from tbmpc_cli.cli.identify import describe
+from tbmpc_cli.config import load_config
+from tbmpc_cli.ident.stage import SweepRun, run_sweep
+
+
+def _human(run: SweepRun, out_path: Path, plot: Optional[Path]) -> str:
+    s = run.sweep
+    best = s.best
+    assert best is not None and best.z_support is not None and best.kz_support is not None
+    hz = best.z_support
+    lines = [
+        f"wrote {out_path} ({len(s.cells)} cells, {sum(c.feasible for c in s.cells)} feasible) and {run.model_path}"
+        + (f" and {plot}" if plot else ""),
+        f"chosen α = {best.alpha:.4g}, β = {best.beta:.4g}: position width of Z {best.z_position_width:.4f} m "
+        f"(mRPI s = {best.mrpi_s}, tightest condition-(8) slack {best.slack:.4f})",
+        "  h_Z(+e): " + "  ".join(f"{v:.4f}" for v in hz[:3]) + "   h_Z(-e): " + "  ".join(f"{v:.4f}" for v in hz[3:])
+        + f"   h_KZ: {max(best.kz_support):.4f}",
+        *describe(run.chosen),
+    ]
+    return "\n".join(lines)
+
+
+@app.command("sweep-alpha-beta")
+@command
+def sweep_cmd(
+    inputs: List[Path] = typer.Argument(..., help="Flight logs (ingested on the fly) and/or dataset .npz files."),
+    config: Path = typer.Option(..., "--config", help="Pipeline config (identification.sweep grid, K, constraints, sets.epsilon)."),
+    out_path: Path = typer.Option(Path("sweep.json"), "--out", help="Where to write sweep.json."),
+    model_out: Optional[Path] = typer.Option(None, "--model-out", help="The chosen model.json (default: beside --out)."),
+    jobs: int = typer.Option(1, "--jobs", "-j", help="Worker processes (0: one per CPU)."),
+    plot: Optional[Path] = typer.Option(None, "--plot", help="Write a heat-map PNG of the width over the grid."),
+    axis: Optional[str] = typer.Option(None, "--axis", help="Use one axis only (x or y); default: both pooled."),
+    alpha_grid: Optional[str] = typer.Option(None, "--alpha-grid", help="LO,HI,N instead of identification.sweep.alpha."),
+    beta_grid: Optional[str] = typer.Option(None, "--beta-grid", help="LO,HI,N instead of identification.sweep.beta."),
+    trim_quantile: Optional[float] = typer.Option(None, "--trim-quantile", help="As for tbmpc hull (default: the config's)."),
+    inflate: Optional[str] = typer.Option(None, "--inflate", help="As for tbmpc hull (default: the config's)."),
+    json_out: bool = JSON_OPTION,
+) -> None:
+    """For every (α, β) of the grid: identify, W, the mRPI outer approximation Z and condition (8);
+    keep the feasible cell with the smallest h_Z(e1) + h_Z(−e1) (the paper's rule).
+
+    Exit 1 when no cell is feasible (the message names the closest cell and why).
+
+    Example: tbmpc sweep-alpha-beta data/ident.mcap --config pipelines/ardrone2.yaml
+    --out build/sweep.json --jobs 2 --plot build/sweep.png
+    """
+    if jobs < 0:
+        raise typer.BadParameter("must be >= 0", param_hint="--jobs")
+    cfg = load_config(config)
+    alphas, betas = parse_grid(alpha_grid, "alpha"), parse_grid(beta_grid, "beta")
+    kwargs = dict(
+        model_out=model_out,
+        plot=plot,
+        jobs=jobs or (os.cpu_count() or 1),
+        axis=axis,
+        alphas=alphas,
+        betas=betas,
+        trim_quantile=trim_quantile,
+        inflate=parse_margin(inflate),
+    )
+    if out.progress:
+        n = len(alphas or cfg.identification.sweep.grid("alpha")) * len(betas or cfg.identification.sweep.grid("beta"))
+        with typer.progressbar(length=n, label="sweep", file=sys.stderr) as bar:
+            run = run_sweep(inputs, cfg, out_path, progress=bar.update, **kwargs)
+    else:
+        run = run_sweep(inputs, cfg, out_path, **kwargs)
+    summary = {"out": str(out_path), "model": str(run.model_path), **{k: v for k, v in run.sweep.payload().items() if k != "cells"}}
+    summary["chosen"] = run.chosen.summary()
+    out.result(summary, _human(run, out_path, plot))

@@ -1,0 +1,106 @@
+"""The library side of ``tbmpc identify``, ``tbmpc sweep-alpha-beta`` and ``tbmpc hull``:
+read the inputs, compute, write the artifacts (atomically, only once everything succeeded)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+from tbmpc_cli.config import Config
+from tbmpc_cli.ident.data import load_inputs, select_axes
+from tbmpc_cli.ident.disturbance import save_disturbance
+from tbmpc_cli.ident.hull import Disturbance, disturbance_set
+from tbmpc_cli.ident.identify import Identification, identify
+from tbmpc_cli.ident.model import load_model, save_model
+from tbmpc_cli.ident.sweep import HullOptions, Progress, SweepResult, sweep_alpha_beta
+from tbmpc_cli.artifacts import write_json_artifact
+
+SWEEP_SCHEMA = "tbmpc.sweep/1"
+
+
+def _provenance(inputs: Sequence[str | Path], cfg: Config | None) -> list[str | Path]:
+    return [*inputs, *([cfg.path] if cfg is not None and cfg.path and Path(cfg.path).is_file() else [])]
+
+
+def run_identify(
+    inputs: Sequence[str | Path],
+    cfg: Config,
+    out: str | Path,
+    *,
+    alpha: float | None = None,
+    beta: float | None = None,
+    axis: str | None = None,
+) -> Identification:
+    """``tbmpc identify``: solve (12) on the pooled inputs and write ``model.json``."""
+    ds = load_inputs(inputs, cfg)
+    result = identify(ds, cfg, alpha=alpha, beta=beta, axes=select_axes(ds, cfg, axis))
+    save_model(out, result.model, _provenance(inputs, cfg))
+    return result
+
+
+@dataclass
+class SweepRun:
+    sweep: SweepResult
+    chosen: Identification
+    model_path: Path
+
+
+def run_sweep(
+    inputs: Sequence[str | Path],
+    cfg: Config,
+    out: str | Path,
+    *,
+    model_out: str | Path | None = None,
+    plot: str | Path | None = None,
+    jobs: int = 1,
+    axis: str | None = None,
+    alphas: Sequence[float] | None = None,
+    betas: Sequence[float] | None = None,
+    trim_quantile: float | None = None,
+    inflate: Sequence[float] | None = None,
+    progress: Progress | None = None,
+) -> SweepRun:
+    """``tbmpc sweep-alpha-beta``: every cell, the choice, ``sweep.json`` + the chosen ``model.json``
+    (default: ``model.json`` beside ``sweep.json``) + the heat-map. No feasible cell: :class:`NoFeasibleCell`
+    (exit 1) and nothing written."""
+    ds = load_inputs(inputs, cfg)
+    axes = select_axes(ds, cfg, axis)
+    hull = HullOptions.from_config(cfg, trim_quantile, inflate)
+    result = sweep_alpha_beta(ds, cfg, axes=axes, alphas=alphas, betas=betas, hull=hull, jobs=jobs, progress=progress)
+    best = result.require_best()
+    chosen = identify(ds, cfg, alpha=best.alpha, beta=best.beta, axes=axes)
+    chosen.model.extra["sweep"] = {"z_position_width": best.z_position_width, "z_support": best.z_support}
+    model_path = Path(model_out) if model_out is not None else Path(out).with_name("model.json")
+    prov = _provenance(inputs, cfg)
+    write_json_artifact(out, SWEEP_SCHEMA, result.payload(), prov)
+    save_model(model_path, chosen.model, prov)
+    if plot is not None:
+        from tbmpc_cli.ident.heatmap import plot_sweep
+
+        plot_sweep(result, plot)
+    return SweepRun(sweep=result, chosen=chosen, model_path=model_path)
+
+
+def run_hull(
+    inputs: Sequence[str | Path],
+    model_path: str | Path,
+    out: str | Path,
+    *,
+    cfg: Config | None = None,
+    axis: str | None = None,
+    trim_quantile: float | None = None,
+    inflate: Sequence[float] | None = None,
+) -> Disturbance:
+    """``tbmpc hull``: W = conv of the model's residuals on the dataset, written to ``disturbance.json``."""
+    ds = load_inputs(inputs, cfg)
+    model = load_model(model_path)
+    opts = HullOptions.from_config(cfg, trim_quantile, inflate) if cfg is not None else HullOptions(
+        trim_quantile=trim_quantile or 0.0, inflate=tuple(inflate) if inflate is not None else (0.0, 0.0, 0.0)  # type: ignore[arg-type]
+    )
+    axes = select_axes(ds, cfg, axis)
+    dist = disturbance_set(ds, model, axes, trim_quantile=opts.trim_quantile, inflate=opts.inflate)
+    report = dist.summary()
+    report["axes"] = axes
+    save_disturbance(out, dist.W, dist.n_points, report, [*_provenance(inputs, cfg), model_path])
+    return dist

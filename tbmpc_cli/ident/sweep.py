@@ -1,0 +1,312 @@
+"""The α/β sweep (paper §4.3, DESIGN.md §3): choose the bounds of (12) by the size of Z.
+
+For every (α, β) of the grid: identify (A, B) by (12), W = conv{W_k} of the
+residuals (:mod:`.hull`, with the configured trimming / inflation), the
+ε-outer mRPI approximation Z of A_K = A + B K (Raković et al. 2005, Algorithm 1,
+:func:`tbmpc_cli.sets.mrpi.mrpi_outer` with the design's state scaling), the
+position width of Z
+
+    z_position_width = h_Z(e₁) + h_Z(−e₁),   h_Z(d) = (1 − α_R)⁻¹ Σ_{i<s} h_W((A_K^i)ᵀ d)
+
+from support values only (Z is never built), and condition (8) by the same
+tightening as ``tbmpc sets`` (:func:`tbmpc_cli.sets.design.tighten`). The
+chosen cell is the feasible one with the smallest width (the paper's rule;
+widths equal to 1e-9 relative count as ties, which go to the first cell in
+grid order, α-major: the tightest bounds giving that model).
+
+Speed (:func:`sweep_alpha_beta`): (12) separates by rows and only row 2 depends
+on α and only row 3 on β, so the sweep solves row 1 once, row 2 once per α and
+row 3 once per β, each on its QR-reduced p×p form (:class:`~.identify.Regression`);
+a cell then only assembles (A, B) and its residual cloud, hulls it (Qhull on the
+cloud, then only W's vertices matter) and runs Algorithm 1. Rows of the grid
+are spread over ``jobs`` worker processes. :func:`sweep_naive` is the
+straightforward path (every cell solves (12) on the full data, one process) that
+``benchmarks/sweep.py`` compares against; both give the same cells.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from tbmpc_cli.config import Config
+from tbmpc_cli.ident.errors import IdentError, NoFeasibleCell
+from tbmpc_cli.ident.hull import disturbance_from_points
+from tbmpc_cli.ident.identify import Regression, assemble, row_data, row_upper, solve_direct, usable_pairs
+from tbmpc_cli.logs.dataset import Dataset
+from tbmpc_cli.sets.design import constraint_sets, state_scale, tighten
+from tbmpc_cli.sets.errors import SetsError
+from tbmpc_cli.sets.mrpi import mrpi_outer
+
+Progress = Callable[[int], None]
+#: widths within this relative distance of the smallest count as equal (ties: first cell in grid order)
+TIE_RTOL = 1e-9
+_AXES_DIRS = np.vstack([np.eye(3), -np.eye(3)])
+
+
+@dataclass(frozen=True)
+class HullOptions:
+    """How W is made from a residual cloud (see :mod:`.hull`)."""
+
+    trim_quantile: float = 0.0
+    inflate: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    @classmethod
+    def from_config(cls, cfg: Config, trim_quantile: float | None = None, inflate: Sequence[float] | None = None) -> "HullOptions":
+        ic = cfg.identification
+        q = ic.trim_quantile if trim_quantile is None else float(trim_quantile)
+        m = ic.inflate if inflate is None else tuple(float(v) for v in np.broadcast_to(np.asarray(inflate, float), (3,)))
+        return cls(trim_quantile=q, inflate=tuple(m))  # type: ignore[arg-type]
+
+
+@dataclass
+class SweepCell:
+    alpha: float
+    beta: float
+    A: np.ndarray
+    B: np.ndarray
+    z_position_width: float | None
+    feasible: bool
+    #: smallest slack h_i − h_Z(H_i) of condition (8) (negative: violated), None when Z failed
+    slack: float | None = None
+    reason: str = ""
+    mrpi_s: int | None = None
+    #: h_Z(e_j) (3) then h_Z(−e_j) (3)
+    z_support: list[float] | None = None
+    #: h_Z(Kᵀ), h_Z(−Kᵀ): the support of KZ in ±1
+    kz_support: list[float] | None = None
+    w_vertices: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "alpha": self.alpha,
+            "beta": self.beta,
+            "A": self.A.tolist(),
+            "B": self.B.reshape(3, 1).tolist(),
+            "z_position_width": self.z_position_width,
+            "feasible": self.feasible,
+            "slack": self.slack,
+            "reason": self.reason,
+            "mrpi_s": self.mrpi_s,
+            "z_support": self.z_support,
+            "kz_support": self.kz_support,
+            "w_vertices": self.w_vertices,
+        }
+
+
+@dataclass
+class SweepResult:
+    alphas: list[float]
+    betas: list[float]
+    cells: list[SweepCell]  # α-major: cells[i * len(betas) + j] is (alphas[i], betas[j])
+    axes: list[str]
+    n_pairs: int
+    hull: HullOptions
+    epsilon: float
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def best(self) -> SweepCell | None:
+        feas = [c for c in self.cells if c.feasible and c.z_position_width is not None]
+        if not feas:
+            return None
+        low = min(c.z_position_width for c in feas)  # type: ignore[type-var]
+        # widths equal up to rounding (a bound that is not active gives the same model): first in grid order
+        return next(c for c in feas if c.z_position_width <= low * (1 + TIE_RTOL))  # type: ignore[operator]
+
+    def width_grid(self) -> np.ndarray:
+        """(len(alphas), len(betas)) position widths, NaN where Z could not be computed."""
+        w = [np.nan if c.z_position_width is None else c.z_position_width for c in self.cells]
+        return np.array(w, dtype=float).reshape(len(self.alphas), len(self.betas))
+
+    def feasible_grid(self) -> np.ndarray:
+        return np.array([c.feasible for c in self.cells]).reshape(len(self.alphas), len(self.betas))
+
+    def payload(self) -> dict[str, Any]:
+        best = self.best
+        return {
+            "cells": [c.to_dict() for c in self.cells],
+            "best": None if best is None else {"alpha": best.alpha, "beta": best.beta},
+            "criterion": "smallest z_position_width = h_Z(e1) + h_Z(-e1) among cells satisfying condition (8)",
+            "grid": {"alpha": self.alphas, "beta": self.betas},
+            "axes": self.axes,
+            "n_pairs": self.n_pairs,
+            "epsilon": self.epsilon,
+            "hull": {"trim_quantile": self.hull.trim_quantile, "inflate": list(self.hull.inflate)},
+            "n_feasible": int(sum(c.feasible for c in self.cells)),
+            "notes": self.notes,
+        }
+
+    def require_best(self) -> SweepCell:
+        """The chosen cell, or :class:`NoFeasibleCell` naming the closest cell and why it fails."""
+        best = self.best
+        if best is not None:
+            return best
+        scored = [c for c in self.cells if c.slack is not None]
+        grid = f"{len(self.alphas)}×{len(self.betas)} grid α ∈ [{min(self.alphas):g}, {max(self.alphas):g}], β ∈ [{min(self.betas):g}, {max(self.betas):g}]"
+        if scored:
+            c = max(scored, key=lambda c: c.slack)  # type: ignore[arg-type,return-value]
+            why = f"the closest, α = {c.alpha:g}, β = {c.beta:g}: {c.reason}"
+        else:
+            c = self.cells[0]
+            why = f"no cell has an mRPI set; e.g. α = {c.alpha:g}, β = {c.beta:g}: {c.reason}"
+        raise NoFeasibleCell(f"no cell of the {grid} satisfies condition (8); {why}")
+
+
+# --------------------------------------------------------------------------- one cell
+
+
+def evaluate_cell(alpha: float, beta: float, A: np.ndarray, B: np.ndarray, cloud: np.ndarray, cfg: Config, hull: HullOptions) -> SweepCell:
+    """W, Z, the position width and condition (8) of one (α, β) (module docstring)."""
+    cell = SweepCell(alpha=float(alpha), beta=float(beta), A=A, B=B, z_position_width=None, feasible=False)
+    K = np.asarray(cfg.controller.K, dtype=float).reshape(1, 3)
+    try:
+        dist = disturbance_from_points(cloud, trim_quantile=hull.trim_quantile, inflate=hull.inflate)
+        cell.w_vertices = dist.n_vertices
+        Z = mrpi_outer(
+            A + B @ K, dist.W, cfg.sets.epsilon, scale=state_scale(cfg.constraints), max_s=cfg.sets.max_s, n_directions=0
+        )
+    except (SetsError, IdentError) as err:
+        cell.reason = str(err)
+        return cell
+    X, U, xn, un = constraint_sets(cfg.constraints)
+    tight = tighten(Z, K, X, U, xn, un, cfg.sets.margin)
+    hz = Z.support(_AXES_DIRS)
+    cell.mrpi_s = Z.s
+    cell.z_support = hz.tolist()
+    cell.kz_support = Z.support(np.vstack([K, -K])).tolist()
+    cell.z_position_width = float(hz[0] + hz[3])
+    cell.slack = float(tight.worst()["slack"])
+    cell.feasible = tight.feasible
+    if not cell.feasible:
+        w = tight.worst()
+        cell.reason = f"condition (8) fails on '{w['name']}' by {cfg.sets.margin - w['slack']:.4g} (support of Z {w['support']:.4g})"
+    return cell
+
+
+# --------------------------------------------------------------------------- the fast sweep
+
+
+@dataclass(frozen=True)
+class _RowSolutions:
+    """Row 1 once, row 2 per α, row 3 per β: coefficients and residuals."""
+
+    theta1: np.ndarray
+    r1: np.ndarray
+    theta2: list[np.ndarray]
+    r2: list[np.ndarray]
+    theta3: list[np.ndarray]
+    r3: list[np.ndarray]
+
+    def cell_inputs(self, i: int, j: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        A, B = assemble([self.theta1, self.theta2[i], self.theta3[j]])
+        return A, B, np.column_stack([self.r1, self.r2[i], self.r3[j]])
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(rows: _RowSolutions, alphas: list[float], betas: list[float], cfg: Config, hull: HullOptions) -> None:
+    _WORKER.update(rows=rows, alphas=alphas, betas=betas, cfg=cfg, hull=hull)
+
+
+def _grid_row(i: int) -> tuple[int, list[SweepCell]]:
+    rows, alphas, betas, cfg, hull = (_WORKER[k] for k in ("rows", "alphas", "betas", "cfg", "hull"))
+    out = []
+    for j, b in enumerate(betas):
+        A, B, cloud = rows.cell_inputs(i, j)
+        out.append(evaluate_cell(alphas[i], b, A, B, cloud, cfg, hull))
+    return i, out
+
+
+def grid_values(cfg: Config, alphas: Sequence[float] | None, betas: Sequence[float] | None) -> tuple[list[float], list[float]]:
+    sw = cfg.identification.sweep
+    a = [float(v) for v in (alphas if alphas is not None else sw.grid("alpha"))]
+    b = [float(v) for v in (betas if betas is not None else sw.grid("beta"))]
+    for name, vals in (("alpha", a), ("beta", b)):
+        if not vals or not all(0.0 <= v <= 1.0 for v in vals):
+            raise IdentError(f"sweep grid '{name}': needs values in [0, 1], got {vals}")
+    return a, b
+
+
+def sweep_alpha_beta(
+    ds: Dataset,
+    cfg: Config,
+    *,
+    axes: Sequence[str],
+    alphas: Sequence[float] | None = None,
+    betas: Sequence[float] | None = None,
+    hull: HullOptions | None = None,
+    jobs: int = 1,
+    progress: Progress | None = None,
+) -> SweepResult:
+    """Every cell of the grid (default: ``cfg.identification.sweep``) by the fast path of the module doc."""
+    a, b = grid_values(cfg, alphas, betas)
+    hull = hull or HullOptions.from_config(cfg)
+    reg = Regression.from_pairs(*usable_pairs(ds, axes), where=str(ds.path or "dataset"))
+    t1 = reg.solve(0, 1.0, 1.0)
+    t2 = [reg.solve(1, al, 1.0) for al in a]
+    t3 = [reg.solve(2, 1.0, be) for be in b]
+    rows = _RowSolutions(
+        theta1=t1,
+        r1=reg.rows[0].residual(t1),
+        theta2=t2,
+        r2=[reg.rows[1].residual(t) for t in t2],
+        theta3=t3,
+        r3=[reg.rows[2].residual(t) for t in t3],
+    )
+    grid: list[list[SweepCell] | None] = [None] * len(a)
+    if jobs <= 1 or len(a) == 1:
+        _init_worker(rows, a, b, cfg, hull)
+        try:
+            for i in range(len(a)):
+                grid[i] = _grid_row(i)[1]
+                if progress:
+                    progress(len(b))
+        finally:
+            _WORKER.clear()
+    else:
+        methods = multiprocessing.get_all_start_methods()
+        ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+        with ProcessPoolExecutor(
+            max_workers=min(jobs, len(a)), mp_context=ctx, initializer=_init_worker, initargs=(rows, a, b, cfg, hull)
+        ) as pool:
+            for fut in as_completed([pool.submit(_grid_row, i) for i in range(len(a))]):
+                i, cells = fut.result()
+                grid[i] = cells
+                if progress:
+                    progress(len(b))
+    cells = [c for row in grid for c in (row or [])]
+    return SweepResult(alphas=a, betas=b, cells=cells, axes=list(axes), n_pairs=reg.n_pairs, hull=hull, epsilon=cfg.sets.epsilon)
+
+
+def sweep_naive(
+    ds: Dataset,
+    cfg: Config,
+    *,
+    axes: Sequence[str],
+    alphas: Sequence[float] | None = None,
+    betas: Sequence[float] | None = None,
+    hull: HullOptions | None = None,
+    progress: Progress | None = None,
+) -> SweepResult:
+    """The straightforward path: every cell solves the three rows of (12) on the full data."""
+    a, b = grid_values(cfg, alphas, betas)
+    hull = hull or HullOptions.from_config(cfg)
+    X, U, Xn = usable_pairs(ds, axes)
+    Regression.from_pairs(X, U, Xn, where=str(ds.path or "dataset"))  # the same sample and excitation checks
+    data = [row_data(X, U, Xn, r) for r in range(3)]
+    cells = []
+    for al in a:
+        for be in b:
+            theta = [solve_direct(Phi, y, row_upper(r, al, be)) for r, (Phi, y) in enumerate(data)]
+            A, B = assemble(theta)
+            cloud = np.column_stack([y - Phi @ th for (Phi, y), th in zip(data, theta)])
+            cells.append(evaluate_cell(al, be, A, B, cloud, cfg, hull))
+            if progress:
+                progress(1)
+    return SweepResult(alphas=a, betas=b, cells=cells, axes=list(axes), n_pairs=len(U), hull=hull, epsilon=cfg.sets.epsilon)
