@@ -165,6 +165,12 @@ class Artifact(Mapping[str, Any]):
             raise ArtifactError(f"{self.path}: missing key '{key}'; regenerate the file with the stage that makes it")
         return self.doc[key]
 
+    def __contains__(self, key: object) -> bool:
+        return key in self.doc
+
+    def get(self, key: str, default: Any = None) -> Any:
+        return self.doc.get(key, default)
+
     def __iter__(self):
         return iter(self.doc)
 

@@ -29,7 +29,7 @@ from scipy.linalg import solve_discrete_lyapunov
 
 from tbmpc_cli.artifacts import load_json_artifact, write_json_artifact
 from tbmpc_cli.config import Config, ConstraintsConfig
-from tbmpc_cli.ident.model import LinearModel
+from tbmpc_cli.ident.model import LinearModel, load_model
 from tbmpc_cli.sets.errors import InfeasibleDesign, SetsError
 from tbmpc_cli.sets.moas import moas
 from tbmpc_cli.sets.mrpi import MRPI, mrpi_outer, require_schur
@@ -330,3 +330,17 @@ def load_sets(path: str | Path) -> SetsDesign:
         xf0_support_xbar=xs, xf0_support_ubar=us, moas_index=int(art.mapping("moas").get("index", -1)),
         tightening=tight, timings=dict(art.doc.get("timings", {})),
     )
+
+
+def build_sets(model_path: str | Path, disturbance_path: str | Path, cfg: Config, out_path: str | Path) -> SetsDesign:
+    """``tbmpc sets``: load model.json and disturbance.json, design, write sets.json atomically
+    (nothing is written when the design fails)."""
+    from tbmpc_cli.ident.disturbance import load_disturbance  # W's file format lives with its producer
+
+    model = load_model(model_path)
+    if abs(model.tau - cfg.tau) > 1e-12:
+        raise SetsError(f"{model_path}: key 'tau' is {model.tau:g} s but the config's tau is {cfg.tau:g} s; re-identify")
+    design = design_sets(model, load_disturbance(disturbance_path), cfg)
+    inputs = [model_path, disturbance_path] + ([cfg.path] if cfg.path else [])
+    save_sets(out_path, design, inputs)
+    return design

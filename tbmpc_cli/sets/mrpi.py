@@ -156,46 +156,76 @@ class MRPI:
 
     # ------------------------------------------------------------------ membership
 
-    def contains(self, z: np.ndarray, tol: float = 1e-9) -> np.ndarray | bool:
-        """Exact z ∈ Z ⊕ B_∞(tol).
+    def distance(self, z: np.ndarray) -> np.ndarray | float:
+        """∞-norm distance from z to Z (0 inside), exactly, by the LP
 
-        Outside the outer polytope (by more than tol) is outside; strictly inside
-        the hull of support points is inside; anything in between is decided by
-        the LP  z = (1−α)⁻¹ Σ_i Σ_v λ_iv A_K^i w_v + e,  λ_i ∈ simplex, |e|_∞ <= tol.
+            dist_∞(z, Z) = max_{‖d‖₁ <= 1} dᵀz − h_Z(d)
+                         = max dᵀz − Σ_i t_i  s.t.  t_i >= (1−α)⁻¹ dᵀ A_K^i w_v  ∀ i, v,
+
+        with d = d⁺ − d⁻, d± >= 0, Σ(d⁺ + d⁻) <= 1 (the dual of the generator
+        LP; ‖·‖₁ is dual to ‖·‖_∞). Solved by constraint generation: each block
+        i starts with the generators that attain ±e_j, and the maximising vertex
+        of every violated block is added until none is violated (finite: the
+        constraint set is finite). Points inside the hull of support points are
+        0 without an LP.
         """
+        Z = np.asarray(z, dtype=float)
+        single = Z.ndim == 1
+        Z2 = np.atleast_2d(Z)
+        dist = np.zeros(len(Z2))
+        inner = self._inner
+        todo = np.ones(len(Z2), dtype=bool)
+        if inner is not None:
+            Hi, hi = inner
+            todo &= ~np.all(Z2 @ Hi.T <= hi, axis=1)
+        for k in np.flatnonzero(todo):
+            dist[k] = self._lp_distance(Z2[k])
+        return float(dist[0]) if single else dist
+
+    def contains(self, z: np.ndarray, tol: float = 1e-9) -> np.ndarray | bool:
+        """Exact z ∈ Z ⊕ B_∞(tol): outside the outer polytope by more than tol is outside,
+        inside the hull of support points is inside, the rest is decided by :meth:`distance`."""
         Z = np.asarray(z, dtype=float)
         single = Z.ndim == 1
         Z2 = np.atleast_2d(Z)
         out = self.outer
         result = np.zeros(len(Z2), dtype=bool)
-        undecided = np.all(Z2 @ out.H.T <= out.h + tol * np.abs(out.H).sum(axis=1), axis=1)
-        inner = self._inner
-        if inner is not None:
-            Hi, hi = inner
-            deep = np.all(Z2 @ Hi.T <= hi - 1e-12, axis=1) & undecided
-            result[deep] = True
-            undecided &= ~deep
-        for k in np.flatnonzero(undecided):
-            result[k] = self._lp_member(Z2[k], tol)
+        maybe = np.all(Z2 @ out.H.T <= out.h + tol * np.abs(out.H).sum(axis=1), axis=1)
+        if maybe.any():
+            result[maybe] = np.atleast_1d(self.distance(Z2[maybe])) <= tol
         return bool(result[0]) if single else result
 
-    def _lp_member(self, z: np.ndarray, tol: float) -> bool:
+    def _lp_distance(self, z: np.ndarray) -> float:
         G = self.generators * self.factor  # (s, nv, n)
         s, nv, n = G.shape
-        A_gen = sp.csr_matrix(G.transpose(2, 0, 1).reshape(n, s * nv))
-        A_eq = sp.vstack(
-            [
-                sp.hstack([A_gen, sp.eye(n)]),
-                sp.hstack([sp.kron(sp.eye(s), np.ones((1, nv))), sp.csr_matrix((s, n))]),
-            ],
-            format="csr",
-        )
-        b_eq = np.concatenate([z, np.ones(s)])
-        bounds = [(0, None)] * (s * nv) + [(-tol, tol)] * n
-        res = linprog(np.zeros(s * nv + n), A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs")
-        if res.status not in (0, 2):
-            raise SetsError(f"membership LP failed: {res.message}")
-        return res.status == 0
+        active = np.zeros((s, nv), dtype=bool)
+        E = np.vstack([np.eye(n), -np.eye(n)])
+        active[np.arange(s)[:, None], np.einsum("jn,svn->sjv", E, G).argmax(axis=2)] = True
+        c = np.r_[-z, z, np.ones(s)]  # minimise −(d⁺−d⁻)ᵀz + Σ t_i
+        l1 = np.r_[np.ones(2 * n), np.zeros(s)][None, :]
+        for _ in range(200):
+            blk, ver = np.nonzero(active)
+            g = G[blk, ver]  # (m, n)
+            m = len(blk)
+            A_ub = sp.vstack(
+                [sp.hstack([sp.csr_matrix(g), sp.csr_matrix(-g), sp.csr_matrix((-np.ones(m), (np.arange(m), blk)), shape=(m, s))]),
+                 sp.csr_matrix(l1)],
+                format="csr",
+            )
+            b_ub = np.r_[np.zeros(m), 1.0]
+            bounds = [(0, None)] * (2 * n) + [(None, None)] * s
+            res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs")
+            if res.status != 0:
+                raise SetsError(f"membership LP failed: {res.message}")
+            d = res.x[:n] - res.x[n : 2 * n]
+            t = res.x[2 * n :]
+            vals = np.einsum("n,svn->sv", d, G)
+            best = vals.argmax(axis=1)
+            viol = (vals[np.arange(s), best] > t + 1e-10) & ~active[np.arange(s), best]
+            if not viol.any():
+                return max(0.0, float(-res.fun))
+            active[np.flatnonzero(viol), best[viol]] = True
+        raise SetsError("membership LP: constraint generation did not converge")
 
 
 def mrpi_outer(

@@ -1,0 +1,54 @@
+"""`tbmpc sets`: Z, X̄, Ū, P and the terminal set from a model and W."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import typer
+
+from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
+from tbmpc_cli.config import load_config
+from tbmpc_cli.sets.design import SetsDesign, build_sets
+
+
+def _human(d: SetsDesign, path: Path) -> str:
+    hz = d.z_axis_support()
+    t = d.timings
+    lines = [
+        f"wrote {path}",
+        f"mRPI (Raković 2005 Alg. 1): s = {d.mrpi.s}, alpha = {d.mrpi.alpha:.3e}, epsilon = {d.mrpi.epsilon:g} "
+        f"(scaled by {np.round(d.mrpi.scale, 3).tolist()})",
+        "Z support   h_Z(+e): " + "  ".join(f"{n} {v:.4f}" for n, v in zip(("pos", "vel", "ang"), hz[0])),
+        "            h_Z(-e): " + "  ".join(f"{n} {v:.4f}" for n, v in zip(("pos", "vel", "ang"), hz[1])),
+        f"            h_KZ:    {d.mrpi.support(d.K.ravel()):.4f}",
+        "X̄: " + ", ".join(
+            f"{lo:.4f} <= {n} <= {hi:.4f}" for n, lo, hi in zip(("pos", "vel", "ang"), -d.Xbar.h[3:], d.Xbar.h[:3])
+        ),
+        f"Ū: {-d.Ubar.h[1]:.4f} <= u <= {d.Ubar.h[0]:.4f}",
+        f"terminal set X̄f(0) (MOAS): {len(d.Xf0.h)} irredundant rows, determination index {d.moas_index}",
+        f"condition (8) holds; tightest row '{d.tightening.worst()['name']}' with slack {d.tightening.worst()['slack']:.4f}",
+        f"time: mRPI {t.get('mrpi', 0):.3f} s, tightening {t.get('tightening', 0):.3f} s, "
+        f"MOAS {t.get('moas', 0):.3f} s, total {t.get('total', 0):.3f} s",
+    ]
+    return "\n".join(lines)
+
+
+@app.command("sets")
+@command
+def sets_cmd(
+    model: Path = typer.Option(..., "--model", help="model.json (from tbmpc identify, or hand-written: see README)."),
+    disturbance: Path = typer.Option(..., "--disturbance", help="disturbance.json with W (from tbmpc hull)."),
+    config: Path = typer.Option(..., "--config", help="Pipeline config (K, N, Q, R, constraints, sets.epsilon)."),
+    out_path: Path = typer.Option(Path("sets.json"), "--out", help="Where to write sets.json."),
+    json_out: bool = JSON_OPTION,
+) -> None:
+    """Compute the tube Z (ε-outer mRPI), the tightened constraints X̄, Ū, P and the terminal set.
+
+    Exit 1 when condition (8) fails (the message names the constraint and by how much).
+
+    Example: tbmpc sets --model build/model.json --disturbance build/disturbance.json
+    --config pipelines/ardrone2.yaml --out build/sets.json
+    """
+    design = build_sets(model, disturbance, load_config(config), out_path)
+    out.result({"out": str(out_path), **design.summary()}, _human(design, out_path))
