@@ -1,0 +1,34 @@
+"""`tbmpc export`: the deployable controller (controller.json, optionally C code)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
+from tbmpc_cli.config import load_config
+
+
+@app.command("export")
+@command
+def export_cmd(
+    sets: Path = typer.Option(..., "--sets", help="sets.json (from tbmpc sets)."),
+    config: Path = typer.Option(..., "--config", help="Pipeline config (controller.N, K, Q, R and the qp_* settings)."),
+    out_path: Path = typer.Option(Path("controller.json"), "--out", help="Where to write controller.json."),
+    c_code: Optional[Path] = typer.Option(None, "--c-code", help="Also write the embedded C controller to this folder."),
+    json_out: bool = JSON_OPTION,
+) -> None:
+    """Write controller.json: everything the online Tube-Based MPC law needs, with provenance.
+
+    Load it with `from tbmpc_cli import TubeMPC; TubeMPC.from_artifact("controller.json", axis="x")`.
+    With --c-code DIR, also OSQP's generated solver plus a C step function and a Makefile.
+
+    Example: tbmpc export --sets build/sets.json --config pipelines/ardrone2.yaml --out build/controller.json
+    --c-code build/controller_c
+    """
+    from tbmpc_cli.controller.export import export_controller
+
+    result = export_controller(sets, load_config(config), out_path, c_code)
+    out.result(result.summary(), result.human())
