@@ -1,0 +1,155 @@
+"""controller.json: export through the CLI, round trip, and every refusal of issue 5."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import controller_helpers as h
+import paper
+from tbmpc_cli import TubeMPC
+from tbmpc_cli.artifacts import sha256_file
+from tbmpc_cli.controller import ControllerError
+from tbmpc_cli.controller.artifact import SCHEMA, from_design, load_controller
+from tbmpc_cli.controller.export import export_controller
+from tbmpc_cli.sets.design import save_sets
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory) -> dict[str, Path]:
+    d = tmp_path_factory.mktemp("export")
+    sets = d / "sets.json"
+    save_sets(sets, h.paper_design(), [])
+    out = d / "controller.json"
+    export_controller(sets, h.paper_config(), out)
+    return {"dir": d, "sets": sets, "controller": out}
+
+
+def _tbmpc(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "tbmpc_cli", *args], capture_output=True, text=True, cwd=h.ROOT)
+
+
+def _rewrite(src: Path, dst: Path, edit) -> Path:
+    """Edit the document and re-seal its checksum (so that only ``edit`` is what is wrong)."""
+    from tbmpc_cli.artifacts import _canonical  # the frame's canonical form
+    import hashlib
+
+    doc = json.loads(src.read_text())
+    edit(doc)
+    doc["checksum"] = hashlib.sha256(_canonical(doc)).hexdigest()
+    dst.write_text(json.dumps(doc))
+    return dst
+
+
+def test_round_trip_holds_every_quantity_of_the_law(files):
+    art = load_controller(files["controller"])
+    d = h.paper_design()
+    for key in ("A", "B", "K", "AK", "Q", "R", "P"):
+        np.testing.assert_array_equal(getattr(art, key), getattr(d, key))
+    for key in ("X", "U", "W", "Z", "Xbar", "Ubar", "Xf0"):
+        # rows are re-normalised on load: equal to rounding
+        np.testing.assert_allclose(getattr(art, key).H, getattr(d, key).H, rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(getattr(art, key).h, getattr(d, key).h, rtol=1e-14, atol=1e-15)
+    assert art.N == paper_N() and art.tau == paper.TAU and art.axes == ("x", "y")
+    # P of DESIGN.md §3 (published to 3 decimals) and λ(0) = 1 (X̄f(0) touches X̄ or Ū)
+    np.testing.assert_allclose(art.P, [[34.452, 13.561, 28.335], [13.561, 17.490, 40.902], [28.335, 40.902, 171.441]], atol=2e-3)
+    assert art.terminal_lambda(np.zeros(3)) == pytest.approx(1.0, abs=1e-9)
+    # the tube rebuilt from the artifact is the design's: same exact support values
+    D = np.vstack([np.eye(3), -np.eye(3), art.K])
+    np.testing.assert_allclose(art.tube().support(D), d.mrpi.support(D), rtol=1e-12)
+    doc = json.loads(files["controller"].read_text())
+    assert doc["schema"] == SCHEMA
+    assert doc["inputs"][0]["sha256"] == sha256_file(files["sets"])
+
+
+def paper_N() -> int:
+    return h.paper_config().controller.N
+
+
+def test_cli_export_writes_controller_and_json_summary(files, tmp_path):
+    out = tmp_path / "c.json"
+    r = _tbmpc("export", "--sets", str(files["sets"]), "--config", paper.CONFIG, "--out", str(out), "--json")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["out"] == str(out) and summary["N"] == 30 and summary["axes"] == ["x", "y"]
+    assert summary["Ubar"]["upper"] == pytest.approx(load_controller(out).u_hi)
+    ctl = TubeMPC.from_artifact(out, axis="y")
+    ctl.reset([0.0, 0.0, 0.0], reference=0.1)
+    assert np.isfinite(ctl.step([0.0, 0.0, 0.0]))
+
+
+def test_cli_export_bad_sets_exit_2_one_line_and_no_artifact(files, tmp_path):
+    bad = tmp_path / "sets.json"
+    bad.write_text(files["sets"].read_text()[:500])  # truncated
+    out = tmp_path / "c.json"
+    r = _tbmpc("export", "--sets", str(bad), "--config", paper.CONFIG, "--out", str(out))
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and str(bad) in lines[0] and "Traceback" not in r.stderr
+    assert not out.exists() and not list(tmp_path.glob(".c.json*"))
+
+
+def test_cli_export_refuses_config_that_does_not_match_the_sets(files, tmp_path):
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text((h.ROOT / paper.CONFIG).read_text().replace("K: [-0.5, -0.4, -1.0]", "K: [-0.6, -0.4, -1.0]"))
+    out = tmp_path / "c.json"
+    good = files["controller"].read_bytes()
+    out.write_bytes(good)
+    r = _tbmpc("export", "--sets", str(files["sets"]), "--config", str(cfg), "--out", str(out))
+    assert r.returncode == 2
+    assert "controller.K" in r.stderr and "rerun tbmpc sets" in r.stderr
+    assert out.read_bytes() == good  # a good artifact is never clobbered
+
+
+@pytest.mark.parametrize(
+    "case, edit, message",
+    [
+        ("wrong schema", lambda d: d.update(schema="tbmpc.sets/1"), "expected tbmpc.controller/1"),
+        ("future schema", lambda d: d.update(schema="tbmpc.controller/2"), "is not supported"),
+        ("wrong shape", lambda d: d.update(A=[[1, 0], [0, 1]]), "key 'A': expected shape 3×3"),
+        ("bad polytope", lambda d: d["Xf0"].update(h=[1.0, 2.0]), "key 'Xf0'"),
+        ("AK inconsistent", lambda d: d["AK"][0].__setitem__(0, 0.5), "key 'AK'"),
+        ("P not Lyapunov", lambda d: d["P"][2].__setitem__(2, 100.0), "key 'P'"),
+        ("unknown solver setting", lambda d: d["solver"].update(polish=True), "unknown setting 'polish'"),
+        ("horizon", lambda d: d.update(N=0), "key 'N'"),
+        ("Xbar not a box", lambda d: d["Xbar"].update(H=d["Xbar"]["H"][::-1]), "key 'Xbar'"),
+    ],
+)
+def test_load_refuses_inconsistent_content(files, tmp_path, case, edit, message):
+    bad = _rewrite(files["controller"], tmp_path / "c.json", edit)
+    with pytest.raises(ControllerError) as err:
+        load_controller(bad)
+    assert str(bad) in str(err.value) and message in str(err.value), str(err.value)
+
+
+def test_load_refuses_damaged_files(files, tmp_path):
+    text = files["controller"].read_text()
+    cases = {
+        "truncated": (text[: len(text) // 2], "not valid JSON"),
+        "nan": (text.replace('"tau": 0.05', '"tau": NaN', 1), "not valid JSON"),
+        "checksum": (text.replace('"tau": 0.05', '"tau": 0.051', 1), "checksum"),
+    }
+    doc = json.loads(text)
+    doc.pop("checksum")
+    cases["no checksum"] = (json.dumps(doc), "missing key 'checksum'")
+    for name, (content, message) in cases.items():
+        p = tmp_path / f"{name.replace(' ', '_')}.json"
+        p.write_text(content)
+        with pytest.raises(ControllerError) as err:
+            TubeMPC.from_artifact(p)
+        assert str(p) in str(err.value) and message in str(err.value), (name, str(err.value))
+    assert '"tau": 0.05' in text  # the replacements above did hit
+
+
+def test_from_design_refuses_other_constraints(files):
+    cfg = h.paper_config()
+    import dataclasses
+
+    other = dataclasses.replace(cfg, constraints=dataclasses.replace(cfg.constraints, input=0.5))
+    with pytest.raises(ControllerError, match="constraints"):
+        from_design(h.paper_design(), other)
