@@ -1,0 +1,134 @@
+"""Benchmark: `tbmpc sets` on the paper's system with a data-driven W (DESIGN.md §7: < 5 s incl. MOAS).
+
+W is the hull of the one-step residuals of the paper's published (A, B) on the
+bundled sample logs (data/*.mcap, ingested with pipelines/ardrone2.yaml): a
+real residual cloud of about a hundred hull vertices. The script times each
+part of the design in-process, then the whole `tbmpc sets` command as a
+subprocess (interpreter start-up included), and, as the baseline in the same
+run, the straightforward path: Z's supports one direction and one power at a
+time in Python, and Gilbert–Tan without row pruning (every row of C A_K^t added).
+
+Usage: .venv/bin/python benchmarks/sets.py [LOG_OR_DATASET ...]
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import linprog
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from tbmpc_cli.config import load_config  # noqa: E402
+from tbmpc_cli.ident.data import load_inputs  # noqa: E402
+from tbmpc_cli.ident.disturbance import save_disturbance  # noqa: E402
+from tbmpc_cli.ident.hull import disturbance_set  # noqa: E402
+from tbmpc_cli.ident.model import LinearModel, save_model  # noqa: E402
+from tbmpc_cli.sets.design import constraint_sets, design_sets, state_scale, tighten  # noqa: E402
+from tbmpc_cli.sets.moas import moas  # noqa: E402
+from tbmpc_cli.sets.mrpi import mrpi_outer  # noqa: E402
+
+CONFIG = ROOT / "pipelines" / "ardrone2.yaml"
+A = np.array([[1.0, 0.049, 0.0524], [0.0, 0.97, 0.4294], [0.0, 0.0, 0.9389]])
+B = np.array([[0.005], [0.01], [0.0695]])
+
+
+def naive_support(AK: np.ndarray, V: np.ndarray, D: np.ndarray, s: int, alpha: float) -> np.ndarray:
+    out = np.zeros(len(D))
+    for k, d in enumerate(D):
+        P = np.eye(3)
+        total = 0.0
+        for _ in range(s):
+            total += max(float(d @ (P @ v)) for v in V)
+            P = AK @ P
+        out[k] = total / (1 - alpha)
+    return out
+
+
+def moas_unpruned(AK: np.ndarray, C: np.ndarray, c: np.ndarray, max_iter: int = 500) -> int:
+    rows, bounds, At = [C], [c], AK.copy()
+    for t in range(max_iter):
+        H, h = np.vstack(rows), np.concatenate(bounds)
+        done = True
+        for i, d in enumerate(C @ At):
+            res = linprog(-d, A_ub=H, b_ub=h, bounds=[(None, None)] * 3, method="highs")
+            done &= -res.fun <= c[i] + 1e-9
+        if done:
+            return len(h)
+        rows.append(C @ At)
+        bounds.append(c)
+        At = AK @ At
+    raise RuntimeError("not determined")
+
+
+def main() -> None:
+    cfg = load_config(CONFIG)
+    logs = [Path(p) for p in sys.argv[1:]] or sorted((ROOT / "data").glob("*.mcap"))
+    if not logs:
+        sys.exit("no sample logs in data/ (make data) and none given")
+    print(f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores, "
+          f"Python {platform.python_version()}, numpy {np.__version__}")
+    t = time.perf_counter()
+    ds = load_inputs(logs, cfg)
+    model = LinearModel(tau=cfg.tau, A=A, B=B)
+    dist = disturbance_set(ds, model, ds.axes)
+    W = dist.W
+    print(f"W: hull of {dist.n_points} residuals of the paper's (A, B) on {len(logs)} log(s): "
+          f"{len(W.vertices)} vertices, {len(W.h)} facets ({time.perf_counter() - t:.2f} s to ingest and hull)")
+
+    times = {}
+    t = time.perf_counter()
+    d = design_sets(model, W, cfg)
+    times["design (in-process)"] = time.perf_counter() - t
+    print(f"mRPI: s = {d.mrpi.s}, alpha = {d.mrpi.alpha:.3e}, epsilon = {d.mrpi.epsilon:g}")
+    for part, sec in d.timings.items():
+        print(f"  {part:<11} {sec * 1e3:8.1f} ms")
+    print(f"  MOAS: {len(d.Xf0.h)} rows, determination index {d.moas_index}")
+
+    with tempfile.TemporaryDirectory() as tmp:
+        save_model(Path(tmp) / "model.json", model)
+        save_disturbance(Path(tmp) / "disturbance.json", W, dist.n_points)
+        t = time.perf_counter()
+        subprocess.run(
+            [str(Path(sys.executable).with_name("tbmpc")), "-q", "sets", "--model", f"{tmp}/model.json",
+             "--disturbance", f"{tmp}/disturbance.json", "--config", str(CONFIG), "--out", f"{tmp}/sets.json"],
+            check=True,
+        )
+        times["tbmpc sets (subprocess)"] = time.perf_counter() - t
+
+    # baseline: the straightforward path, same inputs
+    Z = mrpi_outer(d.AK, W, cfg.sets.epsilon, scale=state_scale(cfg.constraints), extra_directions=d.K)
+    D = Z.directions()
+    t = time.perf_counter()
+    ref = naive_support(d.AK, W.vertices, D[:20], Z.s, Z.alpha)
+    per_dir = (time.perf_counter() - t) / 20
+    assert np.allclose(ref, Z.support(D[:20]))
+    times["baseline: supports one by one (extrapolated)"] = per_dir * len(D)
+    X, U, xn, un = constraint_sets(cfg.constraints)
+    tight = tighten(Z, d.K, X, U, xn, un, cfg.sets.margin)
+    C = np.vstack([tight.Xbar.H, tight.Ubar.H @ d.K])
+    c = np.concatenate([tight.Xbar.h, tight.Ubar.h])
+    t = time.perf_counter()
+    rows_unpruned = moas_unpruned(d.AK, C, c)
+    times["baseline: MOAS without row pruning"] = time.perf_counter() - t
+    t = time.perf_counter()
+    pruned = moas(d.AK, C, c)
+    times["MOAS with row pruning"] = time.perf_counter() - t
+    print(f"  rows before redundancy removal: pruned {pruned.rows_before}, unpruned {rows_unpruned}")
+    print()
+    for name, sec in times.items():
+        print(f"{name:<46} {sec:8.3f} s")
+    verdict = "PASS" if times["tbmpc sets (subprocess)"] < 5.0 else "FAIL"
+    print(f"target: tbmpc sets < 5 s including the MOAS -> {verdict}")
+
+
+if __name__ == "__main__":
+    main()
