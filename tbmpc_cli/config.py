@@ -80,9 +80,14 @@ class LogConfig:
     time: Literal["header", "log"] = "header"
     #: a gap in any required stream longer than this (s) starts a new segment
     gap: float = 0.25
+    #: half-width h (s) of the centred local quadratic (Savitzky–Golay) fit for position and velocity
+    smoothing: float = 0.06
+    #: exclude auto-hover samples (all-zero Twist commands) from identification
+    exclude_auto_hover: bool = True
 
     def _check(self, where: str) -> None:
         _require(self.gap > 0, f"{where}.gap", "must be > 0")
+        _require(0 < self.smoothing < self.gap, f"{where}.smoothing", "must be > 0 and below log.gap")
 
 
 @dataclass(frozen=True)

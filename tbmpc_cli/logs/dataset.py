@@ -31,6 +31,8 @@ class Dataset:
     tau: float
     meta: dict[str, Any] = field(default_factory=dict)
     path: Path | None = None
+    #: further (K,) arrays saved beside the standard keys, e.g. ``flags`` (bitmask, tbmpc_cli.logs.flags)
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         n = len(self.t)
@@ -81,6 +83,8 @@ def save_dataset(path: str | Path, ds: Dataset, inputs: Sequence[str | Path] = (
     for a in ds.axes:
         arrays[f"X_{a}"] = ds.X[a].astype(float)
         arrays[f"U_{a}"] = ds.U[a].astype(float)
+    for key, arr in ds.extra.items():
+        arrays.setdefault(key, np.asarray(arr))
     write_npz_artifact(path, arrays)
     meta = dict(ds.meta)
     meta.update({"tau": ds.tau, "axes": ds.axes, "n_samples": int(len(ds.t)), "npz": Path(path).name})
@@ -110,6 +114,8 @@ def load_dataset(path: str | Path) -> Dataset:
         tau = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
     if not tau > 0:
         raise ArtifactError(f"{p}: cannot tell the sampling period τ (array 'tau' missing or not > 0)")
+    standard = {"t", "segment", "valid", "tau", *(f"{k}_{a}" for k in "XU" for a in AXES)}
+    extra = {k: v for k, v in z.items() if k not in standard and v.shape == np.shape(z["t"])}
     return Dataset(
         t=np.asarray(z["t"], dtype=float),
         segment=np.asarray(z["segment"]).astype(np.int64),
@@ -119,4 +125,5 @@ def load_dataset(path: str | Path) -> Dataset:
         tau=tau,
         meta=meta,
         path=p,
+        extra=extra,
     )

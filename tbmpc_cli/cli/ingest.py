@@ -1,0 +1,36 @@
+"""``tbmpc ingest LOG... --config CFG --out dataset.npz``: flight logs -> dataset.npz + dataset.json."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List
+
+import typer
+
+from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
+from tbmpc_cli.config import load_config
+from tbmpc_cli.logs.dataset import json_path, save_dataset
+from tbmpc_cli.logs.ingest import ingest_logs
+
+
+@app.command("ingest")
+@command
+def ingest_cmd(
+    logs: List[Path] = typer.Argument(..., help="Flight logs: .mcap, ROS 1 .bag, or ROS 2 bag directories."),
+    config: Path = typer.Option(..., "--config", "-c", help="Pipeline config (YAML), e.g. pipelines/ardrone2.yaml."),
+    out_path: Path = typer.Option(Path("dataset.npz"), "--out", "-o", help="Dataset to write (.npz; .json beside it)."),
+    recover: bool = typer.Option(False, "--recover", help="Salvage truncated/corrupt MCAP logs (with a warning)."),
+    json_out: bool = JSON_OPTION,
+) -> None:
+    """Resample flight logs onto the uniform τ grid (states per axis, commands, flags)."""
+    cfg = load_config(config)
+    ds = ingest_logs(logs, cfg, recover=recover, progress=out.progress, on_warning=out.warn)
+    save_dataset(out_path, ds, inputs=[config, *logs])
+    c = ds.meta["counts"]
+    summary = {"dataset": str(out_path), "meta": str(json_path(out_path)), "samples": c["samples"],
+               "valid": c["valid"], "usable_pairs": c["usable_pairs"], "segments": len(ds.meta["segments"]),
+               "flagged": c["flagged"], "sign_check": {a: r.get("ok") for a, r in ds.meta["sign_check"].items()},
+               "warnings": ds.meta["warnings"]}
+    flagged = ", ".join(f"{k} {v}" for k, v in c["flagged"].items() if v) or "none"
+    out.result(summary, f"wrote {out_path}: {c['samples']} samples ({c['valid']} valid, {c['usable_pairs']} usable pairs) "
+                        f"in {len(ds.meta['segments'])} segment(s) from {len(logs)} log(s); flagged: {flagged}")

@@ -1,0 +1,146 @@
+"""Decoded messages -> numeric streams: pose, world velocity, commands by field path.
+
+Pose types: geometry_msgs PoseStamped (``pose``), TransformStamped (``transform``),
+nav_msgs/Odometry (``pose.pose``); velocity: geometry_msgs/TwistStamped (``twist.linear``).
+Commands: any type, by dotted field path (``linear.x``, ``attitude.roll``,
+``data[1]``), a leading ``-`` negating the field.
+
+Time of a message: its ``header.stamp`` when ``log.time`` is ``"header"`` and the
+type has a header (and the stamps are set), else the log (receive) time.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from operator import attrgetter
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from tbmpc_cli.logs.errors import LogError
+from tbmpc_cli.logs.reader import TopicMessages
+
+POSE_FIELDS = {
+    "geometry_msgs/msg/PoseStamped": ("pose.position", "pose.orientation"),
+    "geometry_msgs/msg/TransformStamped": ("transform.translation", "transform.rotation"),
+    "nav_msgs/msg/Odometry": ("pose.pose.position", "pose.pose.orientation"),
+}
+VELOCITY_FIELDS = {"geometry_msgs/msg/TwistStamped": "twist.linear"}
+TWIST = "geometry_msgs/msg/Twist"
+_PATH = re.compile(r"^-?[A-Za-z_][A-Za-z0-9_]*(\[\d+\])?(\.[A-Za-z_][A-Za-z0-9_]*(\[\d+\])?)*$")
+
+
+@dataclass
+class Stream:
+    """One topic as numbers: ``t_ns`` (the chosen time, int64 ns), ``values`` (n, k)."""
+
+    topic: str
+    msgtype: str
+    t_ns: np.ndarray
+    log_ns: np.ndarray
+    values: np.ndarray
+    time_source: str
+    #: per-message booleans, e.g. ``auto_hover`` for an all-zero Twist
+    marks: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def _decode_all(path: Path, tm: TopicMessages, role: str) -> list[Any]:
+    out = []
+    for i, raw in enumerate(tm.data):
+        try:
+            out.append(tm.decode(raw))
+        except Exception as err:  # rosbags SerdeError, struct.error, IndexError on a damaged payload
+            raise LogError(f"{path}: topic '{tm.topic}' ({role}): message {i} cannot be decoded as {tm.msgtype} "
+                           f"({type(err).__name__}); the log is damaged") from err
+    return out
+
+
+def _stamps(path: Path, tm: TopicMessages, msgs: list[Any], time_mode: str) -> tuple[np.ndarray, str]:
+    if time_mode == "log" or not msgs or not hasattr(msgs[0], "header"):
+        return tm.log_ns.copy(), "log"
+    st = np.array([(m.header.stamp.sec, m.header.stamp.nanosec) for m in msgs], dtype=np.int64).reshape(-1, 2)
+    ns = st[:, 0] * 1_000_000_000 + st[:, 1]
+    if np.all(ns == 0):
+        return tm.log_ns.copy(), "log (header stamps are all zero)"
+    return ns, "header"
+
+
+def extract_pose(path: Path, tm: TopicMessages, time_mode: str, key: str) -> Stream:
+    """(n, 7): position x, y, z and quaternion x, y, z, w in mocap coordinates."""
+    if tm.msgtype not in POSE_FIELDS:
+        raise LogError(f"{path}: topic '{tm.topic}' ({key}) has type {tm.msgtype}; a pose topic must be "
+                       "geometry_msgs/PoseStamped, TransformStamped or nav_msgs/Odometry")
+    msgs = _decode_all(path, tm, key)
+    pos_get, rot_get = attrgetter(POSE_FIELDS[tm.msgtype][0]), attrgetter(POSE_FIELDS[tm.msgtype][1])
+    vals = np.empty((len(msgs), 7))
+    for i, m in enumerate(msgs):
+        p, q = pos_get(m), rot_get(m)
+        vals[i] = (p.x, p.y, p.z, q.x, q.y, q.z, q.w)
+    t_ns, src = _stamps(path, tm, msgs, time_mode)
+    return Stream(tm.topic, tm.msgtype, t_ns, tm.log_ns, vals, src)
+
+
+def extract_velocity(path: Path, tm: TopicMessages, time_mode: str, key: str) -> Stream:
+    """(n, 3): world-frame linear velocity in mocap coordinates."""
+    if tm.msgtype not in VELOCITY_FIELDS:
+        raise LogError(f"{path}: topic '{tm.topic}' ({key}) has type {tm.msgtype}; a velocity topic must be "
+                       "geometry_msgs/TwistStamped (world frame)")
+    msgs = _decode_all(path, tm, key)
+    get = attrgetter(VELOCITY_FIELDS[tm.msgtype])
+    vals = np.array([(v.x, v.y, v.z) for v in map(get, msgs)], dtype=float).reshape(-1, 3)
+    t_ns, src = _stamps(path, tm, msgs, time_mode)
+    return Stream(tm.topic, tm.msgtype, t_ns, tm.log_ns, vals, src)
+
+
+def field_getter(path: Path, topic: str, msgtype: str, spec: str, key: str) -> tuple[Callable[[Any], Any], float]:
+    """A getter for the dotted field path ``spec`` and its sign (a leading ``-`` negates)."""
+    if not _PATH.match(spec):
+        raise LogError(f"{path}: {key} = '{spec}' is not a field path (write e.g. linear.x, -roll or data[1])")
+    sign = -1.0 if spec.startswith("-") else 1.0
+    parts = []
+    for part in spec.lstrip("-").split("."):
+        m = re.match(r"^(\w+)(?:\[(\d+)\])?$", part)
+        assert m is not None
+        parts.append((m.group(1), None if m.group(2) is None else int(m.group(2))))
+
+    def get(msg: Any) -> Any:
+        v = msg
+        for name, idx in parts:
+            v = getattr(v, name)
+            if idx is not None:
+                v = v[idx]
+        return v
+
+    return get, sign
+
+
+def extract_command(path: Path, tm: TopicMessages, time_mode: str, fields: dict[str, str], scale: float,
+                    key: str) -> Stream:
+    """(n, len(fields)): ``scale * sign * field`` per axis; marks ``auto_hover`` for an all-zero Twist."""
+    msgs = _decode_all(path, tm, key)
+    cols = []
+    for axis, spec in fields.items():
+        get, sign = field_getter(path, tm.topic, tm.msgtype, spec, f"{key}.{axis}")
+        try:
+            raw = [get(m) for m in msgs[:1]]
+            if raw and (isinstance(raw[0], (bool, str, bytes)) or not isinstance(raw[0], (int, float, np.number))):
+                raise TypeError(f"is {type(raw[0]).__name__}, not a number")
+            col = np.array([float(get(m)) for m in msgs], dtype=float)
+        except (AttributeError, IndexError, TypeError) as err:
+            fields_here = getattr(msgs[0], "__dataclass_fields__", {}) if msgs else {}
+            names = ", ".join(n for n in fields_here if not n.startswith("__"))
+            raise LogError(f"{path}: topic '{tm.topic}' ({tm.msgtype}): {key}.{axis} = '{spec}' does not name a "
+                           f"numeric field ({err}); top-level fields: {names}") from None
+        cols.append(sign * scale * col)
+    vals = np.stack(cols, axis=1) if cols else np.zeros((len(msgs), 0))
+    t_ns, src = _stamps(path, tm, msgs, time_mode)
+    marks = {}
+    if tm.msgtype == TWIST:
+        marks["auto_hover"] = np.array([m.linear.x == 0 and m.linear.y == 0 and m.linear.z == 0 and m.angular.x == 0
+                                        and m.angular.y == 0 and m.angular.z == 0 for m in msgs], dtype=bool)
+    else:
+        marks["auto_hover"] = np.zeros(len(msgs), dtype=bool)
+    return Stream(tm.topic, tm.msgtype, t_ns, tm.log_ns, vals, src, marks)
+

@@ -1,0 +1,311 @@
+"""``ingest_logs``: flight logs -> a :class:`~tbmpc_cli.logs.dataset.Dataset` on the uniform τ grid.
+
+Per log (several logs become separate segments, in the order given):
+
+1. read the pose, command (and optional velocity) topics only (:mod:`.reader`),
+   with the declared message counts checked;
+2. extract numbers (:mod:`.extract`): pose (PoseStamped / TransformStamped /
+   Odometry), commands by field path (``-`` negates) times ``log.command.scale``;
+3. clean the times (:mod:`.timebase`): backwards time is an error, duplicates
+   are dropped; non-finite poses are dropped (counted, warned); mocap glitches
+   (a jump faster than ``log.pose.max_speed``) and frozen runs
+   (``log.pose.frozen_samples`` identical poses) are removed (:mod:`.flags`);
+4. the τ grid from the first time every stream has data; samples inside a gap
+   (> ``log.gap``) of any stream are dropped and start a new segment;
+5. states (:mod:`.states`): position and velocity by the centred local quadratic
+   fit of half-width ``log.smoothing`` (or velocity from ``log.velocity``,
+   interpolated), tilt from the interpolated quaternion, all in the heading
+   frame of the mean yaw; commands by zero-order hold;
+6. flags (bits of the ``flags`` array, all excluded from ``valid``): auto-hover
+   (all-zero Twist held; when ``log.exclude_auto_hover``), mocap glitch, frozen
+   mocap, near a gap or an end (within h + τ), sparse pose window (< 5 samples);
+7. the sign check of input -> tilt and tilt -> acceleration per axis (warns).
+
+Warnings are returned in ``Dataset.meta["warnings"]`` and passed to ``on_warning``;
+library code never prints (a progress bar is drawn only with ``progress=True``).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Callable, Optional, Sequence
+
+import numpy as np
+
+from tbmpc_cli.artifacts import sha256_file
+from tbmpc_cli.config import Config
+from tbmpc_cli.logs import flags as F
+from tbmpc_cli.logs.dataset import Dataset
+from tbmpc_cli.logs.errors import LogError
+from tbmpc_cli.logs.extract import Stream, extract_command, extract_pose, extract_velocity
+from tbmpc_cli.logs.reader import RawLog, read_log
+from tbmpc_cli.logs.states import (circular_mean, frame_matrix, heading_tilts, local_quadratic, nlerp, rot_z,
+                                   world_attitude, yaw_of)
+from tbmpc_cli.logs.timebase import bracket_span, clean, hold_index, in_gap, make_grid, near, segments
+
+#: a grid sample whose smoothing window holds fewer mocap samples is flagged sparse
+MIN_WINDOW_SAMPLES = 5
+#: yaw spread (circular std, rad) above which the constant-heading assumption is questioned
+YAW_SPREAD_WARN = 0.2
+#: the time between logs in the concatenated ``t`` (s); larger than any gap, so no pair spans logs
+LOG_SEPARATION = 10.0
+
+Warn = Optional[Callable[[str], None]]
+
+
+def ingest_logs(paths: Sequence[str | Path], cfg: Config, *, recover: bool = False, progress: bool = False,
+                on_warning: Warn = None) -> Dataset:
+    """Ingest ``paths`` (MCAP files, ROS 1 bags, ROS 2 bag directories) with ``cfg.log`` into a Dataset."""
+    if not paths:
+        raise LogError("no log given; pass one or more .mcap/.bag files or ROS 2 bag directories")
+    warnings: list[str] = []
+
+    def warn(msg: str) -> None:
+        warnings.append(msg)
+        if on_warning is not None:
+            on_warning(msg)
+
+    parts = []
+    with _Progress(progress) as bar:
+        for i, path in enumerate(paths):
+            parts.append(_ingest_one(Path(path), cfg, recover, warn, bar.callback(Path(path).name, i, len(paths))))
+    return _concatenate(parts, cfg, warnings, warn)
+
+
+class _Progress:
+    """A rich progress bar over the bytes of each log (only when asked for)."""
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled
+        self._bar: Any = None
+
+    def __enter__(self) -> "_Progress":
+        if self.enabled:
+            from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn, TimeRemainingColumn
+            from rich.console import Console
+
+            self._bar = Progress(TextColumn("reading {task.description}"), BarColumn(), DownloadColumn(),
+                                 TimeRemainingColumn(), console=Console(stderr=True), transient=True)
+            self._bar.__enter__()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self._bar is not None:
+            self._bar.__exit__(*exc)
+
+    def callback(self, name: str, i: int, n: int) -> Optional[Callable[[int, int], None]]:
+        if self._bar is None:
+            return None
+        task = self._bar.add_task(f"{name} ({i + 1}/{n})", total=None)
+        return lambda done, total: self._bar.update(task, completed=done, total=total)
+
+
+# --------------------------------------------------------------------------- one log
+
+
+def _topic_error(path: Path, raw: RawLog, topic: str, key: str, cfg: Config) -> LogError:
+    listing = ", ".join(f"{t} ({ty})" for t, ty in sorted(raw.topics.items())) or "none"
+    where = f" in {cfg.path}" if cfg.path else ""
+    return LogError(f"{path}: topic '{topic}' ({key}) is not in the log; set {key}{where} to one of: {listing}")
+
+
+def _ingest_one(path: Path, cfg: Config, recover: bool, warn: Callable[[str], None], progress) -> dict:
+    lc = cfg.log
+    roles = {"pose": (lc.pose.topic, "log.pose.topic"), "command": (lc.command.topic, "log.command.topic")}
+    if lc.velocity is not None:
+        roles["velocity"] = (lc.velocity.topic, "log.velocity.topic")
+    raw = read_log(path, {t for t, _ in roles.values()}, recover=recover, progress=progress)
+    for w in raw.warnings:
+        warn(w)
+    for role, (topic, key) in roles.items():
+        if topic not in raw.topics:
+            raise _topic_error(path, raw, topic, key, cfg)
+        tm = raw.messages.get(topic)
+        if tm is None or len(tm.data) == 0:
+            raise LogError(f"{path}: topic '{topic}' ({key}) has 0 messages; the {role} stream was not recorded")
+    pose = extract_pose(path, raw.messages[lc.pose.topic], lc.time, "log.pose")
+    cmd_fields = {a: getattr(lc.command, a) for a in cfg.axes}
+    cmd = extract_command(path, raw.messages[lc.command.topic], lc.time, cmd_fields, lc.command.scale, "log.command")
+    vel = (extract_velocity(path, raw.messages[lc.velocity.topic], lc.time, "log.velocity")
+           if lc.velocity is not None else None)
+    return _resample(path, raw, cfg, pose, cmd, vel, warn)
+
+
+def _rate(t: np.ndarray) -> float:
+    return float(1.0 / np.median(np.diff(t))) if len(t) > 2 else 0.0
+
+
+def _resample(path: Path, raw: RawLog, cfg: Config, pose: Stream, cmd: Stream, vel: Optional[Stream],
+              warn: Callable[[str], None]) -> dict:
+    lc, tau, h = cfg.log, cfg.tau, cfg.log.smoothing
+    ref_ns = int(min(s.t_ns[0] for s in (pose, cmd, vel) if s is not None))
+    counts: dict[str, Any] = {}
+    # -- pose: time checks, non-finite, glitches, frozen
+    P = clean(path, pose, ref_ns, "log.pose")
+    finite = np.all(np.isfinite(P.values), axis=1) & (np.linalg.norm(np.nan_to_num(P.values[:, 3:]), axis=1) > 1e-6)
+    n_bad = int((~finite).sum())
+    if n_bad:
+        warn(f"{path}: topic '{pose.topic}': dropped {n_bad} pose(s) with NaN/Inf or a zero quaternion")
+    if not finite.any():
+        raise LogError(f"{path}: topic '{pose.topic}': no finite pose at all; the mocap stream is unusable")
+    M = frame_matrix(lc.pose.up_axis, lc.pose.signs)
+    pw = P.values[:, :3] @ M.T
+    gl = np.zeros(len(P.t), dtype=bool)
+    gl[finite] = F.glitches(P.t[finite], pw[finite], lc.pose.max_speed, lc.gap)
+    fr = np.zeros(len(P.t), dtype=bool)
+    fr[finite] = F.frozen(P.values[finite], lc.pose.frozen_samples)
+    good = finite & ~gl & ~fr
+    if gl.sum():
+        warn(f"{path}: topic '{pose.topic}': {int(gl.sum())} mocap glitch sample(s) (a jump faster than "
+             f"log.pose.max_speed = {lc.pose.max_speed} m/s) removed and flagged")
+    if fr.sum():
+        warn(f"{path}: topic '{pose.topic}': {int(fr.sum())} frozen mocap sample(s) (runs of ≥ "
+             f"{lc.pose.frozen_samples} identical poses) removed and flagged")
+    if good.sum() < 3:
+        raise LogError(f"{path}: topic '{pose.topic}': fewer than 3 usable poses after removing glitches")
+    tp, pwg, qg = P.t[good], pw[good], P.values[good, 3:]
+    # -- commands
+    C = clean(path, cmd, ref_ns, "log.command")
+    cfin = np.all(np.isfinite(C.values), axis=1)
+    if not cfin.all():
+        warn(f"{path}: topic '{cmd.topic}': dropped {int((~cfin).sum())} command(s) with NaN/Inf")
+    tc, uc = C.t[cfin], C.values[cfin]
+    hover = cmd.marks["auto_hover"][C.keep][cfin]
+    if len(tc) == 0:
+        raise LogError(f"{path}: topic '{cmd.topic}': no finite command")
+    streams = {"pose": tp, "command": tc}
+    Vt = None
+    if vel is not None:
+        Vt = clean(path, vel, ref_ns, "log.velocity")
+        vfin = np.all(np.isfinite(Vt.values), axis=1)
+        Vt.t, Vt.values = Vt.t[vfin], Vt.values[vfin] @ M.T
+        if len(Vt.t) < 2:
+            raise LogError(f"{path}: topic '{vel.topic}': fewer than 2 finite velocity messages")
+        streams["velocity"] = Vt.t
+    # -- grid, gaps, segments
+    tg = make_grid(path, streams, tau)
+    dropped = in_gap(tp, tg, lc.gap) | in_gap(tc, tg, lc.gap)
+    if Vt is not None:
+        dropped |= in_gap(Vt.t, tg, lc.gap)
+    n_gaps = int(np.sum(dropped & ~np.concatenate([[False], dropped[:-1]])))
+    if n_gaps:
+        warn(f"{path}: {n_gaps} gap(s) longer than log.gap = {lc.gap} s: {int(dropped.sum())} grid sample(s) "
+             "dropped, a new segment after each gap")
+    flags = np.zeros(len(tg), dtype=np.int64)
+    flags[near(dropped, int(math.ceil((h + tau) / tau)))] |= F.NEAR_GAP
+    flags[F.spans_of(P.t, gl, tp, tg)] |= F.MOCAP_GLITCH
+    flags[F.spans_of(P.t, fr, tp, tg)] |= F.MOCAP_FROZEN
+    # -- states
+    pos, dpos, used = local_quadratic(tp, pwg, tg, h)
+    flags[used < MIN_WINDOW_SAMPLES] |= F.SPARSE_POSE
+    yaw_all = yaw_of(world_attitude(qg, M))
+    psi, spread = circular_mean(yaw_all)
+    if spread > YAW_SPREAD_WARN:
+        warn(f"{path}: topic '{pose.topic}': yaw varies (circular std {spread:.2f} rad around {psi:.2f} rad); "
+             "the heading frame assumes a constant yaw")
+    Rh = rot_z(-psi)
+    pos_h = pos @ Rh.T
+    if Vt is not None:
+        vel_w = np.stack([np.interp(tg, Vt.t, Vt.values[:, i]) for i in range(3)], axis=1)
+        vel_h = vel_w @ Rh.T
+    else:
+        vel_h = dpos @ Rh.T
+    tilt = heading_tilts(world_attitude(nlerp(qg, tp, tg), M), psi)
+    j = hold_index(tc, tg)
+    if np.any(j < 0):  # cannot happen: the grid starts when every stream has data
+        raise LogError(f"{path}: topic '{cmd.topic}': no command before the grid start")
+    U = uc[j]
+    if lc.exclude_auto_hover:
+        flags[hover[j]] |= F.AUTO_HOVER
+    n_hover = int(hover[j][~dropped].sum())
+    if n_hover:
+        warn(f"{path}: topic '{cmd.topic}': {n_hover} grid sample(s) hold an all-zero Twist (AR.Drone auto-hover)"
+             + ("; flagged, excluded from identification" if lc.exclude_auto_hover else ""))
+    med = float(np.median(np.diff(tp)))
+    interpolated = int(np.sum((bracket_span(tp, tg) > 1.5 * med) & ~dropped))
+    keep = ~dropped
+    X = {}
+    for k, a in enumerate(cfg.axes):
+        ai = 0 if a == "x" else 1
+        X[a] = np.stack([pos_h[:, ai], vel_h[:, ai], tilt[:, ai]], axis=1)[keep]
+    Ud = {a: U[:, k][keep] for k, a in enumerate(cfg.axes)}
+    flags, seg = flags[keep], segments(dropped)[keep]
+    if not np.all(np.isfinite(np.concatenate([x.ravel() for x in X.values()]))):
+        raise LogError(f"{path}: topic '{pose.topic}': the resampled states contain NaN (too few poses); "
+                       "check the mocap stream")
+    counts.update({
+        "pose_messages": len(pose.t_ns), "command_messages": len(cmd.t_ns),
+        "duplicates": {"pose": P.duplicates, "command": C.duplicates, **({"velocity": Vt.duplicates} if Vt else {})},
+        "dropped_nonfinite": {"pose": n_bad, "command": int((~cfin).sum())},
+        "mocap_glitch_raw": int(gl.sum()), "mocap_frozen_raw": int(fr.sum()),
+        "grid_dropped_in_gaps": int(dropped.sum()), "gaps": n_gaps, "interpolated": interpolated,
+    })
+    topics = {"pose": _topic_info(raw, pose, tp), "command": _topic_info(raw, cmd, tc)}
+    if vel is not None and Vt is not None:
+        topics["velocity"] = _topic_info(raw, vel, Vt.t)
+    source = {
+        "path": str(path), "sha256": sha256_file(path), "format": raw.format, "declared_by": raw.declared_by,
+        "topics": topics, "grid_start_unix": (ref_ns + round(tg[0] * 1e9)) * 1e-9, "grid_start_ns": ref_ns + int(round(tg[0] * 1e9)),
+        "yaw": psi, "yaw_spread": spread, "counts": counts, "metadata": raw.metadata,
+    }
+    return {"t": tg[keep] - tg[0], "X": X, "U": Ud, "flags": flags, "segment": seg, "source": source}
+
+
+def _topic_info(raw: RawLog, s: Stream, t: np.ndarray) -> dict:
+    tm = raw.messages[s.topic]
+    return {"topic": s.topic, "type": s.msgtype, "messages": len(tm.data), "declared": tm.declared,
+            "time_source": s.time_source, "rate_hz": _rate(t)}
+
+
+# --------------------------------------------------------------------------- all logs
+
+
+def _concatenate(parts: list[dict], cfg: Config, warnings: list[str], warn: Callable[[str], None]) -> Dataset:
+    ts, segs, fl = [], [], []
+    offset, seg_base = 0.0, 0
+    segments_meta = []
+    for i, part in enumerate(parts):
+        t = part["t"] + offset
+        seg = part["segment"] + seg_base
+        part["source"]["t_offset"] = offset
+        ts.append(t)
+        segs.append(seg)
+        fl.append(part["flags"])
+        for s in np.unique(seg):
+            m = seg == s
+            segments_meta.append({"id": int(s), "source": i, "samples": int(m.sum()),
+                                  "valid": int((part["flags"][m] == 0).sum()),
+                                  "t_start": float(t[m][0]), "t_end": float(t[m][-1])})
+        offset = float(t[-1]) + LOG_SEPARATION if len(t) else offset
+        seg_base = int(seg.max()) + 1 if len(seg) else seg_base
+    t = np.concatenate(ts)
+    flags = np.concatenate(fl)
+    X = {a: np.vstack([p["X"][a] for p in parts]) for a in cfg.axes}
+    U = {a: np.concatenate([p["U"][a] for p in parts]) for a in cfg.axes}
+    segment = np.concatenate(segs).astype(np.int64)
+    valid = flags == 0
+    flagged = {name: int(np.sum((flags & bit) != 0)) for bit, name in F.FLAG_NAMES.items()}
+    ds = Dataset(t=t, segment=segment, valid=valid, X=X, U=U, tau=cfg.tau, extra={"flags": flags})
+    pair = ds.pair_mask()
+    sign = {a: F.sign_check(X[a], U[a], pair) for a in cfg.axes}
+    for a, res in sign.items():
+        if res.get("ok") is False:
+            warn(f"axis {a}: sign check failed (input -> tilt {res['input_to_tilt']:+.4f}, tilt -> "
+                            f"acceleration {res['tilt_to_accel']:+.4f}; both should be > 0): check log.pose.signs, "
+                            f"log.pose.up_axis and the sign of log.command.{a}")
+    ds.meta = {
+        "sources": [p["source"] for p in parts],
+        "segments": segments_meta,
+        "counts": {"samples": int(len(t)), "valid": int(valid.sum()), "usable_pairs": int(pair.sum()),
+                   "flagged": flagged},
+        "flag_bits": {name: bit for bit, name in F.FLAG_NAMES.items()},
+        "sign_check": sign,
+        "velocity": ({"method": "topic", "topic": cfg.log.velocity.topic} if cfg.log.velocity else
+                     {"method": "centred local quadratic least squares (Savitzky-Golay on irregular times)",
+                      "half_width_s": cfg.log.smoothing, "lag_s": 0.0,
+                      "bandwidth_hz_3db": 1.8 / (2 * math.pi * cfg.log.smoothing)}),
+        "config": {"path": cfg.path, "log_digest": cfg.section_digest("log", "tau", "axes")},
+        "warnings": list(warnings),
+    }
+    return ds
