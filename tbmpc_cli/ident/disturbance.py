@@ -15,14 +15,13 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-import numpy as np
-
 from tbmpc_cli.artifacts import load_json_artifact, write_json_artifact
-from tbmpc_cli.errors import TbmpcError
 from tbmpc_cli.ident.errors import IdentError
 from tbmpc_cli.sets.polytope import Polytope
 
 SCHEMA = "tbmpc.disturbance/1"
+#: a hull of residuals has at most a few hundred facets; far more is not a W of this tool
+MAX_FACETS = 100_000
 
 
 def save_disturbance(
@@ -37,14 +36,9 @@ def load_disturbance(path: str | Path) -> Polytope:
     """W from ``disturbance.json``; bounded, 3-dimensional, containing its vertices (else error naming the key)."""
     art = load_json_artifact(path, SCHEMA)
     raw = art.mapping("W")
-    try:
-        W = Polytope.from_dict(raw, where=f"{art.path}: key 'W'")
-    except TbmpcError:
-        raise
-    except (TypeError, ValueError, KeyError) as err:
-        raise IdentError(f"{art.path}: key 'W': not a polytope {{'H', 'h'}} ({err}); regenerate it with `tbmpc hull`") from err
-    if W.H.ndim != 2 or W.H.shape[1] != 3:
-        raise IdentError(f"{art.path}: key 'W': expected a polytope in R^3 (H with 3 columns), got H of shape {W.H.shape}")
-    if W.vertices is not None and not np.all(W.contains(np.asarray(W.vertices), tol=1e-7)):
-        raise IdentError(f"{art.path}: key 'W': the listed vertices violate H w <= h; the file is inconsistent, regenerate it")
+    W = Polytope.from_dict(raw, where=f"{art.path}: key 'W'", dim=3)
+    if len(W.h) > MAX_FACETS or (W.vertices is not None and len(W.vertices) > MAX_FACETS):
+        raise IdentError(f"{art.path}: key 'W': more than {MAX_FACETS} rows or vertices; not a disturbance set of tbmpc")
+    if W.vertices is None and not W.is_bounded():
+        raise IdentError(f"{art.path}: key 'W': the polytope is unbounded; W must be a bounded set (regenerate it with `tbmpc hull`)")
     return W

@@ -27,8 +27,7 @@ def plot_sweep(result: SweepResult, path: str | Path) -> None:
     a, b = np.asarray(result.alphas), np.asarray(result.betas)
     fig, ax = plt.subplots(figsize=(6.4, 5.2), dpi=110)
     try:
-        cmap = matplotlib.colormaps["viridis"].copy()
-        cmap.set_bad("0.8")
+        cmap = matplotlib.colormaps["viridis"].with_extremes(bad="0.8")
         im = ax.imshow(np.ma.masked_invalid(width), origin="lower", cmap=cmap, aspect="auto")
         fig.colorbar(im, ax=ax, label="position width of Z: h_Z(e1) + h_Z(-e1) [m]")
         bad_i, bad_j = np.nonzero(~feas)

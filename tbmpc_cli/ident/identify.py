@@ -98,7 +98,7 @@ def check_excitation(Phi: np.ndarray, row: int, where: str) -> float:
     _, sv, vt = np.linalg.svd(Phis, full_matrices=False)
     cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else np.inf
     if not cond <= MAX_CONDITION:
-        combo = " + ".join(f"{c:+.2f}·{n}" for c, n in zip(vt[-1], names) if abs(c) > 0.05)
+        combo = " ".join(f"{c:+.2f}·{n}" for c, n in zip(vt[-1], names) if abs(c) > 0.05).lstrip("+")
         raise IdentError(
             f"{where}: regressors {', '.join(names)} of row {row + 1} ({ROW_NAMES[row]}) of (12) are (nearly) collinear "
             f"(condition number {cond:.3g} > {MAX_CONDITION:.0e}; {combo} ≈ 0 in the data): the data are not exciting "
@@ -125,8 +125,7 @@ class ReducedRow:
 
     def solve(self, upper: np.ndarray) -> np.ndarray:
         """The minimiser θ of ‖Φθ − y‖² over 0 ≤ θ ≤ upper (BVLS on the reduced p×p problem)."""
-        res = lsq_linear(self.R, self.qty, bounds=(np.zeros_like(upper), upper), method="bvls", tol=1e-14, max_iter=200)
-        return np.clip(res.x, 0.0, upper)
+        return bounded_lsq(self.R, self.qty, upper)
 
     def residual(self, theta: np.ndarray) -> np.ndarray:
         return self.y - self.Phi @ theta
@@ -134,8 +133,17 @@ class ReducedRow:
 
 def solve_direct(Phi: np.ndarray, y: np.ndarray, upper: np.ndarray) -> np.ndarray:
     """The same row problem solved on the full m×p data (no reduction): the straightforward path."""
-    res = lsq_linear(Phi, y, bounds=(np.zeros_like(upper), upper), method="bvls", tol=1e-14, max_iter=200)
-    return np.clip(res.x, 0.0, upper)
+    return bounded_lsq(Phi, y, upper)
+
+
+def bounded_lsq(M: np.ndarray, b: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """argmin ‖M θ − b‖² over 0 <= θ <= upper by ``lsq_linear`` (BVLS); an entry with upper = 0 is fixed at 0."""
+    theta = np.zeros(len(upper))
+    free = upper > 0
+    if free.any():
+        res = lsq_linear(M[:, free], b, bounds=(np.zeros(free.sum()), upper[free]), method="bvls", tol=1e-14, max_iter=200)
+        theta[free] = np.clip(res.x, 0.0, upper[free])
+    return theta
 
 
 def assemble(theta: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,124 @@
+"""The α/β sweep: fast path = straightforward path, the choice rule, consistency with `tbmpc sets`."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from ident_helpers import simulate_dataset
+from tbmpc_cli.config import load_config
+from tbmpc_cli.ident.errors import NoFeasibleCell
+from tbmpc_cli.ident.hull import disturbance_set
+from tbmpc_cli.ident.identify import identify
+from tbmpc_cli.ident.sweep import HullOptions, SweepResult, evaluate_cell, sweep_alpha_beta, sweep_naive
+from tbmpc_cli.logs.dataset import Dataset
+from tbmpc_cli.sets.design import design_sets
+
+GRID_A = [0.90, 0.94, 0.97, 0.99]
+GRID_B = [0.90, 0.93, 0.96]
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config("pipelines/ardrone2.yaml")
+
+
+@pytest.fixture(scope="module")
+def ds() -> Dataset:
+    return simulate_dataset(n=1200, noise=(1e-3, 4e-3, 2e-3), seed=11)
+
+
+@pytest.fixture(scope="module")
+def fast(ds: Dataset, cfg) -> SweepResult:
+    return sweep_alpha_beta(ds, cfg, axes=ds.axes, alphas=GRID_A, betas=GRID_B)
+
+
+def _key(c):
+    return (c.alpha, c.beta)
+
+
+def test_fast_path_equals_straightforward_path(ds: Dataset, cfg, fast: SweepResult) -> None:
+    naive = sweep_naive(ds, cfg, axes=ds.axes, alphas=GRID_A, betas=GRID_B)
+    assert [_key(c) for c in fast.cells] == [_key(c) for c in naive.cells]
+    for f, n in zip(fast.cells, naive.cells):
+        np.testing.assert_allclose(f.A, n.A, atol=1e-10)
+        np.testing.assert_allclose(f.B, n.B, atol=1e-10)
+        assert f.feasible == n.feasible and f.mrpi_s == n.mrpi_s
+        assert f.z_position_width == pytest.approx(n.z_position_width, rel=1e-8)
+
+
+def test_process_pool_gives_the_same_cells(ds: Dataset, cfg, fast: SweepResult) -> None:
+    ticks: list[int] = []
+    par = sweep_alpha_beta(ds, cfg, axes=ds.axes, alphas=GRID_A, betas=GRID_B, jobs=2, progress=ticks.append)
+    assert sum(ticks) == len(GRID_A) * len(GRID_B)
+    assert [c.to_dict() for c in par.cells] == [c.to_dict() for c in fast.cells]
+
+
+def test_cells_are_the_identification_of_their_bounds(ds: Dataset, fast: SweepResult) -> None:
+    for c in fast.cells[::5]:
+        m = identify(ds, alpha=c.alpha, beta=c.beta).model
+        np.testing.assert_allclose(c.A, m.A, atol=1e-12)
+        np.testing.assert_allclose(c.B, m.B, atol=1e-12)
+
+
+def test_choice_rule_and_payload(fast: SweepResult) -> None:
+    best = fast.best
+    assert best is not None and best.feasible
+    feasible = [c.z_position_width for c in fast.cells if c.feasible]
+    assert best.z_position_width == pytest.approx(min(feasible), rel=1e-9)
+    first = next(c for c in fast.cells if c.feasible and c.z_position_width <= min(feasible) * (1 + 1e-9))
+    assert best is first  # ties go to the first cell in grid order
+    p = fast.payload()
+    assert p["best"] == {"alpha": best.alpha, "beta": best.beta}
+    assert len(p["cells"]) == len(GRID_A) * len(GRID_B)
+    for c in p["cells"]:
+        assert {"alpha", "beta", "A", "B", "z_position_width", "feasible"} <= set(c)
+        assert np.asarray(c["A"]).shape == (3, 3) and np.asarray(c["B"]).shape == (3, 1)
+        assert c["z_position_width"] == pytest.approx(c["z_support"][0] + c["z_support"][3])
+    # the width grows when the bound on a_v is tightened below the unconstrained value
+    w = fast.width_grid()
+    assert w[0, -1] > w[-1, -1]
+
+
+def test_sweep_cell_is_what_tbmpc_sets_computes(ds: Dataset, cfg, fast: SweepResult) -> None:
+    best = fast.best
+    assert best is not None
+    model = identify(ds, cfg, alpha=best.alpha, beta=best.beta).model
+    W = disturbance_set(ds, model, ds.axes).W
+    d = design_sets(model, W, cfg)
+    assert d.feasible and d.mrpi.s == best.mrpi_s
+    hz = d.z_axis_support()
+    np.testing.assert_allclose(np.r_[hz[0], hz[1]], best.z_support, rtol=1e-12)
+    # and independently of the MRPI class: h_Z(±e1) = (1 − α)⁻¹ Σ_{i<s} max_v ±(A_K^i w_v)_1
+    AK, V = d.AK, W.vertices
+    tot_p = tot_m = 0.0
+    P = np.eye(3)
+    for _ in range(d.mrpi.s):
+        x1 = (V @ P.T)[:, 0]
+        tot_p, tot_m = tot_p + x1.max(), tot_m + (-x1).max()
+        P = AK @ P
+    width = (tot_p + tot_m) / (1 - d.mrpi.alpha)
+    assert best.z_position_width == pytest.approx(width, rel=1e-12)
+
+
+def test_infeasible_and_failed_cells(ds: Dataset, cfg, fast: SweepResult) -> None:
+    tight = dataclasses.replace(cfg, constraints=dataclasses.replace(cfg.constraints, position=(-0.1, 0.1)))
+    res = sweep_alpha_beta(ds, tight, axes=ds.axes, alphas=GRID_A[:2], betas=GRID_B[:2])
+    assert not any(c.feasible for c in res.cells)
+    assert all("condition (8) fails on 'position" in c.reason for c in res.cells)
+    with pytest.raises(NoFeasibleCell, match=r"no cell of the 2×2 grid .* satisfies condition \(8\); the closest") as err:
+        res.require_best()
+    assert err.value.exit_code == 1
+    # a W with no interior (flat residual cloud) is a failed cell with the reason, not a crash
+    c = fast.cells[0]
+    flat = np.c_[np.zeros(200), np.random.default_rng(0).normal(size=(200, 2)) * 1e-3]
+    cell = evaluate_cell(c.alpha, c.beta, c.A, c.B, flat, cfg, HullOptions())
+    assert not cell.feasible and cell.z_position_width is None and "interior" in cell.reason
+    inflated = evaluate_cell(c.alpha, c.beta, c.A, c.B, flat, cfg, HullOptions(inflate=(1e-4, 1e-4, 1e-4)))
+    assert inflated.z_position_width is not None
+    # a K that does not stabilise: A_K not Schur
+    bad = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, K=(0.5, 0.4, 1.0)))
+    cell = evaluate_cell(c.alpha, c.beta, c.A, c.B, flat, bad, HullOptions(inflate=(1e-4, 1e-4, 1e-4)))
+    assert "not Schur" in cell.reason and not cell.feasible
