@@ -201,8 +201,12 @@ class SimulateConfig:
 
     The defaults are argued from the paper's AR.Drone 2.0 indoors (τ = 0.05 s) and
     its identified model A = [[1, .049, .0524], [0, .97, .4294], [0, 0, .9389]],
-    B = [.005, .01, .0695]ᵀ: e^{−Cτ} = 0.9389 gives C ≈ 1.26 /s; e^{−d₁τ} = 0.97
-    gives d₁ ≈ 0.6 /s; g·τ ≈ 0.49 ~ a_vφ = 0.43. G is the firmware's
+    B = [.005, .01, .0695]ᵀ: e^{−d₁τ} = 0.97 gives d₁ ≈ 0.6 /s; g·τ ≈ 0.49 ~ a_vφ = 0.43;
+    e^{−Cτ} = 0.9389 would give C ≈ 1.26 /s, but a 20–80 ms link delay makes a
+    one-step least-squares fit see a slower tilt loop than the true one: with
+    C = 2 /s (e^{−Cτ} = 0.905) the fit at α = β = 0.97 returns a_φ ≈ 0.939, the
+    paper's value, and A + BK of the truth is as fast as the paper's
+    (spectral radius 0.96 vs 0.956; at C = 1.26 it is 0.975). G is the firmware's
     ``euler_angle_max`` at its ceiling (0.52 rad = 30°): the paper's |U| ≤ 0.56
     then means |φ_r| ≤ 0.29 rad, its |φ| ≤ 0.3 constraint (the paper's own
     b_φ/(1 − a_φ) ≈ 1.14 is not reachable by the firmware). See tbmpc_cli/sim.
@@ -213,9 +217,9 @@ class SimulateConfig:
     rate: float = 1200.0
     #: G: tilt reference per unit U [rad] (firmware euler_angle_max; 0.52 rad is its maximum)
     euler_angle_max: float = 0.52
-    #: C: bandwidth of the onboard attitude loop [1/s] (paper: a_φ = e^{−Cτ} = 0.9389)
-    tilt_bandwidth: float = 1.26
-    #: |φ̇| limit of the attitude loop [rad/s] (motor saturation); rarely reached at C·2G ≈ 1.3
+    #: C: bandwidth of the onboard attitude loop [1/s] (identified through the link delay as a_φ ≈ 0.939)
+    tilt_bandwidth: float = 2.0
+    #: |φ̇| limit of the attitude loop [rad/s] (motor saturation); rarely reached at C·2G ≈ 2.1
     tilt_rate_max: float = 3.0
     #: g [m/s²]
     gravity: float = 9.81
@@ -267,8 +271,10 @@ class SimulateConfig:
     #: ... for this long [s]
     hover_duration: float = 0.5
     #: identification waypoints (x, y) [m] in the heading frame, visited in sequence and cyclically (paper Fig. 3)
+    #: (steps of at most 0.3 m: a jump ΔU = K₁Δr reaches the drone 20–80 ms late, which the model
+    #: X⁺ = AX + BU cannot represent, so large jumps would inflate W and Z)
     waypoints: tuple[tuple[float, float], ...] = (
-        (0.0, 0.0), (0.8, 0.4), (1.2, 1.2), (0.4, 1.0), (-0.2, 0.4), (0.6, -0.2),
+        (0.0, 0.0), (0.3, 0.1), (0.6, 0.3), (0.8, 0.6), (0.6, 0.9), (0.3, 1.0), (0.0, 0.8), (-0.1, 0.5), (0.0, 0.2),
     )
     #: time spent at each identification waypoint [s]
     waypoint_hold: float = 5.0
@@ -278,9 +284,9 @@ class SimulateConfig:
     )
     #: time spent at each validation waypoint [s]
     validation_hold: float = 6.0
-    #: PRBS excitation amplitude added to U in identification flights (0: none)
-    excitation: float = 0.06
-    #: PRBS bit period [s] (a multiple of tau): each bit keeps or flips the sign with probability 1/2
+    #: random-binary excitation amplitude added to U in identification flights (0: none)
+    excitation: float = 0.03
+    #: bit period [s] (a multiple of tau): each bit keeps or flips the sign with probability 1/2
     excitation_hold: float = 0.1
     #: the flight starts at rest within this distance (per axis) of the first waypoint [m]
     start_offset: float = 0.05

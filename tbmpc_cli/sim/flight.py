@@ -1,0 +1,207 @@
+"""One simulated flight: truth, command link, motion capture and ground station in closed loop.
+
+Timeline (integer integration steps n at Δt = 1/rate, ROS time start_time + nΔt):
+
+* mocap frames are exposed every rate/mocap_rate steps from n = 0; the truth is
+  logged at every exposure (``/sim/truth``), the kept frames as PoseStamped
+  (stamp = exposure, log time = stamp + latency);
+* from n = lead·rate the ground station runs every τ·rate steps: it estimates
+  X_meas causally from the frames received (tbmpc_cli.sim.estimator), asks the
+  policy (or sends an all-zero Twist in a hover phase), adds the excitation,
+  clips to [−1, 1] and publishes the Twist at that instant (log time);
+* each command reaches the drone after its transport delay and is held until a
+  newer one arrives (tbmpc_cli.sim.disturbance); the drone hovers (brakes)
+  until the first command arrives and while the command in force is all-zero;
+* each axis is integrated by RK4 over every step (tbmpc_cli.sim.vehicle).
+
+Randomness: one ``numpy`` SeedSequence per flight seed, spawned into independent
+streams (gusts, link, mocap, excitation, start), so a flight is a pure function of
+(config, scenario, seed, duration, policy, yaw).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, Optional
+
+import numpy as np
+
+from tbmpc_cli import __version__
+from tbmpc_cli.config import Config
+from tbmpc_cli.logs.record import FlightRecord, TimedArray
+from tbmpc_cli.sim.disturbance import active_commands, command_delays, gust_series
+from tbmpc_cli.sim.errors import SimError
+from tbmpc_cli.sim.estimator import MocapEstimator
+from tbmpc_cli.sim.mocap import MocapSchedule, heading_to_world
+from tbmpc_cli.sim.policy import LinearFeedback, Policy
+from tbmpc_cli.sim.scenario import SCENARIOS, build_scenario
+from tbmpc_cli.sim.vehicle import AxisParams, rk4_step
+
+MAX_DURATION = 4 * 3600.0
+AXES = ("x", "y")
+
+
+def _ratio(value: float, key: str, what: str) -> int:
+    r = int(round(value))
+    if r < 1 or abs(value - r) > 1e-6 * max(1.0, value):
+        raise SimError(f"key 'simulate.{key}': {what} must be a whole number of integration steps (got {value:.6g})")
+    return r
+
+
+def simulate_flight(
+    cfg: Config,
+    scenario: str,
+    seed: int,
+    duration: float,
+    *,
+    policy: Optional[Policy] = None,
+    yaw: Optional[float] = None,
+    progress: Optional[Callable[[float], None]] = None,
+) -> FlightRecord:
+    """Fly ``scenario`` for ``duration`` seconds of commands and return the :class:`FlightRecord`.
+
+    ``policy`` defaults to the paper's linear law U = K (X_meas − X_r) with K = cfg.controller.K
+    for the identification scenario; the validation scenario needs one (the TBMPC). ``yaw``
+    overrides ``simulate.yaw``. ``progress`` is called with the fraction done.
+    """
+    sim = cfg.simulate
+    if scenario not in SCENARIOS:
+        raise SimError(f"unknown scenario '{scenario}': use one of {', '.join(SCENARIOS)}")
+    if policy is None:
+        if scenario == "validation":
+            raise SimError(
+                "scenario 'validation' needs a controller: pass --controller controller.json "
+                "(made by tbmpc export), or fly --scenario identification"
+            )
+        policy = LinearFeedback(cfg.controller.K)
+    if not (isinstance(seed, int) and seed >= 0):
+        raise SimError(f"seed must be an integer >= 0 (got {seed!r})")
+    if not (math.isfinite(duration) and 0 < duration <= MAX_DURATION):
+        raise SimError(f"duration must be in (0, {MAX_DURATION:.0f}] seconds (got {duration!r})")
+    psi = sim.yaw if yaw is None else float(yaw)
+    if not math.isfinite(psi):
+        raise SimError(f"yaw must be a finite angle in radians (got {yaw!r})")
+
+    dt = 1.0 / sim.rate
+    per_frame = _ratio(sim.rate / sim.mocap_rate, "rate", "rate / mocap_rate")
+    per_cmd = _ratio(sim.rate * cfg.tau, "rate", "rate * tau")
+    n_lead = int(round(sim.lead * sim.rate))
+    n_steps = n_lead + int(round(duration * sim.rate)) + 1
+    publish = np.arange(n_lead, n_steps, per_cmd, dtype=np.int64)
+    n_cmd = len(publish)
+    n_frames = (n_steps - 1) // per_frame + 1
+    if n_cmd < 1:
+        raise SimError(f"duration {duration} s is shorter than one command period ({cfg.tau} s)")
+
+    streams = np.random.SeedSequence(seed).spawn(5)
+    rng_gust, rng_link, rng_mocap, rng_exc, rng_start = (np.random.default_rng(s) for s in streams)
+    gust = np.column_stack(
+        [gust_series(rng_gust, n_steps, dt, sim.gust_sigma, sim.gust_time, sim.gust_max) for _ in AXES]
+    )
+    delays = command_delays(rng_link, n_cmd, sim.delay)
+    active = active_commands(publish, delays, dt, n_steps)
+    frames = MocapSchedule.draw(rng_mocap, n_frames, sim)
+    plan = build_scenario(sim, scenario, rng_exc, n_cmd, cfg.tau, duration)
+    p = AxisParams.from_config(sim)
+    estimator = MocapEstimator(psi, sim.estimator_window)
+
+    r0 = plan.reference(0.0)
+    offset = rng_start.uniform(-sim.start_offset, sim.start_offset, 2)
+    state = [[r0[0] + offset[0], 0.0, 0.0], [r0[1] + offset[1], 0.0, 0.0]]
+
+    truth = np.empty((n_frames, 6))
+    pose_rows: list[np.ndarray] = []
+    pose_idx: list[int] = []
+    cmd = np.zeros((n_cmd, 2))
+    cmd_zero = np.zeros(n_cmd, dtype=bool)
+    refs = np.empty((n_cmd, 2))
+    nominal = np.full((n_cmd, 8), np.nan)
+    has_nominal = False
+    ref_hook = getattr(policy, "reference", None)
+    nom_hook = getattr(policy, "nominal", None)
+    was_active = False
+    k = 0
+    tick = max(1, n_steps // 100)
+
+    for n in range(n_steps):
+        if n % per_frame == 0:
+            j = n // per_frame
+            (x0, v0, f0), (x1, v1, f1) = state
+            truth[j] = (x0, v0, f0, x1, v1, f1)
+            if frames.kept[j]:
+                pose = frames.measure(j, x0, x1, f0, f1, sim.altitude, psi)
+                estimator.add(n * dt, n * dt + frames.latency[j], pose)
+                pose_rows.append(pose)
+                pose_idx.append(j)
+        if k < n_cmd and n == publish[k]:
+            t_rel = (n - n_lead) * dt
+            sched = plan.reference(t_rel)
+            references = {"x": sched[0], "y": sched[1]}
+            if plan.hovering(t_rel):
+                cmd_zero[k] = True
+                was_active = False
+            else:
+                X = estimator.estimate(n * dt)
+                if not was_active:
+                    policy.reset(X, references)
+                    was_active = True
+                u = policy.command(t_rel, X, references)
+                for a, axis in enumerate(AXES):
+                    ua = float(u[axis]) + plan.excitation[k, a]
+                    if not math.isfinite(ua):
+                        raise SimError(f"the policy returned a non-finite command on axis {axis} at t = {t_rel:.2f} s")
+                    cmd[k, a] = max(-1.0, min(1.0, ua))
+                cmd_zero[k] = bool(cmd[k, 0] == 0.0 and cmd[k, 1] == 0.0)
+                if ref_hook is not None:
+                    tracked = ref_hook()
+                    references = {"x": float(tracked["x"]), "y": float(tracked["y"])}
+                if nom_hook is not None:
+                    nom = nom_hook()
+                    nominal[k, 0:3] = np.asarray(nom["x"][0], dtype=float)
+                    nominal[k, 3:6] = np.asarray(nom["y"][0], dtype=float)
+                    nominal[k, 6] = float(nom["x"][1])
+                    nominal[k, 7] = float(nom["y"][1])
+                    has_nominal = True
+            refs[k] = (references["x"], references["y"])
+            k += 1
+        if n == n_steps - 1:
+            break
+        a = active[n]
+        hover = a < 0 or cmd_zero[a]
+        for i in (0, 1):
+            u = 0.0 if hover else cmd[a, i]
+            s = state[i]
+            state[i] = list(rk4_step(p, s[0], s[1], s[2], u, hover, gust[n, i], dt))
+        if progress is not None and n % tick == 0:
+            progress(n / n_steps)
+
+    if progress is not None:
+        progress(1.0)
+    t_frames = sim.start_time + np.arange(n_frames) * (per_frame * dt)
+    idx = np.asarray(pose_idx, dtype=np.int64)
+    t_cmd = sim.start_time + publish * dt
+    rx, ry = heading_to_world(refs[:, 0], refs[:, 1], psi)
+    twist = np.zeros((n_cmd, 6))
+    twist[:, :2] = cmd
+    record = FlightRecord(
+        pose=TimedArray(t_frames[idx], t_frames[idx] + frames.latency[idx], np.asarray(pose_rows)),
+        cmd=TimedArray(t_cmd, t_cmd, twist),
+        truth=TimedArray(t_frames, t_frames, truth),
+        reference=TimedArray(t_cmd, t_cmd, np.column_stack([rx, ry, np.full(n_cmd, sim.altitude)])),
+        yaw=psi,
+        metadata={
+            "simulator": f"tbmpc {__version__}",
+            "scenario": scenario,
+            "seed": str(seed),
+            "duration": repr(float(duration)),
+            "yaw": repr(psi),
+            "tau": repr(cfg.tau),
+            "config": cfg.path or "<config>",
+            "config_sha256": cfg.section_digest("tau", "controller", "simulate"),
+            "policy": type(policy).__name__,
+        },
+    )
+    if has_nominal:
+        rows = ~np.isnan(nominal[:, 0])
+        record.nominal = TimedArray(t_cmd[rows], t_cmd[rows], nominal[rows])
+    return record
