@@ -36,7 +36,7 @@ def hull_cmd(
     Example: tbmpc hull build/dataset.npz --model build/model.json --out build/disturbance.json
     """
     cfg = load_config(config) if config is not None else None
-    d = run_hull(inputs, model, out_path, cfg=cfg, axis=axis, trim_quantile=trim_quantile, inflate=parse_margin(inflate))
+    d = run_hull(inputs, model, out_path, cfg=cfg, axis=axis, trim_quantile=trim_quantile, inflate=parse_margin(inflate), warn=out.warn)
     np.set_printoptions(precision=4)
     lines = [
         f"wrote {out_path}",

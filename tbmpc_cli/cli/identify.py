@@ -57,5 +57,5 @@ def identify_cmd(
 
     Example: tbmpc identify data/ident.mcap --config pipelines/ardrone2.yaml --out build/model.json
     """
-    r = run_identify(inputs, load_config(config), out_path, alpha=alpha, beta=beta, axis=axis)
+    r = run_identify(inputs, load_config(config), out_path, alpha=alpha, beta=beta, axis=axis, warn=out.warn)
     out.result({"out": str(out_path), **r.summary()}, "\n".join([f"wrote {out_path}", *describe(r)]))

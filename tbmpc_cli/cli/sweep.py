@@ -70,6 +70,7 @@ def sweep_cmd(
         betas=betas,
         trim_quantile=trim_quantile,
         inflate=parse_margin(inflate),
+        warn=out.warn,
     )
     if out.progress:
         n = len(alphas or cfg.identification.sweep.grid("alpha")) * len(betas or cfg.identification.sweep.grid("beta"))

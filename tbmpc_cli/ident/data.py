@@ -10,7 +10,7 @@ one-step pair ever straddles two files.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -23,8 +23,8 @@ def is_dataset(path: str | Path) -> bool:
     return Path(path).suffix.lower() == ".npz"
 
 
-def load_inputs(paths: Sequence[str | Path], cfg: Config | None) -> Dataset:
-    """Load datasets and ingest logs (needs ``cfg``); return them pooled (see module doc)."""
+def load_inputs(paths: Sequence[str | Path], cfg: Config | None, warn: Callable[[str], None] | None = None) -> Dataset:
+    """Load datasets and ingest logs (needs ``cfg``; ingest warnings go to ``warn``); return them pooled."""
     if not paths:
         raise IdentError("no input given; pass one or more flight logs or dataset .npz files")
     datasets = [load_dataset(p) for p in paths if is_dataset(p)]
@@ -36,7 +36,7 @@ def load_inputs(paths: Sequence[str | Path], cfg: Config | None) -> Dataset:
             from tbmpc_cli.logs.ingest import ingest_logs
         except ImportError as err:  # pragma: no cover - the ingest stage ships with the package
             raise IdentError(f"{logs[0]}: log ingestion is unavailable ({err}); run `tbmpc ingest` first") from err
-        datasets.append(ingest_logs(logs, cfg))
+        datasets.append(ingest_logs(logs, cfg, on_warning=warn))
     ds = concat_datasets(datasets)
     if cfg is not None and abs(ds.tau - cfg.tau) > 1e-9 * max(1.0, cfg.tau):
         where = ds.path or paths[0]

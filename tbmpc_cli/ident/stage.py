@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 from tbmpc_cli.config import Config
 from tbmpc_cli.ident.data import load_inputs, select_axes
@@ -31,9 +31,10 @@ def run_identify(
     alpha: float | None = None,
     beta: float | None = None,
     axis: str | None = None,
+    warn: Callable[[str], None] | None = None,
 ) -> Identification:
     """``tbmpc identify``: solve (12) on the pooled inputs and write ``model.json``."""
-    ds = load_inputs(inputs, cfg)
+    ds = load_inputs(inputs, cfg, warn)
     result = identify(ds, cfg, alpha=alpha, beta=beta, axes=select_axes(ds, cfg, axis))
     save_model(out, result.model, _provenance(inputs, cfg))
     return result
@@ -60,11 +61,12 @@ def run_sweep(
     trim_quantile: float | None = None,
     inflate: Sequence[float] | None = None,
     progress: Progress | None = None,
+    warn: Callable[[str], None] | None = None,
 ) -> SweepRun:
     """``tbmpc sweep-alpha-beta``: every cell, the choice, ``sweep.json`` + the chosen ``model.json``
     (default: ``model.json`` beside ``sweep.json``) + the heat-map. No feasible cell: :class:`NoFeasibleCell`
     (exit 1) and nothing written."""
-    ds = load_inputs(inputs, cfg)
+    ds = load_inputs(inputs, cfg, warn)
     axes = select_axes(ds, cfg, axis)
     hull = HullOptions.from_config(cfg, trim_quantile, inflate)
     result = sweep_alpha_beta(ds, cfg, axes=axes, alphas=alphas, betas=betas, hull=hull, jobs=jobs, progress=progress)
@@ -91,9 +93,10 @@ def run_hull(
     axis: str | None = None,
     trim_quantile: float | None = None,
     inflate: Sequence[float] | None = None,
+    warn: Callable[[str], None] | None = None,
 ) -> Disturbance:
     """``tbmpc hull``: W = conv of the model's residuals on the dataset, written to ``disturbance.json``."""
-    ds = load_inputs(inputs, cfg)
+    ds = load_inputs(inputs, cfg, warn)
     model = load_model(model_path)
     opts = HullOptions.from_config(cfg, trim_quantile, inflate) if cfg is not None else HullOptions(
         trim_quantile=trim_quantile or 0.0, inflate=tuple(inflate) if inflate is not None else (0.0, 0.0, 0.0)  # type: ignore[arg-type]
