@@ -1,7 +1,7 @@
 """Flags: mocap glitches and frozen poses (per raw sample), and the sign check per axis.
 
-Raw pose samples marked bad are removed before smoothing; grid samples whose time
-falls between the good samples around a bad run inherit its flag. Flags are bits
+Raw pose samples marked bad are removed before smoothing; grid samples within the
+smoothing half-width h of a bad sample inherit its flag. Flags are bits
 of the dataset's ``flags`` array and are excluded from ``valid``:
 """
 
@@ -59,18 +59,16 @@ def frozen(values: np.ndarray, min_run: int) -> np.ndarray:
     return out
 
 
-def spans_of(t_raw: np.ndarray, bad: np.ndarray, good_t: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """(m,) bool: grid time t lies between the good samples around a run of bad raw samples."""
-    out = np.zeros(len(t), dtype=bool)
-    if not np.any(bad) or len(good_t) == 0:
-        return out
+def near_bad(t_raw: np.ndarray, bad: np.ndarray, t: np.ndarray, h: float) -> np.ndarray:
+    """(m,) bool: a bad raw sample lies within ``h`` of grid time t (it would have been in the
+    smoothing window; a run of bad samples covers every grid time between its ends)."""
     bt = t_raw[bad]
-    j = np.searchsorted(good_t, bt, side="right") - 1
-    lo = np.where(j >= 0, good_t[np.clip(j, 0, None)], -np.inf)
-    hi = np.where(j + 1 < len(good_t), good_t[np.clip(j + 1, None, len(good_t) - 1)], np.inf)
-    for a, b in set(zip(lo.tolist(), hi.tolist())):
-        out |= (t > a) & (t < b)
-    return out
+    if len(bt) == 0:
+        return np.zeros(len(t), dtype=bool)
+    j = np.searchsorted(bt, t)
+    before = np.abs(t - bt[np.clip(j - 1, 0, len(bt) - 1)])
+    after = np.abs(bt[np.clip(j, 0, len(bt) - 1)] - t)
+    return np.minimum(before, after) <= h
 
 
 def sign_check(X: np.ndarray, U: np.ndarray, pair: np.ndarray) -> dict:

@@ -18,7 +18,8 @@ Per log (several logs become separate segments, in the order given):
    frame of the mean yaw; commands by zero-order hold;
 6. flags (bits of the ``flags`` array, all excluded from ``valid``): auto-hover
    (all-zero Twist held; when ``log.exclude_auto_hover``), mocap glitch, frozen
-   mocap, near a gap or an end (within h + τ), sparse pose window (< 5 samples);
+   mocap (grid times within h of a removed sample), near a gap or an end (within h + τ),
+   sparse pose window (< 5 samples; below 3 the neighbours are interpolated and differenced);
 7. the sign check of input -> tilt and tilt -> acceleration per axis (warns).
 
 Warnings are returned in ``Dataset.meta["warnings"]`` and passed to ``on_warning``;
@@ -151,10 +152,10 @@ def _resample(path: Path, raw: RawLog, cfg: Config, pose: Stream, cmd: Stream, v
         raise LogError(f"{path}: topic '{pose.topic}': no finite pose at all; the mocap stream is unusable")
     M = frame_matrix(lc.pose.up_axis, lc.pose.signs)
     pw = P.values[:, :3] @ M.T
-    gl = np.zeros(len(P.t), dtype=bool)
-    gl[finite] = F.glitches(P.t[finite], pw[finite], lc.pose.max_speed, lc.gap)
     fr = np.zeros(len(P.t), dtype=bool)
     fr[finite] = F.frozen(P.values[finite], lc.pose.frozen_samples)
+    gl = np.zeros(len(P.t), dtype=bool)  # after the frozen runs: the jump out of a freeze is real motion
+    gl[finite & ~fr] = F.glitches(P.t[finite & ~fr], pw[finite & ~fr], lc.pose.max_speed, lc.gap)
     good = finite & ~gl & ~fr
     if gl.sum():
         warn(f"{path}: topic '{pose.topic}': {int(gl.sum())} mocap glitch sample(s) (a jump faster than "
@@ -194,11 +195,17 @@ def _resample(path: Path, raw: RawLog, cfg: Config, pose: Stream, cmd: Stream, v
              "dropped, a new segment after each gap")
     flags = np.zeros(len(tg), dtype=np.int64)
     flags[near(dropped, int(math.ceil((h + tau) / tau)))] |= F.NEAR_GAP
-    flags[F.spans_of(P.t, gl, tp, tg)] |= F.MOCAP_GLITCH
-    flags[F.spans_of(P.t, fr, tp, tg)] |= F.MOCAP_FROZEN
+    flags[F.near_bad(P.t, gl, tg, h)] |= F.MOCAP_GLITCH
+    flags[F.near_bad(P.t, fr, tg, h)] |= F.MOCAP_FROZEN
     # -- states
     pos, dpos, used = local_quadratic(tp, pwg, tg, h)
     flags[used < MIN_WINDOW_SAMPLES] |= F.SPARSE_POSE
+    thin = used < 3  # a hole in the mocap wider than the window: interpolate and difference the neighbours
+    if thin.any():
+        jj = np.clip(np.searchsorted(tp, tg[thin], side="right") - 1, 0, len(tp) - 2)
+        a = np.clip((tg[thin] - tp[jj]) / (tp[jj + 1] - tp[jj]), 0.0, 1.0)[:, None]
+        pos[thin] = (1 - a) * pwg[jj] + a * pwg[jj + 1]
+        dpos[thin] = (pwg[jj + 1] - pwg[jj]) / (tp[jj + 1] - tp[jj])[:, None]
     yaw_all = yaw_of(world_attitude(qg, M))
     psi, spread = circular_mean(yaw_all)
     if spread > YAW_SPREAD_WARN:

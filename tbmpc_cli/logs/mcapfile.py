@@ -100,12 +100,14 @@ def read_mcap(path: str | Path, wanted_topics: set[str], *, recover: bool = Fals
         size = p.stat().st_size
         if size < len(MAGIC):
             raise LogError(f"{p}: empty or not an MCAP file ({size} bytes); record the flight again or pass the right file")
-        with mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
-            buf = memoryview(mm)
+        mm = mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)
+        try:
+            return _read(p, memoryview(mm), size, wanted_topics, recover, progress)
+        finally:
             try:
-                return _read(p, buf, size, wanted_topics, recover, progress)
-            finally:
-                buf.release()
+                mm.close()
+            except BufferError:  # a view is still held by an exception's traceback; freed with it
+                pass
 
 
 def _read(p: Path, buf: memoryview, size: int, wanted: set[str], recover: bool, progress) -> McapContent:
@@ -121,6 +123,8 @@ def _read(p: Path, buf: memoryview, size: int, wanted: set[str], recover: bool, 
         if not recover:
             raise LogError(f"{p}: truncated MCAP (no footer at the end; {size} bytes); "
                            "rerun with --recover to salvage the whole chunks")
+        out.warnings.append(f"{p}: truncated MCAP (no footer, no summary; {size} bytes): read linearly with "
+                            "--recover; declared message counts are unavailable")
     elif footer.summary_start:
         if not 8 <= footer.summary_start < size:
             raise LogError(f"{p}: corrupt MCAP footer (summary offset {footer.summary_start} outside the file)")

@@ -90,13 +90,16 @@ def write_flight(
     compression: Literal["zstd", "lz4", "none"] = "zstd",
     chunk_size: int = 1 << 20,
     skip: Sequence[str] = (),
+    mcap_options: Optional[Mapping[str, Any]] = None,
 ) -> None:
     """Write ``record`` (plus ``extra`` topics) to ``path`` in format ``fmt``.
 
     ``compression`` applies to MCAP chunks (``"zstd"``, ``"lz4"``, ``"none"``) and to ROS 1
     bag chunks (``"lz4"``; ``"zstd"`` maps to lz4, the closest bag codec); ROS 2 bags are
     written uncompressed. ``skip`` names record streams (``"pose"``, ``"cmd"``, ``"truth"``, ...)
-    to leave out, for tests of logs missing a topic.
+    to leave out, for tests of logs missing a topic. ``mcap_options`` are passed to
+    ``mcap.writer.Writer`` (e.g. ``repeat_channels=False``, ``use_statistics=False``,
+    ``use_chunking=False``) to reproduce other writers' files.
     """
     if fmt not in FORMATS:
         raise LogError(f"{path}: unknown log format '{fmt}' (use one of {', '.join(FORMATS)})")
@@ -117,7 +120,7 @@ def write_flight(
     target = Path(path)
     with atomic_path(target, directory=(fmt == "rosbag2")) as tmp:
         if fmt in ("mcap", "mcap-ros1"):
-            _write_mcap(tmp, ts, streams, ros_version, compression, chunk_size, record)
+            _write_mcap(tmp, ts, streams, ros_version, compression, chunk_size, record, dict(mcap_options or {}))
         elif fmt == "bag":
             _write_bag1(tmp, ts, streams, compression)
         else:
@@ -210,10 +213,10 @@ def _merged(streams: Sequence[_Stream]) -> Iterator[tuple[_Stream, int, object]]
 
 
 def _write_mcap(path: Path, ts: Typestore, streams: Sequence[_Stream], ros_version: int, compression: str,
-                chunk_size: int, rec: FlightRecord) -> None:
+                chunk_size: int, rec: FlightRecord, options: dict[str, Any]) -> None:
     comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
     with open(path, "wb") as fh:
-        w = McapWriter(fh, chunk_size=chunk_size, compression=comp)
+        w = McapWriter(fh, chunk_size=chunk_size, compression=comp, **options)
         w.start(profile="ros1" if ros_version == 1 else "ros2", library="tbmpc log writer")
         channels: dict[int, int] = {}
         schemas: dict[str, int] = {}
