@@ -122,3 +122,24 @@ def test_hull_options_and_errors(data: Path, tmp_path: Path) -> None:
     r = run("hull", tmp_path / "log.mcap", "--model", model, "--out", tmp_path / "x.json")
     assert r.exit_code == 2 and "run `tbmpc ingest` first" in r.output
     assert not (tmp_path / "x.json").exists()
+
+
+def test_identify_and_hull_read_a_flight_log_directly(tmp_path: Path) -> None:
+    from tbmpc_cli.config import load_config
+    from tbmpc_cli.ident.data import load_inputs
+    from tbmpc_cli.ident.identify import identify
+    from tbmpc_cli.sim.run import simulate_to_log
+
+    cfg = load_config(CONFIG)
+    log = tmp_path / "ident.mcap"
+    simulate_to_log(cfg, "identification", 5, 40.0, log)
+    out = tmp_path / "model.json"
+    r = run("identify", log, "--config", CONFIG, "--out", out)
+    assert r.exit_code == 0, r.output
+    # on the fly = ingest then identify: the same model as from the ingested dataset
+    m = load_model(out)
+    ref = identify(load_inputs([log], cfg), cfg).model
+    np.testing.assert_allclose(m.A, ref.A, atol=1e-14)
+    assert json.loads(out.read_text())["inputs"][0]["path"] == str(log)
+    r = run("hull", log, "--model", out, "--config", CONFIG, "--out", tmp_path / "w.json")
+    assert r.exit_code == 0, r.output
