@@ -228,11 +228,12 @@ class SimulateConfig:
     #: d₂: quadratic (parasitic) drag [1/m]: ½ρ c_d S / m ≈ ½·1.2·1.0·0.07/0.42 ≈ 0.1 for the indoor hull
     drag_quadratic: float = 0.1
     #: stationary standard deviation of the gust acceleration (Ornstein–Uhlenbeck) [m/s²]; indoor air, prop wash
-    gust_sigma: float = 0.04
+    #: (0.03 m/s² ≈ a 13 mN force on the 0.42 kg drone)
+    gust_sigma: float = 0.03
     #: correlation time of the gusts [s]
     gust_time: float = 1.5
     #: the gust acceleration is clipped to this bound [m/s²] (a bounded disturbance)
-    gust_max: float = 0.12
+    gust_max: float = 0.09
     #: auto-hover (all-zero Twist) braking gain k_h [rad per m/s]: the firmware's optical-flow velocity loop
     hover_gain: float = 0.3
     #: constant flight altitude [m]
@@ -243,10 +244,10 @@ class SimulateConfig:
     # --- motion capture ---
     #: mocap frame rate [Hz]
     mocap_rate: float = 120.0
-    #: position noise, standard deviation per coordinate [m] (OptiTrack: sub-millimetre)
-    mocap_noise: float = 0.0002
-    #: orientation noise, standard deviation of roll, pitch and yaw [rad] (0.2 mm over a 0.2 m marker base)
-    mocap_angle_noise: float = 0.001
+    #: position noise, standard deviation per coordinate [m] (OptiTrack rigid-body jitter: ~0.1 mm)
+    mocap_noise: float = 0.0001
+    #: orientation noise, standard deviation of roll, pitch and yaw [rad] (0.1 mm over a 0.15 m marker base)
+    mocap_angle_noise: float = 0.0007
     #: probability that a single frame is dropped
     mocap_drop: float = 0.01
     #: probability per frame that an occlusion burst starts
@@ -285,7 +286,8 @@ class SimulateConfig:
     #: time spent at each validation waypoint [s]
     validation_hold: float = 6.0
     #: random-binary excitation amplitude added to U in identification flights (0: none)
-    excitation: float = 0.03
+    #: (small: every step of U reaches the drone 20–80 ms late and its mismatch enters W)
+    excitation: float = 0.02
     #: bit period [s] (a multiple of tau): each bit keeps or flips the sign with probability 1/2
     excitation_hold: float = 0.1
     #: the flight starts at rest within this distance (per axis) of the first waypoint [m]

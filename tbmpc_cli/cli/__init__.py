@@ -7,6 +7,7 @@ from tbmpc_cli.cli.app import app
 # Each stage's command module registers itself on import (add one line per stage).
 from tbmpc_cli.cli import sets as _sets  # noqa: F401,E402
 from tbmpc_cli.cli import ingest as _ingest  # noqa: F401,E402
+from tbmpc_cli.cli import simulate as _simulate  # noqa: F401,E402
 from tbmpc_cli.cli import export as _export  # noqa: F401,E402
 from tbmpc_cli.cli import identify as _identify, sweep as _sweep, hull as _hull  # noqa: F401,E402
 

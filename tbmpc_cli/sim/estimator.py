@@ -7,7 +7,7 @@ least-squares line p(s) = a + b (s − t) through the frames whose stamps lie in
 widens the window instead of failing): a is the position extrapolated to t
 (compensating the mocap latency), b the velocity. The slope of an n-point fit
 at spacing h has noise σ_p √(12 / (n (n² − 1))) / h: for the defaults
-(σ_p = 0.2 mm, 12 frames at 120 Hz) about 2 mm/s, at a lag of about half the
+(σ_p = 0.1 mm, 12 frames at 120 Hz) about 1 mm/s, at a lag of about half the
 window. The tilt is the newest frame's ZYX pitch (x) and minus roll (y). The
 world position is rotated into the heading frame with the known constant yaw.
 """

@@ -1,0 +1,67 @@
+"""``tbmpc simulate``: fly the AR.Drone simulator and write a flight log."""
+
+from __future__ import annotations
+
+import contextlib
+from pathlib import Path
+from typing import Callable, Iterator, Optional
+
+import typer
+
+from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
+from tbmpc_cli.config import load_config
+from tbmpc_cli.sim.run import simulate_to_log
+from tbmpc_cli.sim.scenario import SCENARIOS
+
+FORMATS = ("mcap", "mcap-ros1", "bag", "rosbag2")
+
+
+@contextlib.contextmanager
+def _progress(enabled: bool) -> Iterator[Optional[Callable[[float], None]]]:
+    """A rich progress bar on stderr fed with the fraction done (None when disabled)."""
+    if not enabled:
+        yield None
+        return
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    with Progress(TextColumn("simulating"), BarColumn(), TimeRemainingColumn(),
+                  console=Console(stderr=True), transient=True) as bar:
+        task = bar.add_task("sim", total=1.0)
+        yield lambda done: bar.update(task, completed=done)
+
+
+@app.command("simulate")
+@command
+def simulate_cmd(
+    config: Path = typer.Option(..., "--config", "-c", help="Pipeline config (YAML), e.g. pipelines/ardrone2.yaml."),
+    scenario: str = typer.Option("identification", "--scenario", "-s", help=f"One of: {', '.join(SCENARIOS)}."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Random seed (same seed: same flight, byte-identical MCAP)."),
+    duration: float = typer.Option(60.0, "--duration", "-t", help="Flight time after the lead-in [s]."),
+    out_path: Path = typer.Option(..., "--out", "-o", help="Log to write (.mcap, .bag, or a ROS 2 bag directory)."),
+    fmt: str = typer.Option("mcap", "--format", "-f", help=f"Log format: {', '.join(FORMATS)}."),
+    storage: str = typer.Option("sqlite3", "--storage", help="ROS 2 bag storage (with --format rosbag2): sqlite3 or mcap."),
+    yaw: Optional[float] = typer.Option(None, "--yaw", help="Constant heading [rad] (default: simulate.yaw of the config)."),
+    json_out: bool = JSON_OPTION,
+) -> None:
+    """Simulate an identification (or validation) flight and write it as a log."""
+    from tbmpc_cli.sim.errors import SimError
+
+    if scenario not in SCENARIOS:
+        raise SimError(f"--scenario: unknown scenario '{scenario}'; use one of {', '.join(SCENARIOS)}")
+    if fmt not in FORMATS:
+        raise SimError(f"--format: unknown log format '{fmt}'; use one of {', '.join(FORMATS)}")
+    if storage not in ("sqlite3", "mcap"):
+        raise SimError(f"--storage: unknown ROS 2 bag storage '{storage}'; use sqlite3 or mcap")
+    cfg = load_config(config)
+    with _progress(out.progress) as progress:
+        s = simulate_to_log(cfg, scenario, seed, duration, out_path, fmt=fmt, storage=storage, yaw=yaw, progress=progress)
+    zone = "inside" if s.get("inside_flight_zone", True) else "OUTSIDE"
+    out.result(
+        s,
+        f"wrote {out_path} ({fmt}): {scenario} flight, seed {seed}, {s['duration']:.1f} s, "
+        f"{s['pose_messages']} poses ({s['dropped_frames']} dropped), {s['command_messages']} commands "
+        f"({s['hover_commands']} hover); x in [{s['position_x'][0]:.2f}, {s['position_x'][1]:.2f}], "
+        f"y in [{s['position_y'][0]:.2f}, {s['position_y'][1]:.2f}] m ({zone} the flight zone), "
+        f"max |v| {s['max_speed']:.2f} m/s, max |tilt| {s['max_tilt']:.3f} rad",
+    )

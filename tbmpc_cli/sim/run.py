@@ -1,0 +1,62 @@
+"""Simulate a flight and write it as a log: what ``tbmpc simulate`` does."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable, Optional
+
+import numpy as np
+
+from tbmpc_cli.config import Config
+from tbmpc_cli.logs.record import FlightRecord
+from tbmpc_cli.sim.flight import simulate_flight
+from tbmpc_cli.sim.policy import Policy
+
+
+def flight_summary(record: FlightRecord, constraints: Optional[Any] = None) -> dict[str, Any]:
+    """Figures of a simulated flight from its truth (heading frame) and streams."""
+    T = record.truth.data
+    cmd = record.cmd.data
+    frames = len(record.truth.stamp)
+    summary: dict[str, Any] = {
+        "duration": float(record.cmd.log_time[-1] - record.cmd.log_time[0]) if len(cmd) else 0.0,
+        "pose_messages": int(len(record.pose.stamp)),
+        "dropped_frames": int(frames - len(record.pose.stamp)),
+        "command_messages": int(len(cmd)),
+        "hover_commands": int(np.count_nonzero(np.all(cmd == 0.0, axis=1))),
+        "yaw": float(record.yaw),
+    }
+    for i, axis in enumerate(("x", "y")):
+        summary[f"position_{axis}"] = [float(T[:, 3 * i].min()), float(T[:, 3 * i].max())]
+    summary["max_speed"] = float(np.abs(T[:, [1, 4]]).max())
+    summary["max_tilt"] = float(np.abs(T[:, [2, 5]]).max())
+    summary["max_command"] = float(np.abs(cmd[:, :2]).max()) if len(cmd) else 0.0
+    if constraints is not None:
+        lo, hi = constraints.position
+        summary["inside_flight_zone"] = bool(T[:, [0, 3]].min() >= lo and T[:, [0, 3]].max() <= hi)
+    return summary
+
+
+def simulate_to_log(
+    cfg: Config,
+    scenario: str,
+    seed: int,
+    duration: float,
+    out: str | Path,
+    *,
+    fmt: str = "mcap",
+    storage: str = "sqlite3",
+    policy: Optional[Policy] = None,
+    yaw: Optional[float] = None,
+    progress: Optional[Callable[[float], None]] = None,
+) -> dict[str, Any]:
+    """Fly, write the log atomically (tbmpc_cli.logs.writer) and return :func:`flight_summary` plus the path."""
+    from tbmpc_cli.logs.writer import write_flight  # the file formats live in tbmpc_cli.logs
+
+    record = simulate_flight(cfg, scenario, seed, duration, policy=policy, yaw=yaw, progress=progress)
+    write_flight(record, out, fmt=fmt, storage=storage)  # type: ignore[arg-type]
+    summary = {"log": str(out), "format": fmt, "scenario": scenario, "seed": seed}
+    if fmt == "rosbag2":
+        summary["storage"] = storage
+    summary.update(flight_summary(record, cfg.constraints))
+    return summary
