@@ -78,6 +78,10 @@ class TubeMPC:
             for j in range(i + 1):
                 Gam[3 * i : 3 * i + 3, j] = (powers[i - j] @ art.B)[:, 0]
         self._Phi, self._Gam = Phi, Gam
+        # the plan check compares v = [X̄_1..X̄_{N−1}, Ū_0..Ū_{N−1}] with these bounds in one go
+        self._v = np.empty(4 * N - 3)
+        self._v_lo = np.concatenate([np.tile(art.x_lo, N - 1), np.full(N, art.u_lo)]) - CHECK_TOL
+        self._v_hi = np.concatenate([np.tile(art.x_hi, N - 1), np.full(N, art.u_hi)]) + CHECK_TOL
         self._K = art.K[0].copy()
         self._B = art.B[:, 0].copy()
         self._x: np.ndarray | None = None
@@ -202,18 +206,20 @@ class TubeMPC:
     # ------------------------------------------------------------------ internals
 
     def _checked(self, sol: QPSolution, x_r: np.ndarray, lam: float) -> np.ndarray | None:
-        """The plan's inputs if OSQP solved and the plan, propagated exactly from X̄_k, is feasible."""
-        if not sol.solved or not np.all(np.isfinite(sol.u)):
+        """The plan's inputs if OSQP solved and the plan, propagated exactly from X̄_k, is feasible
+        (X̄_i ∈ X̄ for i = 1..N−1, Ū_i ∈ Ū, X̄_N ∈ λ X̄f(0) ⊕ {X_r}); NaN fails every comparison."""
+        if not sol.solved:
             return None
-        art = self.art
         u = sol.u
-        if np.any(u < art.u_lo - CHECK_TOL) or np.any(u > art.u_hi + CHECK_TOL):
+        X = self._Phi @ self._x
+        X += self._Gam @ u
+        n = 3 * (self.art.N - 1)
+        v = self._v
+        v[:n] = X[:n]
+        v[n:] = u
+        if not (np.all(v >= self._v_lo) and np.all(v <= self._v_hi)):
             return None
-        X = (self._Phi @ self._x + self._Gam @ u).reshape(-1, 3)
-        inner = X[:-1]
-        if np.any(inner < art.x_lo - CHECK_TOL) or np.any(inner > art.x_hi + CHECK_TOL):
-            return None
-        if np.any(self.qp.Hf @ (X[-1] - x_r) > lam * self.qp.hf + CHECK_TOL):
+        if not np.all(self.qp.Hf @ (X[n:] - x_r) <= lam * self.qp.hf + CHECK_TOL):
             return None
         return u.copy()
 
