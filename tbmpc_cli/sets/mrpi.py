@@ -196,36 +196,45 @@ class MRPI:
         return bool(result[0]) if single else result
 
     def _lp_distance(self, z: np.ndarray) -> float:
-        G = self.generators * self.factor  # (s, nv, n)
-        s, nv, n = G.shape
-        active = np.zeros((s, nv), dtype=bool)
-        E = np.vstack([np.eye(n), -np.eye(n)])
-        active[np.arange(s)[:, None], np.einsum("jn,svn->sjv", E, G).argmax(axis=2)] = True
-        c = np.r_[-z, z, np.ones(s)]  # minimise −(d⁺−d⁻)ᵀz + Σ t_i
-        l1 = np.r_[np.ones(2 * n), np.zeros(s)][None, :]
-        for _ in range(200):
-            blk, ver = np.nonzero(active)
-            g = G[blk, ver]  # (m, n)
-            m = len(blk)
-            A_ub = sp.vstack(
-                [sp.hstack([sp.csr_matrix(g), sp.csr_matrix(-g), sp.csr_matrix((-np.ones(m), (np.arange(m), blk)), shape=(m, s))]),
-                 sp.csr_matrix(l1)],
-                format="csr",
-            )
-            b_ub = np.r_[np.zeros(m), 1.0]
-            bounds = [(0, None)] * (2 * n) + [(None, None)] * s
-            res = linprog(c, A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs")
-            if res.status != 0:
-                raise SetsError(f"membership LP failed: {res.message}")
-            d = res.x[:n] - res.x[n : 2 * n]
-            t = res.x[2 * n :]
-            vals = np.einsum("n,svn->sv", d, G)
-            best = vals.argmax(axis=1)
-            viol = (vals[np.arange(s), best] > t + 1e-10) & ~active[np.arange(s), best]
-            if not viol.any():
-                return max(0.0, float(-res.fun))
-            active[np.flatnonzero(viol), best[viol]] = True
-        raise SetsError("membership LP: constraint generation did not converge")
+        return sum_of_hulls_distance(z, self.generators * self.factor)
+
+
+def sum_of_hulls_distance(z: np.ndarray, G: np.ndarray) -> float:
+    """∞-norm distance from z to ⊕_i conv{G[i, v] : v} (G: (s, n_v, n)), exactly.
+
+    dist_∞(z, S) = max_{‖d‖₁ <= 1} dᵀz − h_S(d) with h_S(d) = Σ_i max_v dᵀG_iv: the LP
+    max dᵀz − Σ_i t_i s.t. t_i >= dᵀ G_iv, d = d⁺ − d⁻, Σ(d⁺ + d⁻) <= 1, solved by
+    constraint generation (see :meth:`MRPI.distance`). With s = 1 it is the distance to a
+    V-polytope (used for W).
+    """
+    s, nv, n = G.shape
+    active = np.zeros((s, nv), dtype=bool)
+    E = np.vstack([np.eye(n), -np.eye(n)])
+    active[np.arange(s)[:, None], np.einsum("jn,svn->sjv", E, G).argmax(axis=2)] = True
+    c = np.r_[-z, z, np.ones(s)]  # minimise −(d⁺−d⁻)ᵀz + Σ t_i
+    l1 = np.r_[np.ones(2 * n), np.zeros(s)][None, :]
+    bounds = [(0, None)] * (2 * n) + [(None, None)] * s
+    for _ in range(500):
+        blk, ver = np.nonzero(active)
+        g = G[blk, ver]  # (m, n)
+        m = len(blk)
+        A_ub = sp.vstack(
+            [sp.hstack([sp.csr_matrix(g), sp.csr_matrix(-g), sp.csr_matrix((-np.ones(m), (np.arange(m), blk)), shape=(m, s))]),
+             sp.csr_matrix(l1)],
+            format="csr",
+        )
+        res = linprog(c, A_ub=A_ub, b_ub=np.r_[np.zeros(m), 1.0], bounds=bounds, method="highs")
+        if res.status != 0:
+            raise SetsError(f"membership LP failed: {res.message}")
+        d = res.x[:n] - res.x[n : 2 * n]
+        t = res.x[2 * n :]
+        vals = np.einsum("n,svn->sv", d, G)
+        best = vals.argmax(axis=1)
+        viol = (vals[np.arange(s), best] > t + 1e-10) & ~active[np.arange(s), best]
+        if not viol.any():
+            return max(0.0, float(-res.fun))
+        active[np.flatnonzero(viol), best[viol]] = True
+    raise SetsError("membership LP: constraint generation did not converge")
 
 
 def mrpi_outer(

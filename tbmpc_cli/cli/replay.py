@@ -1,0 +1,68 @@
+"""`tbmpc replay`: did a validation flight stay inside the guarantees?"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
+from tbmpc_cli.config import load_config
+from tbmpc_cli.errors import CheckFailed
+from tbmpc_cli.replay.data import SECTIONS
+from tbmpc_cli.replay.stage import ReplayResult, run_replay
+
+LABELS = {
+    "disturbance": "disturbance  W_k^m ∈ W",
+    "tube": "tube         X_k − X̄_k ∈ Z",
+    "state_constraints": "state        X_k ∈ X",
+    "input_constraints": "input        U_k ∈ U",
+}
+
+
+def _human(r: ReplayResult, path: Path) -> str:
+    lines = [f"wrote {path}"]
+    nom = f"nominal trajectory: {r.nominal_source}"
+    if r.rebuild_max_diff is not None:
+        nom += f" (rebuilt from /tbmpc/reference: max difference {r.rebuild_max_diff:.2e})"
+    lines.append(nom)
+    for name in SECTIONS:
+        s = r.sections[name]
+        pct = 100.0 * s.inside / s.total if s.total else 100.0
+        lines.append(f"{LABELS[name]}: {s.inside}/{s.total} inside ({pct:.1f} %), max excess {s.max_excess:.3g}, "
+                     f"{len(s.events)} event(s)")
+        for e in s.events[:5]:
+            lines.append(f"    axis {e['axis']} k = {e['k']} t = {e['t']:.2f} s excess {e['excess']:.3g}")
+        if len(s.events) > 5:
+            lines.append(f"    ... {len(s.events) - 5} more in {path}")
+    for name, p in r.figures.items():
+        lines.append(f"figure {name}: {p}")
+    lines.append("all checks hold" if r.ok else "CHECK FAILED")
+    return "\n".join(lines)
+
+
+@app.command("replay")
+@command
+def replay_cmd(
+    log: Path = typer.Argument(..., help="Validation flight log (.mcap, .bag or ROS 2 bag directory)."),
+    controller: Path = typer.Option(..., "--controller", help="controller.json (from tbmpc export)."),
+    config: Path = typer.Option(Path("pipelines/ardrone2.yaml"), "--config", help="Pipeline config (log topics, τ)."),
+    out_path: Path = typer.Option(Path("replay.json"), "--out", help="Where to write replay.json."),
+    figures: Optional[Path] = typer.Option(None, "--figures", help="Folder for the paper's figures 1–4."),
+    svg: bool = typer.Option(False, "--svg", help="Write the figures as SVG instead of PNG."),
+    json_out: bool = JSON_OPTION,
+) -> None:
+    """Check a validation flight: W_k^m ∈ W, X_k − X̄_k ∈ Z, X_k ∈ X, U_k ∈ U.
+
+    Exit 0 when everything holds, 1 when any check fails (gate a release on it), 2 for bad input.
+
+    Example: tbmpc replay build/validation.mcap --controller build/controller.json
+    --config pipelines/ardrone2.yaml --out build/replay.json --figures build/figures
+    """
+    result = run_replay(log, controller, load_config(config), out_path, figures=figures,
+                        fmt="svg" if svg else "png", on_warning=out.warn, progress=out.progress)
+    out.result({"out": str(out_path), **result.summary()}, _human(result, out_path))
+    if not result.ok:
+        failed = [n for n in SECTIONS if not result.sections[n].ok]
+        raise CheckFailed(f"{log}: the flight leaves the guarantees in: {', '.join(failed)} (see {out_path})")

@@ -1,0 +1,64 @@
+"""The data a replay produces: what ``replay.json`` holds and what the figures draw.
+
+Every figure and report number is drawn from these arrays, so a test can check
+that the plotted series equal the replay's data.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass
+class Section:
+    """One check of DESIGN.md §2 ``replay.json``: counts, worst excess, every event."""
+
+    total: int = 0
+    inside: int = 0
+    max_excess: float = 0.0
+    #: [{"axis": "x", "k": 17, "t": 0.85, "excess": 0.003}, ...]
+    events: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.inside == self.total
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"total": self.total, "inside": self.inside, "max_excess": self.max_excess, "events": self.events}
+
+
+@dataclass
+class AxisTrace:
+    """One axis of the validation flight on the τ grid (heading frame).
+
+    ``t`` (K,) s from the grid start; ``X`` (K, 3) measured [position, velocity, tilt];
+    ``U`` (K,) applied input; ``Xbar`` (K, 3) nominal state X̄_k; ``Ubar`` (K,) nominal
+    move Ū_k; ``reference`` (K,) waypoint position r_k; ``controlled`` (K,) bool: a
+    nominal exists at k (the controller was running); ``checked`` (K,) bool: sample
+    used in the checks (controlled and valid); ``W_meas`` (m, 3) disturbance
+    realisations W_k^m = X_{k+1} − A X_k − B U_k and ``W_k`` (m,) their grid indices;
+    ``tube_error`` (K, 3) X_k − X̄_k (NaN where not controlled).
+    """
+
+    t: np.ndarray
+    X: np.ndarray
+    U: np.ndarray
+    Xbar: np.ndarray
+    Ubar: np.ndarray
+    reference: np.ndarray
+    controlled: np.ndarray
+    checked: np.ndarray
+    W_meas: np.ndarray
+    W_k: np.ndarray
+
+    @property
+    def tube_error(self) -> np.ndarray:
+        err = self.X - self.Xbar
+        err[~self.controlled] = np.nan
+        return err
+
+
+SECTIONS = ("disturbance", "tube", "state_constraints", "input_constraints")

@@ -1,0 +1,187 @@
+"""``tbmpc replay``: ingest a validation log, rebuild or read the nominal trajectory, run the
+four checks (:mod:`.checks`), write ``replay.json`` and the figures.
+
+``replay.json`` (schema ``tbmpc.replay/1``) holds the four sections of DESIGN.md §2
+(``disturbance``, ``tube``, ``state_constraints``, ``input_constraints``), the
+``tolerance``, the ``log``, the ``axes``, ``nominal`` (its source and, when the log
+has it, the largest difference between the logged and the rebuilt nominal
+trajectory), and ``series``: per axis the arrays of :class:`.data.AxisTrace`, so
+that figures and reports are redrawn from the file alone.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Optional
+
+import numpy as np
+
+from tbmpc_cli.artifacts import load_json_artifact, write_json_artifact
+from tbmpc_cli.config import Config
+from tbmpc_cli.controller.artifact import ControllerArtifact, load_controller
+from tbmpc_cli.logs import flags as F
+from tbmpc_cli.logs.dataset import Dataset
+from tbmpc_cli.logs.ingest import ingest_logs
+from tbmpc_cli.logs.reader import read_log
+from tbmpc_cli.replay.checks import TOLERANCE, check_flight, disturbances
+from tbmpc_cli.replay.data import SECTIONS, AxisTrace, Section
+from tbmpc_cli.replay.errors import ReplayError
+from tbmpc_cli.replay.nominal import (
+    NOMINAL_TOPIC,
+    REFERENCE_TOPIC,
+    Nominal,
+    align,
+    heading_frame,
+    logged_nominal,
+    phase_starts,
+    rebuild_nominal,
+)
+
+SCHEMA = "tbmpc.replay/1"
+SERIES_KEYS = ("t", "X", "U", "Xbar", "Ubar", "reference", "controlled", "checked", "W_meas", "W_k")
+Warn = Optional[Callable[[str], None]]
+
+
+@dataclass
+class ReplayResult:
+    sections: dict[str, Section]
+    traces: dict[str, AxisTrace]
+    nominal_source: str
+    rebuild_max_diff: float | None
+    figures: dict[str, Path] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return all(s.ok for s in self.sections.values())
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "ok": self.ok,
+            "nominal": {"source": self.nominal_source, "rebuild_max_diff": self.rebuild_max_diff},
+            **{k: {"total": s.total, "inside": s.inside, "max_excess": s.max_excess, "events": len(s.events)}
+               for k, s in self.sections.items()},
+            "figures": {k: str(v) for k, v in self.figures.items()},
+        }
+
+
+def _decode(raw, topic: str) -> tuple[np.ndarray, list[Any]]:
+    tm = raw.messages.get(topic)
+    if tm is None or not tm.data:
+        return np.zeros(0, dtype=np.int64), []
+    return np.asarray(tm.log_ns, dtype=np.int64), [tm.decode(b) for b in tm.data]
+
+
+def nominal_on_grid(log: Path, ds: Dataset, art: ControllerArtifact, axes: tuple[str, ...]) -> tuple[Nominal, float | None]:
+    """The nominal trajectory on the dataset grid, logged or rebuilt (:mod:`.nominal`)."""
+    src = ds.meta["sources"][0]
+    t0_ns = int(src["grid_start_ns"])
+    yaw = float(src.get("yaw", 0.0))
+    raw = read_log(log, {NOMINAL_TOPIC, REFERENCE_TOPIC})
+    K = len(ds.t)
+    rel = lambda ns: (ns - t0_ns) * 1e-9  # noqa: E731
+
+    ref_ns, ref_msgs = _decode(raw, REFERENCE_TOPIC)
+    if not ref_msgs:
+        raise ReplayError(f"{log}: topic '{REFERENCE_TOPIC}' is missing or empty; a validation log flown with "
+                          "tbmpc's controller logs the waypoint there (tbmpc simulate --controller ...)")
+    xy = heading_frame(np.array([[m.point.x, m.point.y] for m in ref_msgs], dtype=float), yaw)
+    ridx = align(ds.t, rel(ref_ns), ds.tau, REFERENCE_TOPIC)
+    reference = {a: np.full(K, np.nan) for a in axes}
+    for a in axes:
+        reference[a][ridx[ridx >= 0]] = xy[ridx >= 0, 0 if a == "x" else 1]
+
+    nom_ns, nom_msgs = _decode(raw, NOMINAL_TOPIC)
+    flags = ds.extra.get("flags", np.zeros(K, dtype=np.int64))
+    X0 = {a: ds.X[a].copy() for a in axes}  # X̄_0 at phase starts: the measured state unless logged
+    if nom_msgs:
+        data = np.array([np.asarray(m.data, dtype=float) for m in nom_msgs])
+        nidx = align(ds.t, rel(nom_ns), ds.tau, NOMINAL_TOPIC)
+        Xbar, Ubar, controlled = logged_nominal(K, nidx, data, axes)
+        for a in axes:
+            X0[a][controlled] = Xbar[a][controlled]
+        source = "logged"
+    else:
+        controlled = np.zeros(K, dtype=bool)
+        controlled[ridx[ridx >= 0]] = True
+        controlled &= (flags & F.AUTO_HOVER) == 0  # the runtime is paused while the drone hovers
+        source = "rebuilt"
+    diff: float | None = None
+    rebuilt = {a: rebuild_nominal(art, a, reference[a], controlled, X0[a]) for a in axes}
+    if source == "logged":
+        diff = max(float(np.nanmax(np.abs(rebuilt[a][0][controlled] - Xbar[a][controlled]), initial=0.0)) for a in axes)
+        diff = max(diff, max(float(np.nanmax(np.abs(rebuilt[a][1][controlled] - Ubar[a][controlled]), initial=0.0)) for a in axes))
+    else:
+        Xbar = {a: rebuilt[a][0] for a in axes}
+        Ubar = {a: rebuilt[a][1] for a in axes}
+    return Nominal(Xbar=Xbar, Ubar=Ubar, reference=reference, controlled=controlled, source=source), diff
+
+
+def build_traces(ds: Dataset, art: ControllerArtifact, nom: Nominal, axes: tuple[str, ...]) -> dict[str, AxisTrace]:
+    checked = nom.controlled & ds.valid
+    pair = checked[:-1] & checked[1:] & (ds.segment[:-1] == ds.segment[1:])
+    traces = {}
+    for a in axes:
+        W, k = disturbances(ds.X[a], ds.U[a], art.A, art.B, pair)
+        traces[a] = AxisTrace(t=ds.t, X=ds.X[a], U=ds.U[a], Xbar=nom.Xbar[a], Ubar=nom.Ubar[a],
+                              reference=nom.reference[a], controlled=nom.controlled, checked=checked, W_meas=W, W_k=k)
+    return traces
+
+
+def _series(tr: AxisTrace) -> dict[str, Any]:
+    """The arrays of a trace for JSON: X̄, Ū and the reference are 0 where not controlled
+    (``controlled`` says where they hold), since JSON has no NaN."""
+    return {k: np.nan_to_num(np.asarray(getattr(tr, k), dtype=float), nan=0.0) if k in ("Xbar", "Ubar", "reference")
+            else getattr(tr, k) for k in SERIES_KEYS}
+
+
+def run_replay(
+    log: str | Path,
+    controller: str | Path,
+    cfg: Config,
+    out: str | Path,
+    *,
+    figures: str | Path | None = None,
+    fmt: str = "png",
+    tol: float = TOLERANCE,
+    on_warning: Warn = None,
+    progress: bool = False,
+) -> ReplayResult:
+    """Replay ``log`` against ``controller`` and write ``replay.json`` (and figures)."""
+    log = Path(log)
+    art = load_controller(controller)
+    if abs(art.tau - cfg.tau) > 1e-12:
+        raise ReplayError(f"{controller}: tau {art.tau:g} s differs from the config's tau {cfg.tau:g} s")
+    ds = ingest_logs([log], cfg, on_warning=on_warning, progress=progress)
+    axes = tuple(a for a in cfg.axes if a in ds.X)
+    nom, diff = nominal_on_grid(log, ds, art, axes)
+    if not nom.controlled.any():
+        raise ReplayError(f"{log}: no grid step carries a nominal state or waypoint; not a validation flight")
+    traces = build_traces(ds, art, nom, axes)
+    sections = check_flight(traces, art.W, art.tube(), art.X, art.U, tol)
+    result = ReplayResult(sections=sections, traces=traces, nominal_source=nom.source, rebuild_max_diff=diff)
+    payload = {
+        **{name: sections[name].to_dict() for name in SECTIONS},
+        "tolerance": tol,
+        "log": str(log),
+        "axes": list(axes),
+        "ok": result.ok,
+        "nominal": {"source": nom.source, "rebuild_max_diff": diff},
+        "series": {a: _series(tr) for a, tr in traces.items()},
+    }
+    if figures is not None:
+        from tbmpc_cli.replay.figures import draw_figures
+
+        result.figures = draw_figures(traces, art, Path(figures), fmt=fmt)
+    write_json_artifact(out, SCHEMA, payload, inputs=[log, controller, *([cfg.path] if cfg.path else [])])
+    return result
+
+
+def load_replay(path: str | Path):
+    """``replay.json`` (checked schema and checksum) -> the Artifact (sections, series, ...)."""
+    art = load_json_artifact(path, SCHEMA)
+    for name in SECTIONS:
+        sec = art.mapping(name)
+        if not {"total", "inside", "max_excess", "events"} <= set(sec):
+            raise art.error(name, "needs total, inside, max_excess and events")
+    return art
