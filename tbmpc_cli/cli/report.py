@@ -1,0 +1,43 @@
+"""`tbmpc report`: the build directory's key numbers beside the paper's, with the figures."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
+from tbmpc_cli.replay.report import ReportError, ReportResult, write_report
+
+
+def _human(r: ReportResult) -> str:
+    lines = [f"wrote {r.markdown}" + (f" and {r.html}" if r.html else "")]
+    lines.append("validation flight: " + ("every check holds" if r.ok else "VIOLATIONS found (see the report)"))
+    if r.missing:
+        lines.append("not in the report: " + ", ".join(sorted(r.missing)))
+    lines += [f"stale: {s}" for s in r.stale]
+    return "\n".join(lines)
+
+
+@app.command("report")
+@command
+def report_cmd(
+    build_dir: Path = typer.Argument(..., help="Build directory with sets.json and replay.json (and the other artifacts)."),
+    out_path: Optional[Path] = typer.Option(None, "--out", help="Markdown report (default BUILD_DIR/report.md)."),
+    html_path: Optional[Path] = typer.Option(None, "--html", help="Self-contained HTML report (default: --out with .html)."),
+    no_html: bool = typer.Option(False, "--no-html", help="Write the Markdown report only."),
+    json_out: bool = JSON_OPTION,
+) -> None:
+    """Write the report: A, B, α, β, W, the tube (s, α, ε), X̄, Ū, the MOAS and the replay's
+    containment beside the paper's values, with Figs. 1–4 and the sweep heat-map.
+
+    Missing optional artifacts are stated in the report; a missing or corrupt sets.json or
+    replay.json is exit 2. The exit code does not depend on the replay's verdict (tbmpc replay gates).
+
+    Example: tbmpc report build/demo --out build/demo/report.md
+    """
+    if no_html and html_path is not None:
+        raise ReportError("--html and --no-html exclude each other; give one of them")
+    result = write_report(build_dir, out_path, html_path, html_page=not no_html)
+    out.result(result.summary(), _human(result))

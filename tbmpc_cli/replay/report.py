@@ -1,0 +1,642 @@
+"""``tbmpc report``: the numbers a reader of the paper looks for, beside the paper's, with the
+figures — as Markdown and as a self-contained HTML page (images embedded as data URIs).
+
+It reads a build directory with fixed file names (DESIGN.md §1–2):
+
+========================  ==========================================  =========
+file                      content                                     needed
+========================  ==========================================  =========
+``sets.json``             A, B, K, W, mRPI (s, α, ε), Z, X̄, Ū, MOAS   required
+``replay.json``           the four containment sections of §2         required
+``model.json``            A, B, α, β, samples, residual RMS           optional
+``sweep.json``            (α, β) grid cells and the chosen cell       optional
+``heatmap.png``           the sweep's heat-map                        optional
+``disturbance.json``      W and the residuals it was made from        optional
+``controller.json``       N, Q, R, τ of the online law                optional
+``figures/*.png``         Figs. 1–4 of the replay                     optional
+========================  ==========================================  =========
+
+A missing or unreadable optional file is stated in the report; a missing or
+corrupt required one is an error (exit 2) naming the file. The provenance
+recorded in each artifact (``inputs``: path and sha256) is compared with the
+files of the build directory, and a stale artifact (made from another version
+of a file that is now in the directory) is stated too.
+
+The paper's values (AR.Drone 2.0 paper, §4–5; DESIGN.md §3) are shown where
+the paper gives them. The support values of Z implied by the paper's X̄ and
+Ū (h_Z = bound of X − bound of X̄) and the MOAS of the paper's X̄, Ū (Gilbert &
+Tan 1991; determination index 28, 68 rows, computed independently, DESIGN.md
+§4) are shown as derived references and labelled so.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from tbmpc_cli.artifacts import Artifact, atomic_path, load_json_artifact, sha256_file
+from tbmpc_cli.errors import TbmpcError
+from tbmpc_cli.replay.data import SECTIONS, Section
+from tbmpc_cli.sets.design import SetsDesign, load_sets
+
+REPLAY_SCHEMA = "tbmpc.replay/1"
+MAX_IMAGE_BYTES = 32 << 20
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+#: events listed per section (all are counted)
+MAX_EVENTS_LISTED = 12
+
+#: the paper's values (§4 identification, §5.1 design; X̄ read as H = [I; −I], DESIGN.md §3)
+PAPER = {
+    "A": np.array([[1.0, 0.049, 0.0524], [0.0, 0.97, 0.4294], [0.0, 0.0, 0.9389]]),
+    "B": np.array([[0.005], [0.01], [0.0695]]),
+    "alpha": 0.97,
+    "beta": 0.97,
+    "tau": 0.05,
+    "K": np.array([[-0.5, -0.4, -1.0]]),
+    "Q": np.diag([0.8, 1.2, 1.0]),
+    "R": 5.0,
+    "N": 30,
+    "Xbar_lo": np.array([-0.1, -0.321, -0.094]),
+    "Xbar_hi": np.array([1.3, 0.321, 0.094]),
+    "Ubar": 0.332,
+}
+#: derived from the paper's X and X̄ (bound − tightened bound; DESIGN.md §3) and computed for its X̄, Ū (§4)
+DERIVED = {"hZ": np.array([0.5, 0.679, 0.206]), "hKZ": 0.228, "moas_index": 28, "moas_rows": 68}
+STATES = ("position [m]", "velocity [m/s]", "angle [rad]")
+SECTION_TITLES = {
+    "disturbance": "disturbance W_k^m ∈ W",
+    "tube": "tube X_k − X̄_k ∈ Z",
+    "state_constraints": "state X_k ∈ X",
+    "input_constraints": "input U_k ∈ U",
+}
+FIGURE_CAPTIONS = {
+    "fig1_disturbance": "Fig. 1. Disturbance set W used for the design and the disturbance realisations of the validation flight (x and y).",
+    "fig2_tube": "Fig. 2. Invariant set Z and the error trajectory X − X̄ of the validation flight (x and y).",
+    "fig3_trajectory": "Fig. 3. Horizontal (x, y) trajectory of the validation flight, the waypoints and the flight zone.",
+    "fig4_x": "Fig. 4. Position, speed, angle and input over time, axis x: real and nominal, with the real and tightened constraints.",
+    "fig4_y": "Fig. 4 (y). The same for axis y.",
+}
+
+
+class ReportError(TbmpcError):
+    """The report cannot be made (a required artifact is missing or corrupt, the output is unwritable)."""
+
+
+# --------------------------------------------------------------------------- document model
+
+
+@dataclass
+class Heading:
+    level: int
+    text: str
+
+
+@dataclass
+class Para:
+    text: str
+
+
+@dataclass
+class Table:
+    header: list[str]
+    rows: list[list[str]]
+
+
+@dataclass
+class Image:
+    path: Path
+    caption: str
+
+
+Block = Heading | Para | Table | Image
+
+
+# --------------------------------------------------------------------------- formatting
+
+
+def fnum(v: Any, digits: int = 4) -> str:
+    """A number (or None) for a table cell."""
+    if v is None:
+        return "—"
+    if isinstance(v, (bool, np.bool_)):
+        return "yes" if v else "no"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    return f"{float(v):.{digits}g}"
+
+
+def fmat(M: Any, digits: int = 4) -> str:
+    """A matrix as ``[a b; c d]`` (rows separated by ``;``)."""
+    A = np.atleast_2d(np.asarray(M, dtype=float))
+    return "[" + "; ".join(" ".join(fnum(v, digits) for v in row) for row in A) + "]"
+
+
+def fbox(lo: Sequence[float], hi: Sequence[float], digits: int = 4) -> str:
+    names = ("x", "v", "φ")
+    return ", ".join(f"{fnum(a, digits)} ≤ {n} ≤ {fnum(b, digits)}" for n, a, b in zip(names, lo, hi))
+
+
+# --------------------------------------------------------------------------- reading the build
+
+
+@dataclass
+class ReplaySummary:
+    """``replay.json`` as the report needs it."""
+
+    sections: dict[str, Section]
+    tolerance: float | None
+    log: str
+    axes: list[str]
+    inputs: list[dict[str, str]]
+    #: where X̄ came from ("logged" / "rebuilt" ...) and the logged-vs-rebuilt difference, when recorded
+    nominal_source: str = ""
+    rebuild_max_diff: float | None = None
+
+    @property
+    def ok(self) -> bool:
+        return all(s.ok for s in self.sections.values())
+
+
+def _section(art: Artifact, key: str) -> Section:
+    raw = art.mapping(key)
+
+    def fail(msg: str) -> ReportError:
+        return ReportError(f"{art.path}: key '{key}': {msg}; regenerate it with tbmpc replay")
+
+    vals: dict[str, Any] = {}
+    for name in ("total", "inside"):
+        v = raw.get(name)
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise fail(f"'{name}' must be a non-negative integer")
+        vals[name] = v
+    if vals["inside"] > vals["total"]:
+        raise fail("'inside' exceeds 'total'")
+    mx = raw.get("max_excess")
+    if isinstance(mx, bool) or not isinstance(mx, (int, float)) or not np.isfinite(mx):
+        raise fail("'max_excess' must be a finite number")
+    events = raw.get("events")
+    if not isinstance(events, list) or not all(isinstance(e, dict) for e in events):
+        raise fail("'events' must be a list of {axis, k, t, excess}")
+    for e in events:
+        if not isinstance(e.get("axis"), str) or not all(
+            isinstance(e.get(n), (int, float)) and not isinstance(e.get(n), bool) for n in ("k", "t", "excess")
+        ):
+            raise fail("every event needs 'axis' (text) and numbers 'k', 't', 'excess'")
+    return Section(total=vals["total"], inside=vals["inside"], max_excess=float(mx), events=events)
+
+
+def load_replay_summary(path: str | Path) -> ReplaySummary:
+    """Read ``replay.json`` (schema ``tbmpc.replay/1``, DESIGN.md §2) strictly; errors name the file and key."""
+    art = load_json_artifact(path, REPLAY_SCHEMA)
+    sections = {k: _section(art, k) for k in SECTIONS}
+    tol = art.get("tolerance")
+    tolerance = float(tol) if isinstance(tol, (int, float)) and not isinstance(tol, bool) else None
+    axes = art.get("axes")
+    log = art.get("log")
+    inputs = art.get("inputs")
+    nom = art.get("nominal") if isinstance(art.get("nominal"), dict) else {}
+    diff = nom.get("rebuild_max_diff")
+    return ReplaySummary(
+        nominal_source=str(nom.get("source", "")),
+        rebuild_max_diff=float(diff) if isinstance(diff, (int, float)) and not isinstance(diff, bool) else None,
+        sections=sections,
+        tolerance=tolerance,
+        log=str(log) if log is not None else "",
+        axes=[str(a) for a in axes] if isinstance(axes, list) else [],
+        inputs=[i for i in inputs if isinstance(i, dict)] if isinstance(inputs, list) else [],
+    )
+
+
+@dataclass
+class Build:
+    """What was found in the build directory. ``optional[name]`` is the loaded artifact (``Artifact``)
+    or None; ``missing[name]`` says why an optional file is not used."""
+
+    folder: Path
+    sets: SetsDesign
+    sets_doc: Artifact
+    replay: ReplaySummary
+    optional: dict[str, Artifact | None] = field(default_factory=dict)
+    missing: dict[str, str] = field(default_factory=dict)
+    images: dict[str, Path] = field(default_factory=dict)
+    stale: list[str] = field(default_factory=list)
+
+
+OPTIONAL_JSON = {
+    "model.json": "tbmpc.model/1",
+    "sweep.json": "tbmpc.sweep/1",
+    "disturbance.json": "tbmpc.disturbance/1",
+    "controller.json": "tbmpc.controller/1",
+}
+
+
+def _required(path: Path, load: Callable[[Path], Any], what: str) -> Any:
+    if not path.is_file():
+        raise ReportError(f"{path}: required file not found; run {what} first (or point tbmpc report at the build directory)")
+    try:
+        return load(path)
+    except ReportError:
+        raise
+    except TbmpcError as err:
+        raise ReportError(f"{err} (required by tbmpc report)") from err
+    except (KeyError, TypeError, ValueError, IndexError) as err:  # malformed content the loader did not name
+        raise ReportError(f"{path}: malformed content ({type(err).__name__}: {err}); regenerate it with {what}") from err
+
+
+def _png(path: Path) -> str | None:
+    """None when ``path`` is a usable PNG, else why not."""
+    try:
+        size = path.stat().st_size
+        if size > MAX_IMAGE_BYTES:
+            return f"larger than {MAX_IMAGE_BYTES >> 20} MiB"
+        with open(path, "rb") as fh:
+            if fh.read(8) != PNG_MAGIC:
+                return "not a PNG file"
+    except OSError as err:
+        return f"unreadable ({err.strerror})"
+    return None
+
+
+def _stale(folder: Path, name: str, doc: Artifact | None) -> list[str]:
+    """Inputs recorded in ``doc`` that are files of this build directory with another sha256 now."""
+    if doc is None:
+        return []
+    notes = []
+    for rec in doc.get("inputs") or []:
+        if not isinstance(rec, dict) or not isinstance(rec.get("path"), str):
+            continue
+        local = folder / Path(rec["path"]).name
+        if Path(rec["path"]).name in OPTIONAL_JSON or local.name in ("sets.json", "replay.json"):
+            if local.is_file() and sha256_file(local) != rec.get("sha256"):
+                notes.append(f"{name} was made from another version of {local.name} (sha256 differs): rebuild {name}")
+    return notes
+
+
+def read_build(folder: str | Path) -> Build:
+    """Load everything the report shows from ``folder`` (see the module docstring)."""
+    root = Path(folder)
+    if not root.is_dir():
+        raise ReportError(f"{root}: not a directory; give the build directory (with sets.json and replay.json)")
+    sets = _required(root / "sets.json", load_sets, "tbmpc sets")
+    sets_doc = load_json_artifact(root / "sets.json", "tbmpc.sets/1")
+    replay = _required(root / "replay.json", load_replay_summary, "tbmpc replay")
+    b = Build(folder=root, sets=sets, sets_doc=sets_doc, replay=replay)
+    for name, schema in OPTIONAL_JSON.items():
+        p = root / name
+        if not p.is_file():
+            b.optional[name] = None
+            b.missing[name] = "not in the build directory"
+            continue
+        try:
+            b.optional[name] = load_json_artifact(p, schema)
+        except TbmpcError as err:
+            b.optional[name] = None
+            b.missing[name] = f"unreadable: {err}"
+    candidates = {"heatmap": root / "heatmap.png"}
+    for stem in FIGURE_CAPTIONS:
+        candidates[stem] = root / "figures" / f"{stem}.png"
+    fig_dir = root / "figures"
+    if fig_dir.is_dir():
+        for p in sorted(fig_dir.glob("*.png")):
+            candidates.setdefault(p.stem, p)
+    for stem, p in candidates.items():
+        if not p.is_file():
+            b.missing[str(p.relative_to(root))] = "not in the build directory"
+            continue
+        why = _png(p)
+        if why:
+            b.missing[str(p.relative_to(root))] = why
+        else:
+            b.images[stem] = p
+    b.stale = _stale(root, "sets.json", sets_doc)
+    b.stale += _stale(root, "replay.json", load_json_artifact(root / "replay.json", REPLAY_SCHEMA))
+    for name, doc in b.optional.items():
+        b.stale += _stale(root, name, doc)
+    return b
+
+
+# --------------------------------------------------------------------------- composing
+
+
+def _getarr(doc: Artifact | None, key: str, shape: Sequence[int | None]) -> np.ndarray | None:
+    if doc is None or key not in doc:
+        return None
+    try:
+        return doc.array(key, shape)
+    except TbmpcError:
+        return None
+
+
+def _getnum(doc: Artifact | None, key: str) -> float | None:
+    if doc is None:
+        return None
+    v = doc.get(key)
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) else None
+
+
+def model_blocks(b: Build) -> list[Block]:
+    model = b.optional.get("model.json")
+    A = _getarr(model, "A", (3, 3))
+    B = _getarr(model, "B", (None, None))
+    src = "model.json"
+    if A is None:
+        A, B, src = b.sets.A, b.sets.B, "sets.json"
+    B = np.asarray(B, dtype=float).reshape(3, 1) if B is not None and np.size(B) == 3 else b.sets.B
+    rows = [
+        ["A", fmat(A), fmat(PAPER["A"]), fnum(np.abs(A - PAPER["A"]).max())],
+        ["B", fmat(B.T) + "ᵀ", fmat(PAPER["B"].T) + "ᵀ", fnum(np.abs(B - PAPER["B"]).max())],
+    ]
+    alpha, beta = _getnum(model, "alpha"), _getnum(model, "beta")
+    rows.append(["α (bound on a_v)", fnum(alpha), fnum(PAPER["alpha"]), fnum(None if alpha is None else abs(alpha - PAPER["alpha"]))])
+    rows.append(["β (bound on a_φ)", fnum(beta), fnum(PAPER["beta"]), fnum(None if beta is None else abs(beta - PAPER["beta"]))])
+    rows.append(["τ [s]", fnum(b.sets.tau), fnum(PAPER["tau"]), fnum(abs(b.sets.tau - PAPER["tau"]))])
+    if model is not None:
+        rows.append(["samples used", fnum(model.get("n_samples")), "—", ""])
+        rms = _getarr(model, "residual_rms", (3,))
+        if rms is not None:
+            rows.append(["residual RMS (x, v, φ)", fmat(rms[None, :]), "—", ""])
+    eig = np.linalg.eigvals(b.sets.AK)
+    rows.append(["spectral radius of A_K", fnum(float(np.max(np.abs(eig))), 5), "0.956 (A_K of the paper's A, B, K)", ""])
+    out: list[Block] = [Heading(2, "Identified model (paper §4, problem (12))"),
+                        Table(["quantity", "this build", "paper", "|difference|"], rows)]
+    note = f"A and B are read from {src}."
+    if src != "model.json":
+        note += f" model.json: {b.missing.get('model.json', 'not used')}."
+    out.append(Para(note))
+    return out
+
+
+def sweep_blocks(b: Build) -> list[Block]:
+    sweep = b.optional.get("sweep.json")
+    out: list[Block] = [Heading(2, "α/β sweep (paper §4)")]
+    if sweep is None:
+        out.append(Para(f"No sweep: sweep.json {b.missing.get('sweep.json', 'not in the build directory')}."))
+    else:
+        cells = sweep.get("cells") if isinstance(sweep.get("cells"), list) else []
+        feas = [c for c in cells if isinstance(c, dict) and c.get("feasible") is True]
+        best = sweep.get("best") if isinstance(sweep.get("best"), dict) else None
+        width = None
+        if best is not None:
+            for c in feas:
+                if c.get("alpha") == best.get("alpha") and c.get("beta") == best.get("beta"):
+                    width = c.get("z_position_width")
+        rows = [
+            ["cells (feasible)", f"{len(cells)} ({len(feas)})", "—"],
+            ["chosen (α, β)", "none" if best is None else f"({fnum(best.get('alpha'))}, {fnum(best.get('beta'))})", "(0.97, 0.97)"],
+            ["width of Z on position h_Z(e₁) + h_Z(−e₁) [m]", fnum(width), "1.0 (implied by the paper's X̄)"],
+        ]
+        out.append(Table(["quantity", "this build", "paper"], rows))
+        out.append(Para("Criterion: the smallest projection of the mRPI outer approximation on position "
+                        "among the cells where condition (8) holds (the paper compares the 100th outer approximations)."))
+    if "heatmap" in b.images:
+        out.append(Image(b.images["heatmap"], "The sweep's heat-map: width of Z on position over the (α, β) grid."))
+    else:
+        out.append(Para(f"No heat-map: heatmap.png {b.missing.get('heatmap.png', 'not in the build directory')}."))
+    return out
+
+
+def disturbance_blocks(b: Build) -> list[Block]:
+    W = b.sets.W
+    dist = b.optional.get("disturbance.json")
+    V = W.vertices if W.vertices is not None else W.vertex_enumeration()
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    rows = [
+        ["vertices of W", fnum(len(V)), "— (Fig. 1 only)"],
+        ["facets of W", fnum(len(W.h)), "—"],
+        ["bounding box of W", fbox(lo, hi), "—"],
+    ]
+    if dist is not None:
+        rows.insert(1, ["residuals W_k it was made from", fnum(dist.get("n_points")), "—"])
+    out: list[Block] = [Heading(2, "Disturbance set W = conv{W_k} (paper §4)"), Table(["quantity", "this build", "paper"], rows)]
+    if W.note:
+        out.append(Para(f"Note on W: {W.note}."))
+    if dist is None:
+        out.append(Para(f"W is read from sets.json; disturbance.json {b.missing.get('disturbance.json', '')}."))
+    return out
+
+
+def tube_blocks(b: Build) -> list[Block]:
+    d = b.sets
+    hz = d.z_axis_support()
+    hkz = float(d.mrpi.support(d.K.ravel()))
+    implied = DERIVED["hZ"]
+    rows = [
+        ["s (number of terms)", fnum(d.mrpi.s), "—"],
+        ["α (Raković 2005, α°(s) ≤ ε/(ε + M(s)))", fnum(d.mrpi.alpha), "—"],
+        ["ε (∞-norm on scaled states)", fnum(d.mrpi.epsilon), "—"],
+    ]
+    for j, name in enumerate(STATES):
+        rows.append([f"h_Z(±e) {name}", f"{fnum(hz[0, j])} / {fnum(hz[1, j])}", f"{fnum(implied[j])} (implied by X̄)"])
+    rows.append(["h_KZ", fnum(hkz), f"{fnum(DERIVED['hKZ'])} (implied by Ū)"])
+    out: list[Block] = [
+        Heading(2, "Tube Z: ε-outer mRPI approximation (Raković et al. 2005, Alg. 1)"),
+        Table(["quantity", "this build", "paper"], rows),
+        Para("Z = (1 − α)⁻¹ ⊕_{i<s} A_K^i W with A_K = A + B K; support values are exact, the plotted Z is its "
+             f"outer polytope over {len(d.Z.h)} directions."),
+    ]
+    return out
+
+
+def tightening_blocks(b: Build) -> list[Block]:
+    d = b.sets
+    x_lo, x_hi = -d.Xbar.h[3:], d.Xbar.h[:3]
+    u_hi, u_lo = float(d.Ubar.h[0]), -float(d.Ubar.h[1])
+    X_lo, X_hi = -d.X.h[3:], d.X.h[:3]
+    rows = [
+        ["X", fbox(X_lo, X_hi), fbox([-0.6, -1.0, -0.3], [1.8, 1.0, 0.3])],
+        ["X̄ = X ⊖ Z", fbox(x_lo, x_hi, 3), fbox(PAPER["Xbar_lo"], PAPER["Xbar_hi"], 3)],
+        ["U", f"|u| ≤ {fnum(float(d.U.h[0]))}", "|u| ≤ 0.56"],
+        ["Ū = U ⊖ K Z", f"{fnum(u_lo, 3)} ≤ u ≤ {fnum(u_hi, 3)}", f"|u| ≤ {PAPER['Ubar']}"],
+        ["max |X̄ bound − paper|", fnum(max(np.abs(x_lo - PAPER["Xbar_lo"]).max(), np.abs(x_hi - PAPER["Xbar_hi"]).max())), ""],
+        ["max |Ū bound − paper|", fnum(max(abs(u_hi - PAPER["Ubar"]), abs(-u_lo - PAPER["Ubar"]))), ""],
+    ]
+    cond = [r for r in (d.tightening.rows or []) if isinstance(r, dict) and "slack" in r]
+    feasible = bool(b.sets_doc.get("feasible", True))
+    worst = min(cond, key=lambda r: r["slack"]) if cond else None
+    rows.append(["condition (8): Z ⊆ X, K Z ⊆ U", "holds" if feasible else "FAILS", "holds"])
+    if worst is not None:
+        rows.append(["tightest row (slack)", f"{worst.get('name', '?')} ({fnum(worst['slack'])})", ""])
+    rows.append(["MOAS X̄f(0): irredundant rows", fnum(len(d.Xf0.h)), f"{DERIVED['moas_rows']} (computed for the paper's X̄, Ū)"])
+    rows.append(["MOAS determination index", fnum(d.moas_index), f"{DERIVED['moas_index']} (computed for the paper's X̄, Ū)"])
+    return [Heading(2, "Tightened constraints and terminal set (paper §5.1)"), Table(["set", "this build", "paper"], rows)]
+
+
+def controller_blocks(b: Build) -> list[Block]:
+    d = b.sets
+    ctl = b.optional.get("controller.json")
+    N = ctl.get("N") if ctl is not None else d.N
+    rows = [
+        ["K", fmat(d.K), fmat(PAPER["K"])],
+        ["Q", "diag" + fmat(np.diag(d.Q)[None, :]), "diag" + fmat(np.diag(PAPER["Q"])[None, :])],
+        ["R", fnum(float(d.R[0, 0])), fnum(PAPER["R"])],
+        ["N", fnum(N), fnum(PAPER["N"])],
+        ["P (Lyapunov A_Kᵀ P A_K − P + Q + Kᵀ R K = 0)", fmat(d.P, 5), "— (not printed)"],
+    ]
+    out: list[Block] = [Heading(2, "Online law (paper §5.1, QP (10))"), Table(["quantity", "this build", "paper"], rows)]
+    if ctl is None:
+        out.append(Para(f"controller.json {b.missing.get('controller.json', '')}; N is read from sets.json."))
+    return out
+
+
+def replay_blocks(b: Build) -> list[Block]:
+    r = b.replay
+    rows = []
+    for key in SECTIONS:
+        s = r.sections[key]
+        pct = 100.0 * s.inside / s.total if s.total else float("nan")
+        rows.append([SECTION_TITLES[key], f"{s.inside}/{s.total}", f"{pct:.2f} %" if s.total else "—",
+                     fnum(s.max_excess), fnum(len(s.events)), "all inside" if key != "input_constraints" else "satisfied"])
+    verdict = "PASS: every check holds." if r.ok else "FAIL: at least one check is violated (tbmpc replay exits 1)."
+    tol = f"; membership tolerance {fnum(r.tolerance)}" if r.tolerance is not None else ""
+    if r.nominal_source:
+        tol += f"; nominal trajectory: {r.nominal_source}"
+    if r.rebuild_max_diff is not None:
+        tol += f" (rebuilt vs logged: max difference {r.rebuild_max_diff:.2e})"
+    out: list[Block] = [
+        Heading(2, "Validation flight: containment (paper §5.2)"),
+        Para(f"Log: {r.log or '(not recorded)'}; axes: {', '.join(r.axes) or '(not recorded)'}{tol}. {verdict}"),
+        Table(["check", "inside/total", "share", "max excess", "events", "paper"], rows),
+    ]
+    for key in SECTIONS:
+        s = r.sections[key]
+        if not s.events:
+            continue
+        ev = [[str(e["axis"]), fnum(e["k"]), fnum(e["t"]), fnum(e["excess"])] for e in s.events[:MAX_EVENTS_LISTED]]
+        more = f" (first {MAX_EVENTS_LISTED} of {len(s.events)})" if len(s.events) > MAX_EVENTS_LISTED else ""
+        out.append(Para(f"Events, {SECTION_TITLES[key]}{more}:"))
+        out.append(Table(["axis", "k", "t [s]", "excess"], ev))
+    return out
+
+
+def figure_blocks(b: Build) -> list[Block]:
+    out: list[Block] = [Heading(2, "Figures (paper Figs. 1–4)")]
+    for stem, caption in FIGURE_CAPTIONS.items():
+        if stem in b.images:
+            out.append(Image(b.images[stem], caption))
+        else:
+            why = b.missing.get(f"figures/{stem}.png", "not drawn")
+            out.append(Para(f"{caption.split('. ')[0]}: figures/{stem}.png {why} (draw it with tbmpc replay --figures)."))
+    for stem, p in b.images.items():
+        if stem not in FIGURE_CAPTIONS and stem != "heatmap":
+            out.append(Image(p, f"{stem}"))
+    return out
+
+
+def compose(b: Build) -> list[Block]:
+    """The report as blocks, in the paper's order."""
+    blocks: list[Block] = [
+        Heading(1, f"TBMPC build report: {b.folder.resolve().name}"),
+        Para(f"Validation: {'PASS' if b.replay.ok else 'FAIL'} — "
+             + "; ".join(f"{k.replace('_', ' ')} {s.inside}/{s.total}" for k, s in b.replay.sections.items())
+             + ". Paper: AR.Drone 2.0 horizontal dynamics, tube-based MPC (values from §4–5)."),
+    ]
+    for part in (model_blocks, sweep_blocks, disturbance_blocks, tube_blocks, tightening_blocks, controller_blocks,
+                 replay_blocks, figure_blocks):
+        blocks += part(b)
+    notes = [f"{name}: {why}" for name, why in b.missing.items()] + b.stale
+    blocks.append(Heading(2, "Artifacts not used or stale"))
+    blocks.append(Table(["file", "status"], [n.split(": ", 1) if ": " in n else [n, ""] for n in notes])
+                  if notes else Para("None: every artifact was found and is consistent with its inputs."))
+    return blocks
+
+
+# --------------------------------------------------------------------------- rendering
+
+
+def _md_cell(s: str) -> str:
+    return s.replace("|", "\\|").replace("\n", " ")
+
+
+def render_markdown(blocks: Sequence[Block], base: Path) -> str:
+    """Markdown; images are linked relative to ``base`` (the folder of report.md)."""
+    lines: list[str] = []
+    for blk in blocks:
+        if isinstance(blk, Heading):
+            lines += ["#" * blk.level + " " + blk.text, ""]
+        elif isinstance(blk, Para):
+            lines += [blk.text, ""]
+        elif isinstance(blk, Table):
+            lines.append("| " + " | ".join(_md_cell(h) for h in blk.header) + " |")
+            lines.append("|" + "|".join("---" for _ in blk.header) + "|")
+            lines += ["| " + " | ".join(_md_cell(c) for c in row) + " |" for row in blk.rows]
+            lines.append("")
+        elif isinstance(blk, Image):
+            rel = Path(os.path.relpath(blk.path.resolve(), base.resolve())).as_posix()
+            lines += [f"![{blk.caption}]({rel})", "", f"*{blk.caption}*", ""]
+    return "\n".join(lines)
+
+
+_CSS = (
+    "body{font-family:sans-serif;max-width:60em;margin:2em auto;line-height:1.4;color:#222}"
+    "table{border-collapse:collapse;margin:0.5em 0 1em}td,th{border:1px solid #bbb;padding:0.25em 0.6em;text-align:left}"
+    "th{background:#eee}figure{margin:1em 0}img{max-width:100%}figcaption{font-style:italic;font-size:0.9em}"
+)
+
+
+def render_html(blocks: Sequence[Block]) -> str:
+    """A self-contained HTML page: images embedded as base64 ``data:image/png`` URIs."""
+    e = html.escape
+    title = next((b.text for b in blocks if isinstance(b, Heading)), "TBMPC report")
+    parts = [f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{e(title)}</title>"
+             f"<style>{_CSS}</style></head><body>"]
+    for blk in blocks:
+        if isinstance(blk, Heading):
+            parts.append(f"<h{blk.level}>{e(blk.text)}</h{blk.level}>")
+        elif isinstance(blk, Para):
+            parts.append(f"<p>{e(blk.text)}</p>")
+        elif isinstance(blk, Table):
+            head = "".join(f"<th>{e(h)}</th>" for h in blk.header)
+            body = "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in row) + "</tr>" for row in blk.rows)
+            parts.append(f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>")
+        elif isinstance(blk, Image):
+            data = base64.b64encode(blk.path.read_bytes()).decode("ascii")
+            parts.append(f"<figure><img alt=\"{e(blk.caption)}\" src=\"data:image/png;base64,{data}\">"
+                         f"<figcaption>{e(blk.caption)}</figcaption></figure>")
+    parts.append("</body></html>\n")
+    return "\n".join(parts)
+
+
+# --------------------------------------------------------------------------- the stage
+
+
+@dataclass
+class ReportResult:
+    markdown: Path
+    html: Path | None
+    ok: bool
+    missing: dict[str, str]
+    stale: list[str]
+
+    def summary(self) -> dict[str, Any]:
+        return {"markdown": str(self.markdown), "html": None if self.html is None else str(self.html),
+                "replay_ok": self.ok, "missing": self.missing, "stale": self.stale}
+
+
+def write_report(build_dir: str | Path, out: str | Path | None = None, html_out: str | Path | None = None,
+                 *, html_page: bool = True) -> ReportResult:
+    """``tbmpc report``: read ``build_dir``, write ``out`` (default ``build_dir/report.md``) and, unless
+    ``html_page`` is False, ``html_out`` (default: ``out`` with ``.html``). Both are rendered before
+    either is written, and each is written atomically."""
+    b = read_build(build_dir)
+    md_path = Path(out) if out is not None else Path(build_dir) / "report.md"
+    html_path = (Path(html_out) if html_out is not None else md_path.with_suffix(".html")) if html_page else None
+    if html_path is not None and html_path.resolve() == md_path.resolve():
+        raise ReportError(f"{md_path}: the Markdown and HTML reports cannot be the same file; give --html another name")
+    blocks = compose(b)
+    md_text = render_markdown(blocks, md_path.parent)
+    html_text = render_html(blocks) if html_path is not None else None
+    for path, text in ((md_path, md_text), (html_path, html_text)):
+        if path is None or text is None:
+            continue
+        try:
+            with atomic_path(path) as tmp:
+                tmp.write_text(text, encoding="utf-8")
+        except OSError as err:
+            raise ReportError(f"{path}: cannot write the report ({err.strerror or err})") from err
+    return ReportResult(markdown=md_path, html=html_path, ok=b.replay.ok, missing=b.missing, stale=b.stale)
