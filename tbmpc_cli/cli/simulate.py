@@ -42,6 +42,9 @@ def simulate_cmd(
     fmt: str = typer.Option("mcap", "--format", "-f", help=f"Log format: {', '.join(FORMATS)}."),
     storage: str = typer.Option("sqlite3", "--storage", help="ROS 2 bag storage (with --format rosbag2): sqlite3 or mcap."),
     yaw: Optional[float] = typer.Option(None, "--yaw", help="Constant heading [rad] (default: simulate.yaw of the config)."),
+    controller: Optional[Path] = typer.Option(
+        None, "--controller", help="controller.json (from tbmpc export): fly the Tube-Based MPC (needed by --scenario validation)."
+    ),
     json_out: bool = JSON_OPTION,
 ) -> None:
     """Simulate an identification (or validation) flight and write it as a log."""
@@ -54,8 +57,14 @@ def simulate_cmd(
     if storage not in ("sqlite3", "mcap"):
         raise SimError(f"--storage: unknown ROS 2 bag storage '{storage}'; use sqlite3 or mcap")
     cfg = load_config(config)
+    policy = None
+    if controller is not None:
+        from tbmpc_cli.controller.policy import TubePolicy
+
+        policy = TubePolicy.from_artifact(controller)
     with _progress(out.progress) as progress:
-        s = simulate_to_log(cfg, scenario, seed, duration, out_path, fmt=fmt, storage=storage, yaw=yaw, progress=progress)
+        s = simulate_to_log(cfg, scenario, seed, duration, out_path, fmt=fmt, storage=storage, yaw=yaw,
+                            policy=policy, progress=progress)
     zone = "inside" if s.get("inside_flight_zone", True) else "OUTSIDE"
     out.result(
         s,
