@@ -49,8 +49,10 @@ def sweep_cmd(
     inflate: Optional[str] = typer.Option(None, "--inflate", help="As for tbmpc hull (default: the config's)."),
     json_out: bool = JSON_OPTION,
 ) -> None:
-    """For every (α, β) of the grid: identify, W, the mRPI outer approximation Z and condition (8);
-    keep the feasible cell with the smallest h_Z(e1) + h_Z(−e1) (the paper's rule).
+    """Choose α, β of (12): the feasible grid cell whose tube Z is narrowest in position.
+
+    For every (α, β) of the grid: identify, W, the mRPI outer approximation Z and
+    condition (8); keep the feasible cell with the smallest h_Z(e1) + h_Z(−e1) (the paper's rule).
 
     Exit 1 when no cell is feasible (the message names the closest cell and why).
 
