@@ -50,3 +50,27 @@ def test_validation_flight_respects_the_constraints_and_logs_reference_and_nomin
     assert policy.fallbacks <= 0.02 * len(N)
     final = np.array([T[-1, 0], T[-1, 3]])
     assert np.abs(final - R[-1, :2]).max() < 0.1
+
+
+def test_cli_simulate_validation_with_controller_logs_tbmpc_topics(tmp_path):
+    import subprocess
+    import sys
+
+    from mcap.reader import make_reader
+
+    from tbmpc_cli.controller.artifact import save_controller
+
+    ctl = tmp_path / "controller.json"
+    save_controller(ctl, h.paper_controller())
+    log = tmp_path / "validation.mcap"
+    r = subprocess.run(
+        [sys.executable, "-m", "tbmpc_cli", "simulate", "--config", str(h.ROOT / "pipelines/ardrone2.yaml"),
+         "--scenario", "validation", "--controller", str(ctl), "--duration", "10", "--out", str(log), "--json"],
+        capture_output=True, text=True, cwd=h.ROOT,
+    )
+    assert r.returncode == 0, r.stderr
+    with open(log, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    counts = {c.topic: summary.statistics.channel_message_counts[i] for i, c in summary.channels.items()}
+    assert counts["/tbmpc/reference"] == counts["/cmd_vel"] > 150
+    assert 150 < counts["/tbmpc/nominal"] <= counts["/cmd_vel"]
