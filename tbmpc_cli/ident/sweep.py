@@ -225,8 +225,9 @@ def _grid_row(i: int) -> tuple[int, list[SweepCell]]:
 
 def grid_values(cfg: Config, alphas: Sequence[float] | None, betas: Sequence[float] | None) -> tuple[list[float], list[float]]:
     sw = cfg.identification.sweep
-    a = [float(v) for v in (alphas if alphas is not None else sw.grid("alpha"))]
-    b = [float(v) for v in (betas if betas is not None else sw.grid("beta"))]
+    # rounded to 12 digits so that 0.9 + 0.01·4 is written as 0.94 (a change of the bound below 1e-12)
+    a = [round(float(v), 12) for v in (alphas if alphas is not None else sw.grid("alpha"))]
+    b = [round(float(v), 12) for v in (betas if betas is not None else sw.grid("beta"))]
     for name, vals in (("alpha", a), ("beta", b)):
         if not vals or not all(0.0 <= v <= 1.0 for v in vals):
             raise IdentError(f"sweep grid '{name}': needs values in [0, 1], got {vals}")
