@@ -20,6 +20,7 @@ from typing import Any, Callable
 import numpy as np
 
 from tbmpc_cli.logs.errors import LogError
+from tbmpc_cli.logs.fastdecode import TWIST_COLUMNS, decode_fixed
 from tbmpc_cli.logs.reader import TopicMessages
 
 POSE_FIELDS = {
@@ -61,10 +62,15 @@ def _stamps(path: Path, tm: TopicMessages, msgs: list[Any], time_mode: str) -> t
     if time_mode == "log" or not msgs or not hasattr(msgs[0], "header"):
         return tm.log_ns.copy(), "log"
     st = np.array([(m.header.stamp.sec, m.header.stamp.nanosec) for m in msgs], dtype=np.int64).reshape(-1, 2)
-    ns = st[:, 0] * 1_000_000_000 + st[:, 1]
-    if np.all(ns == 0):
+    return _choose(tm, st[:, 0] * 1_000_000_000 + st[:, 1], time_mode)
+
+
+def _choose(tm: TopicMessages, header_ns: np.ndarray | None, time_mode: str) -> tuple[np.ndarray, str]:
+    if time_mode == "log" or header_ns is None:
+        return tm.log_ns.copy(), "log"
+    if np.all(header_ns == 0):
         return tm.log_ns.copy(), "log (header stamps are all zero)"
-    return ns, "header"
+    return header_ns, "header"
 
 
 def extract_pose(path: Path, tm: TopicMessages, time_mode: str, key: str) -> Stream:
@@ -72,6 +78,10 @@ def extract_pose(path: Path, tm: TopicMessages, time_mode: str, key: str) -> Str
     if tm.msgtype not in POSE_FIELDS:
         raise LogError(f"{path}: topic '{tm.topic}' ({key}) has type {tm.msgtype}; a pose topic must be "
                        "geometry_msgs/PoseStamped, TransformStamped or nav_msgs/Odometry")
+    fast = decode_fixed(tm.msgtype, tm.encoding, tm.data)
+    if fast is not None:
+        t_ns, src = _choose(tm, fast[1], time_mode)
+        return Stream(tm.topic, tm.msgtype, t_ns, tm.log_ns, fast[0], src)
     msgs = _decode_all(path, tm, key)
     pos_get, rot_get = attrgetter(POSE_FIELDS[tm.msgtype][0]), attrgetter(POSE_FIELDS[tm.msgtype][1])
     vals = np.empty((len(msgs), 7))
@@ -87,6 +97,10 @@ def extract_velocity(path: Path, tm: TopicMessages, time_mode: str, key: str) ->
     if tm.msgtype not in VELOCITY_FIELDS:
         raise LogError(f"{path}: topic '{tm.topic}' ({key}) has type {tm.msgtype}; a velocity topic must be "
                        "geometry_msgs/TwistStamped (world frame)")
+    fast = decode_fixed(tm.msgtype, tm.encoding, tm.data)
+    if fast is not None:
+        t_ns, src = _choose(tm, fast[1], time_mode)
+        return Stream(tm.topic, tm.msgtype, t_ns, tm.log_ns, fast[0][:, :3], src)
     msgs = _decode_all(path, tm, key)
     get = attrgetter(VELOCITY_FIELDS[tm.msgtype])
     vals = np.array([(v.x, v.y, v.z) for v in map(get, msgs)], dtype=float).reshape(-1, 3)
@@ -119,6 +133,13 @@ def field_getter(path: Path, topic: str, msgtype: str, spec: str, key: str) -> t
 def extract_command(path: Path, tm: TopicMessages, time_mode: str, fields: dict[str, str], scale: float,
                     key: str) -> Stream:
     """(n, len(fields)): ``scale * sign * field`` per axis; marks ``auto_hover`` for an all-zero Twist."""
+    if tm.msgtype == TWIST and all(spec.lstrip("-") in TWIST_COLUMNS for spec in fields.values()):
+        fast = decode_fixed(tm.msgtype, tm.encoding, tm.data)
+        if fast is not None:
+            cols = [(-1.0 if spec.startswith("-") else 1.0) * scale * fast[0][:, TWIST_COLUMNS[spec.lstrip("-")]]
+                    for spec in fields.values()]
+            return Stream(tm.topic, tm.msgtype, tm.log_ns.copy(), tm.log_ns, np.stack(cols, axis=1), "log",
+                          {"auto_hover": np.all(fast[0] == 0, axis=1)})
     msgs = _decode_all(path, tm, key)
     cols = []
     for axis, spec in fields.items():

@@ -29,6 +29,7 @@ library code never prints (a progress bar is drawn only with ``progress=True``).
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
 
@@ -116,7 +117,10 @@ def _ingest_one(path: Path, cfg: Config, recover: bool, warn: Callable[[str], No
     roles = {"pose": (lc.pose.topic, "log.pose.topic"), "command": (lc.command.topic, "log.command.topic")}
     if lc.velocity is not None:
         roles["velocity"] = (lc.velocity.topic, "log.velocity.topic")
-    raw = read_log(path, {t for t, _ in roles.values()}, recover=recover, progress=progress)
+    with ThreadPoolExecutor(max_workers=1) as pool:  # sha256 of the log on the other core while reading it
+        digest = pool.submit(sha256_file, path)
+        raw = read_log(path, {t for t, _ in roles.values()}, recover=recover, progress=progress)
+        sha = digest.result()
     for w in raw.warnings:
         warn(w)
     for role, (topic, key) in roles.items():
@@ -130,7 +134,9 @@ def _ingest_one(path: Path, cfg: Config, recover: bool, warn: Callable[[str], No
     cmd = extract_command(path, raw.messages[lc.command.topic], lc.time, cmd_fields, lc.command.scale, "log.command")
     vel = (extract_velocity(path, raw.messages[lc.velocity.topic], lc.time, "log.velocity")
            if lc.velocity is not None else None)
-    return _resample(path, raw, cfg, pose, cmd, vel, warn)
+    part = _resample(path, raw, cfg, pose, cmd, vel, warn)
+    part["source"]["sha256"] = sha
+    return part
 
 
 def _rate(t: np.ndarray) -> float:
@@ -252,7 +258,7 @@ def _resample(path: Path, raw: RawLog, cfg: Config, pose: Stream, cmd: Stream, v
     if vel is not None and Vt is not None:
         topics["velocity"] = _topic_info(raw, vel, Vt.t)
     source = {
-        "path": str(path), "sha256": sha256_file(path), "format": raw.format, "declared_by": raw.declared_by,
+        "path": str(path), "sha256": "", "format": raw.format, "declared_by": raw.declared_by,
         "topics": topics, "grid_start_unix": (ref_ns + round(tg[0] * 1e9)) * 1e-9, "grid_start_ns": ref_ns + int(round(tg[0] * 1e9)),
         "yaw": psi, "yaw_spread": spread, "counts": counts, "metadata": raw.metadata,
     }

@@ -46,6 +46,8 @@ class TopicMessages:
     data: list[bytes]
     decode: Callable[[bytes], object]
     declared: Optional[int] = None
+    #: "cdr" (ROS 2) or "ros1": the serialisation of ``data``
+    encoding: str = "cdr"
 
 
 @dataclass
@@ -134,6 +136,7 @@ def _from_mcap(parts: list[McapContent], path: Path, kind: str, declared: Option
             types = {topics[topic]}
             raise LogError(f"{path}: topic '{topic}' appears with several schemas ({', '.join(types)}); split the log")
         ns = np.concatenate([a for a, _, _ in items])
+        enc = next(ch.encoding for c in parts for ch in c.channels.values() if ch.topic == topic)
         data = [d for _, ds, _ in items for d in ds]
         order = np.argsort(ns, kind="stable")
         if np.any(order != np.arange(len(order))):
@@ -142,7 +145,7 @@ def _from_mcap(parts: list[McapContent], path: Path, kind: str, declared: Option
             dec = declared.get(topic)
         else:
             dec = counts.get(topic) if have_counts else None
-        messages[topic] = TopicMessages(topic, topics[topic], ns, data, items[0][2], dec)
+        messages[topic] = TopicMessages(topic, topics[topic], ns, data, items[0][2], dec, enc)
     enc = "/".join(sorted(encodings)) or "no channels"
     return RawLog(path, f"{kind} ({enc})", topics, messages, by if declared is None else (declared_by or by),
                   metadata, warnings)
@@ -214,7 +217,8 @@ def _read_anyreader(p: Path, paths: list[Path], kind: str, wanted: set[str], dec
                 ns, data = got.get(c.topic, ([], []))
                 dec = declared.get(c.topic) if declared is not None else counts.get(c.topic)
                 messages[c.topic] = TopicMessages(c.topic, c.msgtype, np.asarray(ns, dtype=np.int64), data,
-                                                  _any_decoder(reader, c.msgtype), dec)
+                                                  _any_decoder(reader, c.msgtype), dec,
+                                                  "cdr" if reader.is2 else "ros1")
     except LogError:
         raise
     except Exception as err:  # rosbags ReaderError, sqlite3.DatabaseError, struct.error... on a damaged bag
