@@ -274,7 +274,7 @@ def _stale(folder: Path, name: str, doc: Artifact | None) -> list[str]:
         local = folder / Path(rec["path"]).name
         if Path(rec["path"]).name in OPTIONAL_JSON or local.name in ("sets.json", "replay.json"):
             if local.is_file() and sha256_file(local) != rec.get("sha256"):
-                notes.append(f"{name} was made from another version of {local.name} (sha256 differs): rebuild {name}")
+                notes.append(f"{name}: was made from another version of {local.name} (sha256 differs): rebuild {name}")
     return notes
 
 

@@ -1,0 +1,218 @@
+"""The paper's Figs. 1–4: the plotted series are the replay's data (read back from the artists),
+the sets are drawn from their exact hulls, and the files are non-trivial images written atomically."""
+
+from __future__ import annotations
+
+import dataclasses
+import xml.etree.ElementTree as ET
+
+import matplotlib.image as mpimg
+import numpy as np
+import pytest
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+from scipy.spatial import ConvexHull
+
+import report_helpers as rh
+from tbmpc_cli.replay.figures import (
+    FIGURES,
+    FigureError,
+    draw_figures,
+    fig_disturbance,
+    fig_time,
+    fig_trajectory,
+    fig_tube,
+    waypoints,
+)
+
+
+@pytest.fixture(scope="module")
+def flight():
+    return rh.flight()
+
+
+def by_gid(ax, gid):
+    found = [a for a in [*ax.lines, *ax.collections, *ax.patches] if a.get_gid() == gid]
+    assert len(found) == 1, f"expected one artist '{gid}', found {len(found)}"
+    return found[0]
+
+
+def offsets3d(coll) -> np.ndarray:
+    xs, ys, zs = coll._offsets3d
+    return np.c_[np.asarray(xs, float), np.asarray(ys, float), np.asarray(zs, float)]
+
+
+def hull_of(fig) -> Poly3DCollection:
+    (coll,) = [c for c in fig.axes[0].collections if isinstance(c, Poly3DCollection)]
+    return coll
+
+
+def triangles(coll: Poly3DCollection) -> np.ndarray:
+    """The (m, 3, 3) faces given to the collection (matplotlib >= 3.10 keeps them in ``_faces``,
+    older versions in the homogeneous ``_vec`` with ``_segslices``)."""
+    if hasattr(coll, "_faces"):
+        return np.asarray(coll._faces, dtype=float)
+    return np.array([coll._vec[:3, sl].T for sl in coll._segslices])
+
+
+def test_fig1_draws_W_hull_and_each_axis_realisations(flight):
+    art, traces = flight
+    fig = fig_disturbance(art.W, traces)
+    ax = fig.axes[0]
+    for axis, tr in traces.items():
+        np.testing.assert_array_equal(offsets3d(by_gid(ax, f"W_meas_{axis}")), tr.W_meas)
+    # the translucent hull: exactly Qhull's triangles of W's vertices
+    V = art.W.vertices
+    n_tri = len(ConvexHull(V).simplices)
+    coll = hull_of(fig)
+    assert coll.get_alpha() < 0.5
+    tri = triangles(coll)
+    assert tri.shape[0] == n_tri
+    # every triangle corner is a vertex of W, and every vertex of W is a corner
+    corners = tri.reshape(-1, 3)
+    d = np.abs(corners[:, None, :] - V[None, :, :]).max(axis=2)
+    assert d.min(axis=1).max() < 1e-12
+    assert d.min(axis=0).max() < 1e-12
+    assert ax.get_xlabel() == "w position [m]" and ax.get_ylabel() == "w velocity [m/s]" and ax.get_zlabel() == "w angle [rad]"
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert any("axis x" in s for s in labels) and any("axis y" in s for s in labels)
+    # the axes show the whole set and the whole cloud
+    pts = np.vstack([V, *[tr.W_meas for tr in traces.values()]])
+    for lim, j in ((ax.get_xlim(), 0), (ax.get_ylim(), 1), (ax.get_zlim(), 2)):
+        assert lim[0] <= pts[:, j].min() and lim[1] >= pts[:, j].max()
+
+
+def test_fig2_draws_Z_outer_hull_and_the_error_trajectory(flight):
+    art, traces = flight
+    partial = dict(traces)
+    ctl = traces["y"].controlled.copy()
+    ctl[:15] = False  # the controller started late on y: no error there
+    partial["y"] = dataclasses.replace(traces["y"], controlled=ctl)
+    fig = fig_tube(art.Z, partial)
+    ax = fig.axes[0]
+    for axis, tr in partial.items():
+        e = tr.X - tr.Xbar
+        e = e[tr.controlled]
+        np.testing.assert_array_equal(offsets3d(by_gid(ax, f"error_{axis}")), e)
+    assert len(offsets3d(by_gid(ax, "error_y"))) == len(traces["y"].t) - 15
+    tri = triangles(hull_of(fig)).reshape(-1, 3)
+    # corners are vertices of the outer polytope: inside it and on at least 3 of its faces
+    slack = art.Z.H @ tri.T - art.Z.h[:, None]
+    assert slack.max() < 1e-9
+    assert np.all(np.sum(np.abs(slack) < 1e-7, axis=0) >= 3)
+    # and they span Z: its support in ±e_j is reached
+    for j in range(3):
+        e = np.eye(3)[j]
+        assert tri[:, j].max() == pytest.approx(art.Z.support(e), abs=1e-9)
+        assert tri[:, j].min() == pytest.approx(-art.Z.support(-e), abs=1e-9)
+    assert ax.get_xlabel() == "error position [m]" and ax.get_zlabel() == "error angle [rad]"
+
+
+def test_fig3_trajectory_waypoints_and_flight_zone(flight):
+    art, traces = flight
+    fig = fig_trajectory(traces, art.X, art.Xbar)
+    ax = fig.axes[0]
+    line = by_gid(ax, "trajectory")
+    np.testing.assert_array_equal(line.get_xdata(), traces["x"].X[:, 0])
+    np.testing.assert_array_equal(line.get_ydata(), traces["y"].X[:, 0])
+    wp = by_gid(ax, "waypoints")
+    got = np.c_[wp.get_xdata(), wp.get_ydata()]
+    want = np.array(list(zip(rh.WAYPOINTS["x"], rh.WAYPOINTS["y"])))  # one switch of both axes per SWITCH steps
+    np.testing.assert_allclose(got, want)
+    zone = by_gid(ax, "X")
+    assert (zone.get_x(), zone.get_y()) == pytest.approx((-0.6, -0.6))
+    assert (zone.get_width(), zone.get_height()) == pytest.approx((2.4, 2.4))
+    tight = by_gid(ax, "X̄")
+    assert tight.get_x() == pytest.approx(-art.Xbar.h[3]) and tight.get_width() == pytest.approx(art.Xbar.h[0] + art.Xbar.h[3])
+    assert ax.get_xlabel() == "x position [m]" and ax.get_ylabel() == "y position [m]"
+    with pytest.raises(FigureError, match="both axes"):
+        fig_trajectory({"x": traces["x"]})
+
+
+def test_waypoints_are_the_reference_changes():
+    rx = np.array([np.nan, 0.0, 0.0, 0.5, 0.5, 0.5, 0.5, 1.0])
+    ry = np.array([np.nan, 0.0, 0.0, 0.0, 0.2, 0.2, 0.2, 0.2])
+    np.testing.assert_array_equal(waypoints(rx, ry), [[0.0, 0.0], [0.5, 0.0], [0.5, 0.2], [1.0, 0.2]])
+    assert waypoints(np.full(3, np.nan), np.zeros(3)).shape == (0, 2)
+
+
+def test_fig4_series_and_constraints_equal_the_data(flight):
+    art, traces = flight
+    tr = traces["x"]
+    ctl = tr.controlled.copy()
+    ctl[-20:] = False  # controller stopped: nominal and reference not drawn there
+    tr = dataclasses.replace(tr, controlled=ctl)
+    fig = fig_time(tr, art, "x")
+    axs = fig.axes
+    assert len(axs) == 4
+    X_lo, X_hi = -art.X.h[3:], art.X.h[:3]
+    Xb_lo, Xb_hi = art.x_lo, art.x_hi
+    nominal = np.where(ctl[:, None], tr.Xbar, np.nan)
+    for j in range(3):
+        ax = axs[j]
+        np.testing.assert_array_equal(by_gid(ax, f"X{j}").get_xdata(), tr.t)
+        np.testing.assert_array_equal(by_gid(ax, f"X{j}").get_ydata(), tr.X[:, j])
+        np.testing.assert_array_equal(by_gid(ax, f"Xbar{j}").get_ydata(), nominal[:, j])
+        assert by_gid(ax, f"X{j}_bound_hi").get_ydata() == pytest.approx([X_hi[j]] * 2)
+        assert by_gid(ax, f"X{j}_bound_lo").get_ydata() == pytest.approx([X_lo[j]] * 2)
+        hi = by_gid(ax, f"Xbar{j}_bound_hi")
+        assert hi.get_ydata() == pytest.approx([Xb_hi[j]] * 2) and hi.get_linestyle() == "--"
+        assert by_gid(ax, f"Xbar{j}_bound_lo").get_ydata() == pytest.approx([Xb_lo[j]] * 2)
+        assert by_gid(ax, f"X{j}_bound_hi").get_xdata() == pytest.approx([tr.t[0], tr.t[-1]])
+    np.testing.assert_array_equal(by_gid(axs[0], "reference").get_ydata(), np.where(ctl, tr.reference, np.nan))
+    np.testing.assert_array_equal(by_gid(axs[3], "U").get_ydata(), tr.U)
+    np.testing.assert_array_equal(by_gid(axs[3], "Ubar").get_ydata(), np.where(ctl, tr.Ubar, np.nan))
+    assert by_gid(axs[3], "U_bound_hi").get_ydata() == pytest.approx([0.56, 0.56])
+    assert by_gid(axs[3], "Ubar_bound_lo").get_ydata() == pytest.approx([art.u_lo] * 2)
+    assert [a.get_ylabel() for a in axs] == ["position [m]", "speed [m/s]", "angle [rad]", "input [-]"]
+    assert axs[3].get_xlabel() == "t [s]"
+    # the flight respects the tightened input in nominal and the real one in reality
+    assert np.all(np.abs(tr.U) <= 0.56) and np.all(np.abs(tr.Ubar) <= art.u_hi + 1e-6)
+
+
+def _non_trivial(path) -> None:
+    img = mpimg.imread(path)
+    assert img.ndim == 3 and img.shape[0] >= 400 and img.shape[1] >= 400
+    rgb = img[..., :3]
+    assert rgb.std() > 0.05
+    ink = np.mean(np.any(rgb < 0.85, axis=2))  # share of pixels that are not (near-)white background
+    assert 0.02 < ink < 0.9
+    assert len(np.unique((rgb * 255).astype(np.uint8).reshape(-1, 3), axis=0)) > 50
+
+
+def test_draw_figures_writes_five_non_trivial_pngs_atomically(flight, tmp_path):
+    art, traces = flight
+    paths = draw_figures(traces, art, tmp_path / "figs")
+    assert set(paths) == set(FIGURES)
+    assert sorted(p.name for p in (tmp_path / "figs").iterdir()) == sorted(f"{s}.png" for s in FIGURES)  # no temp left
+    for p in paths.values():
+        assert p.stat().st_size > 20_000
+        _non_trivial(p)
+    # the figures differ from one another
+    sizes = {p.stat().st_size for p in paths.values()}
+    assert len(sizes) == len(paths)
+
+
+def test_draw_figures_svg_one_axis_and_refusals(flight, tmp_path):
+    art, traces = flight
+    paths = draw_figures({"y": traces["y"]}, art, tmp_path, fmt="svg")
+    assert set(paths) == {"fig1_disturbance", "fig2_tube", "fig4_y"}  # no Fig. 3 without both axes
+    for p in paths.values():
+        root = ET.parse(p).getroot()
+        assert root.tag.endswith("svg")
+        assert "position [m]" in p.read_text()
+    good = (tmp_path / "fig4_y.svg").read_bytes()
+    with pytest.raises(FigureError, match="format 'jpg'"):
+        draw_figures(traces, art, tmp_path, fmt="jpg")
+    with pytest.raises(FigureError, match="no axis"):
+        draw_figures({}, art, tmp_path)
+    assert (tmp_path / "fig4_y.svg").read_bytes() == good
+    assert not any(p.name.startswith(".") for p in tmp_path.iterdir())
+
+
+def test_figures_are_headless_and_leave_no_pyplot_state(flight):
+    import matplotlib.pyplot as plt
+
+    art, traces = flight
+    before = plt.get_fignums()
+    fig_time(traces["x"], art)
+    assert plt.get_fignums() == before
