@@ -14,6 +14,13 @@ log:
     x: linear.x           # +linear.x: pitch reference (forward)
     y: linear.y           # +linear.y: roll reference (left)
     scale: 1.0            # multiply commands by this to get U in [-1, 1]
+  # more log keys (defaults shown; see tbmpc_cli/config.py LogConfig, PoseTopic):
+  # velocity: {topic: /vrpn_client_node/ardrone/twist}  # world-frame TwistStamped instead of differentiating
+  # time: header          # header stamps where a message has one, else log time; or: log
+  # gap: 0.25             # [s] a longer gap in any stream starts a new segment
+  # smoothing: 0.06       # [s] half-width h of the centred local quadratic (Savitzky-Golay) fit
+  # exclude_auto_hover: true   # all-zero Twist = AR.Drone auto-hover: flagged, not identified from
+  # pose: {signs: [1, 1, 1], max_speed: 5.0, frozen_samples: 12}  # axis signs, glitch speed [m/s], frozen run
 
 axes: [x, y]              # horizontal axes to identify and control (identical, decoupled)
 
