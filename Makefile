@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 BUILD  ?= build/demo
 
-.PHONY: install demo test bench clean
+.PHONY: install demo test bench clean data
 
 install: $(STAMP)
 
@@ -18,6 +18,13 @@ $(STAMP): pyproject.toml
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2 tests
+
+# The sample identification logs of data/ (provenance: data/README.md). Deterministic per seed.
+DATA_SIM := $(BIN)/tbmpc -q simulate --config pipelines/ardrone2.yaml --scenario identification
+data: $(STAMP)
+	$(DATA_SIM) --seed 1 --duration 90 --out data/ident-seed1.mcap
+	$(DATA_SIM) --seed 2 --duration 90 --out data/ident-seed2.mcap
+	$(DATA_SIM) --seed 3 --duration 60 --yaw 0.5 --out data/ident-seed3-yaw0.5.mcap
 
 bench: $(STAMP)
 	@for b in benchmarks/*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
