@@ -4,6 +4,7 @@ turned into the AxisTraces a replay produces."""
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import numpy as np
@@ -55,6 +56,8 @@ def closed_loop(art: ControllerArtifact, axis: str, seed: int, steps: int = STEP
 @functools.lru_cache(maxsize=None)
 def flight() -> tuple[ControllerArtifact, dict[str, AxisTrace]]:
     art = ch.paper_controller()
+    # no wall-clock limit on the QP: the flight must not depend on the machine's load (as in the guarantee test)
+    art.solver = dataclasses.replace(art.solver, time_limit=0.0)
     return art, {"x": closed_loop(art, "x", seed=11), "y": closed_loop(art, "y", seed=12)}
 
 

@@ -99,11 +99,11 @@ def _limits_3d(ax, clouds: Sequence[np.ndarray]) -> None:
 def _label_3d(ax, prefix: str) -> None:
     for a in (ax.xaxis, ax.yaxis, ax.zaxis):
         a.set_major_locator(MaxNLocator(4))
-        a.get_major_formatter().set_powerlimits((-2, 3))
+        a.get_major_formatter().set_powerlimits((-4, 4))
         a.set_tick_params(labelsize=7)
     ax.set_xlabel(f"{prefix} position [m]", labelpad=8)
     ax.set_ylabel(f"{prefix} velocity [m/s]", labelpad=8)
-    ax.set_zlabel(f"{prefix} angle [rad]", labelpad=8)
+    ax.set_zlabel(f"{prefix} angle [rad]", labelpad=12)
     ax.set_box_aspect(None, zoom=0.88)
 
 
