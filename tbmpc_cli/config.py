@@ -317,6 +317,37 @@ class SimulateConfig:
 
 
 @dataclass(frozen=True)
+class ValidationRun:
+    """The validation flight of ``tbmpc run``: a real log, or one simulated with the controller."""
+
+    #: a recorded validation flight to replay; when absent one is simulated with the controller
+    log: Optional[str] = None
+    seed: int = 7
+    duration: float = 60.0
+
+    def _check(self, where: str) -> None:
+        _require(self.seed >= 0, f"{where}.seed", "must be >= 0")
+        _require(self.duration > 0, f"{where}.duration", "must be > 0 (seconds)")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """What ``tbmpc run`` feeds the pipeline; paths are relative to the current directory."""
+
+    #: identification logs (files, ROS 2 bag directories or glob patterns)
+    logs: tuple[str, ...] = ("data/*.mcap",)
+    validation: ValidationRun = field(default_factory=ValidationRun)
+    #: worker processes of the α/β sweep
+    jobs: int = 2
+    #: also generate the embedded C controller (needs a C compiler only to build it)
+    c_code: bool = True
+
+    def _check(self, where: str) -> None:
+        _require(len(self.logs) >= 1, f"{where}.logs", "needs at least one identification log")
+        _require(self.jobs >= 1, f"{where}.jobs", "must be >= 1")
+
+
+@dataclass(frozen=True)
 class Config:
     name: str
     tau: float
@@ -326,6 +357,7 @@ class Config:
     axes: tuple[Literal["x", "y"], ...] = ("x", "y")
     identification: IdentificationConfig = field(default_factory=IdentificationConfig)
     sets: SetsConfig = field(default_factory=SetsConfig)
+    run: RunConfig = field(default_factory=RunConfig)
     simulate: SimulateConfig = field(default_factory=SimulateConfig)
     #: the file it was read from (not a YAML key)
     path: Optional[str] = field(default=None, compare=False)

@@ -1,0 +1,34 @@
+"""`tbmpc run`: the whole pipeline into one build folder, skipping up-to-date stages."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
+from tbmpc_cli.config import load_config
+from tbmpc_cli.pipeline import STAGE_NAMES, run_pipeline
+
+
+@app.command("run")
+@command
+def run_cmd(
+    config: Path = typer.Argument(..., help="Pipeline config, e.g. pipelines/ardrone2.yaml."),
+    build: Optional[Path] = typer.Option(None, "--build", help="Build folder (default build/NAME)."),
+    start: Optional[str] = typer.Option(None, "--from", help=f"Re-run from this stage on: {', '.join(STAGE_NAMES)}."),
+    json_out: bool = JSON_OPTION,
+) -> None:
+    """Run every stage (ingest, sweep, hull, sets, export, simulate, replay, report) in order.
+
+    A stage whose inputs and config sections are unchanged is skipped. Exit 1 when the
+    validation replay finds a violation (after writing the report).
+
+    Example: tbmpc run pipelines/ardrone2.yaml --build build/ardrone2
+    """
+    result = run_pipeline(load_config(config), build, start=start, say=out.info, warn=out.warn, progress=out.progress)
+    summary = {"build": str(result.build), "report": str(result.report),
+               "stages": [{"name": s.name, "status": s.status, "seconds": round(s.seconds, 3), "summary": s.summary}
+                          for s in result.stages]}
+    out.result(summary, f"report: {result.report}")

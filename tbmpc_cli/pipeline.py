@@ -1,0 +1,272 @@
+"""``tbmpc run``: every stage of DESIGN.md §1 in order into one build folder.
+
+A stage is skipped when nothing it depends on changed: the key of a stage is
+the sha256 of each input file (directories hashed file by file), the digest of
+the config sections it reads and the tool version; its record
+(``BUILD/.run/STAGE.json``, written only after all its outputs) also holds the
+inputs' modification times, so a touched input re-runs the stage (as make
+would) and, since the stage rewrites its outputs, everything after it. A stage
+whose outputs are missing or were changed since it ran is run again. Every
+stage writes its artifacts atomically and its record last, so a run killed in
+the middle of a stage leaves the earlier artifacts valid and the next run
+resumes at that stage.
+"""
+
+from __future__ import annotations
+
+import glob
+import hashlib
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from tbmpc_cli import __version__
+from tbmpc_cli.artifacts import atomic_path, sha256_file
+from tbmpc_cli.config import Config
+from tbmpc_cli.errors import CheckFailed, ConfigError
+from tbmpc_cli.replay.data import SECTIONS
+
+Say = Callable[[str], None]
+
+
+@dataclass
+class Context:
+    cfg: Config
+    build: Path
+    logs: list[Path]
+    validation_log: Path
+    say: Say
+    warn: Say
+    progress: bool = False
+
+    def p(self, name: str) -> Path:
+        return self.build / name
+
+
+@dataclass
+class Stage:
+    name: str
+    sections: tuple[str, ...]
+    inputs: Callable[[Context], list[Path]]
+    outputs: Callable[[Context], list[Path]]
+    run: Callable[[Context], str]
+
+
+@dataclass
+class StageReport:
+    name: str
+    status: str  # "ran" or "skipped"
+    seconds: float
+    summary: str = ""
+
+
+@dataclass
+class RunResult:
+    build: Path
+    stages: list[StageReport] = field(default_factory=list)
+
+    @property
+    def report(self) -> Path:
+        return self.build / "report.md"
+
+
+# --------------------------------------------------------------------------- the stages
+
+
+def _ingest(c: Context) -> str:
+    from tbmpc_cli.logs.dataset import save_dataset
+    from tbmpc_cli.logs.ingest import ingest_logs
+
+    ds = ingest_logs(c.logs, c.cfg, on_warning=c.warn, progress=c.progress)
+    save_dataset(c.p("dataset.npz"), ds, inputs=c.logs)
+    return f"{len(ds.t)} samples, {int(ds.valid.sum())} valid, from {len(c.logs)} log(s)"
+
+
+def _sweep(c: Context) -> str:
+    from tbmpc_cli.ident.stage import run_sweep
+
+    r = run_sweep([c.p("dataset.npz")], c.cfg, c.p("sweep.json"), model_out=c.p("model.json"),
+                  plot=c.p("heatmap.png"), jobs=c.cfg.run.jobs, warn=c.warn)
+    m = r.chosen.model
+    return f"alpha = {m.alpha:.4g}, beta = {m.beta:.4g} chosen of {len(r.sweep.cells)} cells"
+
+
+def _hull(c: Context) -> str:
+    from tbmpc_cli.ident.stage import run_hull
+
+    d = run_hull([c.p("dataset.npz")], c.p("model.json"), c.p("disturbance.json"), cfg=c.cfg, warn=c.warn)
+    return f"W: {len(d.W.vertices)} vertices from {d.n_points} residuals"
+
+
+def _sets(c: Context) -> str:
+    from tbmpc_cli.sets.design import build_sets
+
+    d = build_sets(c.p("model.json"), c.p("disturbance.json"), c.cfg, c.p("sets.json"))
+    return f"s = {d.mrpi.s}, alpha = {d.mrpi.alpha:.2e}, MOAS {len(d.Xf0.h)} rows"
+
+
+def _export(c: Context) -> str:
+    from tbmpc_cli.controller.export import export_controller
+
+    export_controller(c.p("sets.json"), c.cfg, c.p("controller.json"), c_code=c.p("c") if c.cfg.run.c_code else None)
+    return "controller.json" + (" and C code in c/" if c.cfg.run.c_code else "")
+
+
+def _simulate(c: Context) -> str:
+    from tbmpc_cli.controller.policy import TubePolicy
+    from tbmpc_cli.sim.run import simulate_to_log
+
+    v = c.cfg.run.validation
+    s = simulate_to_log(c.cfg, "validation", v.seed, v.duration, c.validation_log,
+                        policy=TubePolicy.from_artifact(c.p("controller.json")))
+    return f"validation flight, seed {v.seed}, {v.duration:g} s" + (f": {s['summary']}" if "summary" in s else "")
+
+
+def _replay(c: Context) -> str:
+    from tbmpc_cli.replay.stage import run_replay
+
+    r = run_replay(c.validation_log, c.p("controller.json"), c.cfg, c.p("replay.json"),
+                   figures=c.p("figures"), on_warning=c.warn)
+    return ", ".join(f"{k} {s.inside}/{s.total}" for k, s in r.sections.items())
+
+
+def _report(c: Context) -> str:
+    from tbmpc_cli.replay.report import write_report
+
+    write_report(c.build, c.p("report.md"), c.p("report.html"))
+    return f"{c.p('report.md')} and {c.p('report.html')}"
+
+
+def _files(*names: str) -> Callable[[Context], list[Path]]:
+    return lambda c: [c.p(n) for n in names]
+
+
+STAGES: list[Stage] = [
+    Stage("ingest", ("tau", "log", "axes"), lambda c: list(c.logs), _files("dataset.npz", "dataset.json"), _ingest),
+    Stage("sweep", ("tau", "axes", "identification", "controller", "constraints", "sets"),
+          _files("dataset.npz"), _files("sweep.json", "model.json", "heatmap.png"), _sweep),
+    Stage("hull", ("axes", "identification"), _files("dataset.npz", "model.json"), _files("disturbance.json"), _hull),
+    Stage("sets", ("tau", "controller", "constraints", "sets"), _files("model.json", "disturbance.json"),
+          _files("sets.json"), _sets),
+    Stage("export", ("tau", "axes", "controller", "run"), _files("sets.json"),
+          lambda c: [c.p("controller.json")] + ([c.p("c")] if c.cfg.run.c_code else []), _export),
+    Stage("simulate", ("tau", "controller", "simulate", "run"), _files("controller.json"),
+          lambda c: [c.validation_log], _simulate),
+    Stage("replay", ("tau", "log", "axes"), lambda c: [c.validation_log, c.p("controller.json")],
+          _files("replay.json", "figures"), _replay),
+    Stage("report", (), _files("model.json", "sweep.json", "heatmap.png", "disturbance.json", "sets.json",
+                               "controller.json", "replay.json", "figures"),
+          _files("report.md", "report.html"), _report),
+]
+STAGE_NAMES = [s.name for s in STAGES]
+
+
+# --------------------------------------------------------------------------- caching
+
+
+def _record_path(c: Context, stage: Stage) -> Path:
+    return c.build / ".run" / f"{stage.name}.json"
+
+
+def _state(c: Context, stage: Stage) -> dict:
+    inputs = {}
+    for p in stage.inputs(c):
+        if not p.exists():
+            raise ConfigError(f"stage '{stage.name}': input {p} is missing; rerun with --from {stage.name} or an earlier stage")
+        inputs[str(p)] = {"sha256": sha256_file(p), "mtime_ns": _mtime(p)}
+    key = hashlib.sha256(json.dumps({
+        "version": __version__,
+        "inputs": {k: v["sha256"] for k, v in inputs.items()},
+        "config": c.cfg.section_digest(*stage.sections),
+    }, sort_keys=True).encode()).hexdigest()
+    return {"key": key, "inputs": inputs}
+
+
+def _mtime(p: Path) -> int:
+    if p.is_dir():
+        return max([p.stat().st_mtime_ns] + [q.stat().st_mtime_ns for q in p.rglob("*")])
+    return p.stat().st_mtime_ns
+
+
+def _up_to_date(c: Context, stage: Stage, state: dict) -> bool:
+    rec_path = _record_path(c, stage)
+    if not rec_path.is_file():
+        return False
+    try:
+        rec = json.loads(rec_path.read_text())
+    except ValueError:
+        return False
+    if rec.get("key") != state["key"]:
+        return False
+    if any(rec.get("inputs", {}).get(k, {}).get("mtime_ns") != v["mtime_ns"] for k, v in state["inputs"].items()):
+        return False  # touched: re-run, as make would
+    outputs = rec.get("outputs", {})
+    return all(p.exists() and outputs.get(str(p)) == sha256_file(p) for p in stage.outputs(c))
+
+
+def _write_record(c: Context, stage: Stage, state: dict) -> None:
+    rec = {**state, "outputs": {str(p): sha256_file(p) for p in stage.outputs(c) if p.exists()}}
+    path = _record_path(c, stage)
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(rec, indent=1))
+
+
+# --------------------------------------------------------------------------- the run
+
+
+def resolve_logs(patterns: tuple[str, ...], where: str = "run.logs") -> list[Path]:
+    found: list[Path] = []
+    for pat in patterns:
+        hits = sorted(glob.glob(pat)) if glob.has_magic(pat) else ([pat] if Path(pat).exists() else [])
+        if not hits:
+            raise ConfigError(f"key '{where}': no log matches '{pat}' (paths are relative to the current directory)")
+        found += [Path(h) for h in hits]
+    return found
+
+
+def run_pipeline(
+    cfg: Config,
+    build: str | Path | None = None,
+    *,
+    start: str | None = None,
+    say: Say = print,
+    warn: Say = print,
+    progress: bool = False,
+) -> RunResult:
+    """Run every stage (skipping the up-to-date ones) from ``start`` on. Raises
+    :class:`CheckFailed` (exit 1) at the end when the replay found a violation."""
+    if start is not None and start not in STAGE_NAMES:
+        raise ConfigError(f"--from {start}: unknown stage; use one of {', '.join(STAGE_NAMES)}")
+    build = Path(build) if build is not None else Path("build") / cfg.name
+    build.mkdir(parents=True, exist_ok=True)
+    v = cfg.run.validation
+    ctx = Context(cfg=cfg, build=build, logs=resolve_logs(cfg.run.logs), say=say, warn=warn, progress=progress,
+                  validation_log=Path(v.log) if v.log else build / "validation.mcap")
+    stages = [s for s in STAGES if not (s.name == "simulate" and v.log)]
+    forced = False
+    result = RunResult(build=build)
+    for stage in stages:
+        forced |= stage.name == start
+        t = time.perf_counter()
+        state = _state(ctx, stage)
+        if not forced and _up_to_date(ctx, stage, state):
+            result.stages.append(StageReport(stage.name, "skipped", time.perf_counter() - t))
+            say(f"{stage.name:<9} skipped (inputs unchanged)")
+            continue
+        say(f"{stage.name:<9} running ...")
+        summary = stage.run(ctx)
+        _write_record(ctx, stage, state)
+        dt = time.perf_counter() - t
+        result.stages.append(StageReport(stage.name, "ran", dt, summary))
+        say(f"{stage.name:<9} done in {dt:.1f} s: {summary}")
+    say(f"report: {result.report}")
+    from tbmpc_cli.replay.stage import load_replay
+
+    replay = load_replay(build / "replay.json")
+    failed = [k for k in SECTIONS if replay[k]["inside"] != replay[k]["total"]]
+    if failed:  # also when the replay stage was skipped: the gate holds on every run
+        raise CheckFailed(f"the validation flight leaves the guarantees in: {', '.join(failed)} "
+                          f"(see {build / 'replay.json'} and {result.report})")
+    return result
