@@ -10,6 +10,8 @@ from tbmpc_cli.cli import ingest as _ingest  # noqa: F401,E402
 from tbmpc_cli.cli import simulate as _simulate  # noqa: F401,E402
 from tbmpc_cli.cli import export as _export  # noqa: F401,E402
 from tbmpc_cli.cli import identify as _identify, sweep as _sweep, hull as _hull  # noqa: F401,E402
+from tbmpc_cli.cli import replay as _replay  # noqa: F401,E402
+from tbmpc_cli.cli import run as _run  # noqa: F401,E402
 from tbmpc_cli.cli import report as _report  # noqa: F401,E402
 
 
