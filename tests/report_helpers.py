@@ -95,6 +95,15 @@ def sections_of(traces: dict[str, AxisTrace], art: ControllerArtifact, tol: floa
     return out
 
 
+def series_of(tr: AxisTrace) -> dict[str, object]:
+    """``series`` of replay.json as tbmpc replay writes it (tbmpc_cli/replay/stage.py): the arrays of
+    the trace, X̄, Ū and the reference 0 where not controlled (JSON has no NaN)."""
+    zero = lambda a: np.nan_to_num(np.asarray(a, dtype=float), nan=0.0).tolist()  # noqa: E731
+    return {"t": tr.t.tolist(), "X": tr.X.tolist(), "U": tr.U.tolist(), "Xbar": zero(tr.Xbar), "Ubar": zero(tr.Ubar),
+            "reference": zero(tr.reference), "controlled": tr.controlled.tolist(), "checked": tr.checked.tolist(),
+            "W_meas": tr.W_meas.tolist(), "W_k": tr.W_k.tolist()}
+
+
 def write_build(folder, *, kick: dict[int, np.ndarray] | None = None, optional: bool = True) -> dict[str, object]:
     """A build directory as the pipeline leaves it: sets.json, controller.json, replay.json (the
     four sections of the flight above), figures/ and — with ``optional`` — model.json,
@@ -126,6 +135,7 @@ def write_build(folder, *, kick: dict[int, np.ndarray] | None = None, optional: 
     secs = sections_of(traces, art)
     write_json_artifact(root / "replay.json", "tbmpc.replay/1",
                         {**secs, "tolerance": 1e-9, "log": "validation.mcap", "axes": list(traces),
+                         "series": {a: series_of(tr) for a, tr in traces.items()},
                          "ok": all(s["inside"] == s["total"] for s in secs.values()),
                          "nominal": {"source": "logged", "rebuild_max_diff": 3e-13}},
                         inputs=[root / "controller.json"])

@@ -17,7 +17,8 @@ import controller_helpers as ch
 import report_helpers as rh
 from tbmpc_cli.artifacts import write_json_artifact
 from tbmpc_cli.cli import app
-from tbmpc_cli.replay.report import ReportError, load_replay_summary, write_report
+from tbmpc_cli.replay.figures import fig_time
+from tbmpc_cli.replay.report import ReportError, load_replay_summary, traces_from_replay, write_report
 from tbmpc_cli.sets.design import save_sets
 
 runner = CliRunner()
@@ -194,3 +195,38 @@ def test_failed_flight_lists_the_kick_steps_and_stale_inputs_are_flagged(tmp_pat
     assert info["sections"]["tube"]["inside"] < info["sections"]["tube"]["total"]  # the error left Z
     assert "Events, tube X_k − X̄_k ∈ Z" in md
     assert rows["controller.json"][0] == "was made from another version of sets.json (sha256 differs): rebuild controller.json"
+
+
+def test_redraw_from_replay_series_equals_the_flight(build, tmp_path):
+    root = tmp_path / "b"
+    shutil.copytree(build["root"], root)
+    shutil.rmtree(root / "figures")
+    art = build["art"]
+    loaded = traces_from_replay(root / "replay.json")
+    assert set(loaded) == {"x", "y"}
+    for axis, tr in build["traces"].items():
+        got = loaded[axis]
+        for k in ("t", "X", "U", "Xbar", "Ubar", "reference", "W_meas"):
+            np.testing.assert_array_equal(getattr(got, k), getattr(tr, k))
+        np.testing.assert_array_equal(got.W_k, tr.W_k)
+        assert got.controlled.dtype == bool and got.controlled.all()
+    # the figure drawn from the file plots the file's numbers
+    fig = fig_time(loaded["x"], art, "x")
+    line = [ln for ln in fig.axes[1].lines if ln.get_gid() == "X1"][0]
+    doc = json.loads((root / "replay.json").read_text())
+    np.testing.assert_array_equal(line.get_ydata(), np.array(doc["series"]["x"]["X"])[:, 1])
+    res = runner.invoke(app, ["report", str(root), "--redraw", "--out", str(tmp_path / "out" / "report.md")])
+    assert res.exit_code == 0, res.output
+    assert sorted(p.name for p in (tmp_path / "out" / "figures").iterdir()) == sorted(f"{s}.png" for s in rh_figures())
+    links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", (tmp_path / "out" / "report.md").read_text())
+    assert links[1:] == [f"figures/{s}.png" for s in rh_figures()] and links[0].endswith("b/heatmap.png")
+    # a replay.json without series, or with a wrong shape, cannot be redrawn: exit 2 naming the key
+    doc.pop("checksum")
+    doc["series"]["x"]["X"] = doc["series"]["x"]["X"][:-1]
+    (root / "replay.json").write_text(json.dumps(doc))
+    res = runner.invoke(app, ["report", str(root), "--redraw"])
+    assert res.exit_code == 2 and "key 'series.x.X'" in res.output and "expected shape" in res.output
+    doc.pop("series")
+    (root / "replay.json").write_text(json.dumps(doc))
+    res = runner.invoke(app, ["report", str(root), "--redraw"])
+    assert res.exit_code == 2 and "key 'series': missing" in res.output

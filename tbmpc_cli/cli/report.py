@@ -27,6 +27,7 @@ def report_cmd(
     out_path: Optional[Path] = typer.Option(None, "--out", help="Markdown report (default BUILD_DIR/report.md)."),
     html_path: Optional[Path] = typer.Option(None, "--html", help="Self-contained HTML report (default: --out with .html)."),
     no_html: bool = typer.Option(False, "--no-html", help="Write the Markdown report only."),
+    redraw: bool = typer.Option(False, "--redraw", help="Draw Figs. 1–4 again from replay.json's series into figures/ beside --out."),
     json_out: bool = JSON_OPTION,
 ) -> None:
     """Write the report: A, B, α, β, W, the tube (s, α, ε), X̄, Ū, the MOAS and the replay's
@@ -39,5 +40,5 @@ def report_cmd(
     """
     if no_html and html_path is not None:
         raise ReportError("--html and --no-html exclude each other; give one of them")
-    result = write_report(build_dir, out_path, html_path, html_page=not no_html)
+    result = write_report(build_dir, out_path, html_path, html_page=not no_html, redraw=redraw)
     out.result(result.summary(), _human(result))

@@ -42,10 +42,12 @@ import numpy as np
 
 from tbmpc_cli.artifacts import Artifact, atomic_path, load_json_artifact, sha256_file
 from tbmpc_cli.errors import TbmpcError
-from tbmpc_cli.replay.data import SECTIONS, Section
+from tbmpc_cli.replay.data import SECTIONS, AxisTrace, Section
 from tbmpc_cli.sets.design import SetsDesign, load_sets
 
 REPLAY_SCHEMA = "tbmpc.replay/1"
+#: the per-axis arrays of ``series`` in replay.json (tbmpc_cli.replay.stage)
+SERIES_KEYS = ("t", "X", "U", "Xbar", "Ubar", "reference", "controlled", "checked", "W_meas", "W_k")
 MAX_IMAGE_BYTES = 32 << 20
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 #: events listed per section (all are counted)
@@ -213,6 +215,60 @@ def load_replay_summary(path: str | Path) -> ReplaySummary:
     )
 
 
+def traces_from_replay(path: str | Path) -> dict[str, AxisTrace]:
+    """The per-axis :class:`AxisTrace` stored under ``series`` in ``replay.json`` (written by
+    ``tbmpc replay``), shape-checked; X̄, Ū and the reference are NaN again where not controlled
+    (JSON has no NaN: the file holds 0 there)."""
+    art = load_json_artifact(path, REPLAY_SCHEMA)
+    raw = art.get("series")
+    if not isinstance(raw, dict) or not raw:
+        raise ReportError(f"{art.path}: key 'series': missing or empty; rerun tbmpc replay (it stores the flight's arrays)")
+    traces: dict[str, AxisTrace] = {}
+    for axis, ser in raw.items():
+        key = f"series.{axis}"
+        if not isinstance(ser, dict):
+            raise art.error(key, "expected a mapping of arrays")
+        missing = [k for k in SERIES_KEYS if k not in ser]
+        if missing:
+            raise art.error(key, f"missing array '{missing[0]}'")
+        t = art.array(f"{key}.t", (None,), value=ser["t"])
+        n = len(t)
+        arr = lambda k, shape: art.array(f"{key}.{k}", shape, value=ser[k])  # noqa: E731
+        w = ser["W_meas"]
+        W_meas = np.zeros((0, 3)) if isinstance(w, list) and not w else arr("W_meas", (None, 3))
+        W_kf = np.zeros(0) if isinstance(ser["W_k"], list) and not ser["W_k"] else arr("W_k", (len(W_meas),))
+        if W_kf.shape != (len(W_meas),) or np.any(W_kf != np.round(W_kf)):
+            raise art.error(f"{key}.W_k", f"expected {len(W_meas)} integer grid indices (one per row of W_meas)")
+        W_k = W_kf.astype(int)
+        masks = {}
+        for k in ("controlled", "checked"):
+            m = ser[k]
+            if not isinstance(m, list) or len(m) != n or not all(isinstance(v, bool) for v in m):
+                raise art.error(f"{key}.{k}", f"expected {n} booleans")
+            masks[k] = np.array(m, dtype=bool)
+        if np.any(W_k < 0) or np.any(W_k >= max(n - 1, 0)):
+            raise art.error(f"{key}.W_k", f"grid indices must lie in [0, {n - 2}]")
+        ctl = masks["controlled"]
+        traces[str(axis)] = AxisTrace(
+            t=t, X=arr("X", (n, 3)), U=arr("U", (n,)),
+            Xbar=np.where(ctl[:, None], arr("Xbar", (n, 3)), np.nan), Ubar=np.where(ctl, arr("Ubar", (n,)), np.nan),
+            reference=np.where(ctl, arr("reference", (n,)), np.nan), controlled=ctl, checked=masks["checked"],
+            W_meas=W_meas, W_k=W_k,
+        )
+    return traces
+
+
+def redraw_figures(build_dir: str | Path, folder: str | Path) -> dict[str, Path]:
+    """Figs. 1–4 drawn again from ``replay.json``'s series and ``controller.json`` of ``build_dir``."""
+    from tbmpc_cli.controller.artifact import load_controller
+    from tbmpc_cli.replay.figures import draw_figures
+
+    root = Path(build_dir)
+    traces = _required(root / "replay.json", traces_from_replay, "tbmpc replay")
+    art = _required(root / "controller.json", load_controller, "tbmpc export")
+    return draw_figures(traces, art, folder)
+
+
 @dataclass
 class Build:
     """What was found in the build directory. ``optional[name]`` is the loaded artifact (``Artifact``)
@@ -278,8 +334,9 @@ def _stale(folder: Path, name: str, doc: Artifact | None) -> list[str]:
     return notes
 
 
-def read_build(folder: str | Path) -> Build:
-    """Load everything the report shows from ``folder`` (see the module docstring)."""
+def read_build(folder: str | Path, figures: str | Path | None = None) -> Build:
+    """Load everything the report shows from ``folder`` (see the module docstring); the figures
+    from ``figures`` (default ``folder/figures``)."""
     root = Path(folder)
     if not root.is_dir():
         raise ReportError(f"{root}: not a directory; give the build directory (with sets.json and replay.json)")
@@ -299,19 +356,20 @@ def read_build(folder: str | Path) -> Build:
             b.optional[name] = None
             b.missing[name] = f"unreadable: {err}"
     candidates = {"heatmap": root / "heatmap.png"}
+    fig_dir = Path(figures) if figures is not None else root / "figures"
     for stem in FIGURE_CAPTIONS:
-        candidates[stem] = root / "figures" / f"{stem}.png"
-    fig_dir = root / "figures"
+        candidates[stem] = fig_dir / f"{stem}.png"
     if fig_dir.is_dir():
         for p in sorted(fig_dir.glob("*.png")):
             candidates.setdefault(p.stem, p)
     for stem, p in candidates.items():
+        name = p.name if stem == "heatmap" else f"figures/{p.name}"
         if not p.is_file():
-            b.missing[str(p.relative_to(root))] = "not in the build directory"
+            b.missing[name] = "not in the build directory" if stem == "heatmap" or figures is None else f"not in {fig_dir}"
             continue
         why = _png(p)
         if why:
-            b.missing[str(p.relative_to(root))] = why
+            b.missing[name] = why
         else:
             b.images[stem] = p
     b.stale = _stale(root, "sets.json", sets_doc)
@@ -619,12 +677,17 @@ class ReportResult:
 
 
 def write_report(build_dir: str | Path, out: str | Path | None = None, html_out: str | Path | None = None,
-                 *, html_page: bool = True) -> ReportResult:
+                 *, html_page: bool = True, redraw: bool = False) -> ReportResult:
     """``tbmpc report``: read ``build_dir``, write ``out`` (default ``build_dir/report.md``) and, unless
     ``html_page`` is False, ``html_out`` (default: ``out`` with ``.html``). Both are rendered before
-    either is written, and each is written atomically."""
-    b = read_build(build_dir)
+    either is written, and each is written atomically. With ``redraw``, Figs. 1–4 are first drawn
+    again from replay.json's series into ``figures/`` beside ``out`` and the report shows those."""
     md_path = Path(out) if out is not None else Path(build_dir) / "report.md"
+    fig_dir = None
+    if redraw:
+        fig_dir = md_path.parent / "figures"
+        redraw_figures(build_dir, fig_dir)
+    b = read_build(build_dir, fig_dir)
     html_path = (Path(html_out) if html_out is not None else md_path.with_suffix(".html")) if html_page else None
     if html_path is not None and html_path.resolve() == md_path.resolve():
         raise ReportError(f"{md_path}: the Markdown and HTML reports cannot be the same file; give --html another name")
