@@ -265,3 +265,20 @@ def test_the_truth_on_the_tau_grid_fits_a_model_of_the_papers_structure(long_fli
     A = np.array([[1, CFG.tau, 0.0], [0, a_v, a_vphi], [0, 0, a_phi]])
     B = np.array([[0.0], [b_v], [b_phi]])
     assert np.abs(np.linalg.eigvals(A + B @ np.array([CFG.controller.K]))).max() < 0.99
+
+
+def test_a_flight_without_mocap_before_the_first_active_command_is_a_sim_error():
+    with pytest.raises(SimError, match="simulate.lead"):
+        simulate_flight(with_sim(lead=0.0, hover_start=0.0), "identification", 1, 1.0)
+    # one hover second is enough for the estimator to have frames
+    r = simulate_flight(with_sim(lead=0.0), "identification", 1, 2.0)
+    assert r.cmd.log_time[0] == r.truth.stamp[0]
+
+
+def test_a_policy_must_command_both_axes():
+    class OneAxis(_Recorder):
+        def command(self, t, states, references):
+            return {"x": 0.1}
+
+    with pytest.raises(SimError, match="axes x and y"):
+        simulate_flight(CFG, "validation", 1, 2.0, policy=OneAxis())

@@ -141,11 +141,19 @@ def simulate_flight(
                 cmd_zero[k] = True
                 was_active = False
             else:
-                X = estimator.estimate(n * dt)
+                try:
+                    X = estimator.estimate(n * dt)
+                except ValueError:
+                    raise SimError(
+                        "no mocap frame was received before the first active command; "
+                        "raise key 'simulate.lead' or 'simulate.hover_start'"
+                    ) from None
                 if not was_active:
                     policy.reset(X, references)
                     was_active = True
                 u = policy.command(t_rel, X, references)
+                if not all(axis in u for axis in AXES):
+                    raise SimError(f"the policy {type(policy).__name__} must return a command for axes x and y, got {sorted(u)}")
                 for a, axis in enumerate(AXES):
                     ua = float(u[axis]) + plan.excitation[k, a]
                     if not math.isfinite(ua):
