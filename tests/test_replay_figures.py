@@ -216,3 +216,22 @@ def test_figures_are_headless_and_leave_no_pyplot_state(flight):
     before = plt.get_fignums()
     fig_time(traces["x"], art)
     assert plt.get_fignums() == before
+
+
+def test_figures_cross_the_realisations_outside_W_and_the_errors_outside_Z(flight):
+    art, traces = flight
+    kicks = (100, 150)
+    kicked = {"x": rh.closed_loop(art, "x", seed=11, kick={k: np.array([0.0, 0.7, 0.0]) for k in kicks}), "y": traces["y"]}
+    fig = fig_disturbance(art.W, kicked)
+    crossed = offsets3d(by_gid(fig.axes[0], "outside_W"))
+    np.testing.assert_array_equal(crossed, kicked["x"].W_meas[list(kicks)])  # exactly the kicked steps
+    Z = art.tube()
+    fig = fig_tube(art.Z, kicked, Z)
+    crossed = offsets3d(by_gid(fig.axes[0], "outside_Z"))
+    e = kicked["x"].tube_error
+    outside = ~Z.contains(e, tol=1e-7)
+    assert outside.sum() >= 2 and not outside[: kicks[0] + 1].any()  # the error leaves Z after the first kick
+    np.testing.assert_array_equal(crossed, e[outside])
+    # a flight inside W and Z has no crosses
+    assert not [c for c in fig_disturbance(art.W, traces).axes[0].collections if c.get_gid() == "outside_W"]
+    assert not [c for c in fig_tube(art.Z, traces, Z).axes[0].collections if c.get_gid() == "outside_Z"]

@@ -1,7 +1,8 @@
 """The paper's four figures of a validation flight (paper §5.2, Figs. 1–4).
 
 * Fig. 1 (:func:`fig_disturbance`): the disturbance set W as a translucent 3-D hull
-  with the flight's realisations W_k^m = X_{k+1} − A X_k − B U_k of each axis;
+  with the flight's realisations W_k^m = X_{k+1} − A X_k − B U_k of each axis (those outside W,
+  by the replay's ∞-norm test, crossed in red);
 * Fig. 2 (:func:`fig_tube`): the tube Z (its outer polytope, each face an exact
   support value) with the error trajectory X_k − X̄_k of each axis;
 * Fig. 3 (:func:`fig_trajectory`): the horizontal (x, y) trajectory with the
@@ -36,7 +37,9 @@ from scipy.spatial import ConvexHull, QhullError
 from tbmpc_cli.artifacts import atomic_path
 from tbmpc_cli.controller.artifact import ControllerArtifact
 from tbmpc_cli.errors import TbmpcError
+from tbmpc_cli.replay.checks import TOLERANCE, polytope_distance
 from tbmpc_cli.replay.data import AxisTrace
+from tbmpc_cli.sets.mrpi import MRPI
 from tbmpc_cli.sets.polytope import Polytope
 
 FORMATS = ("png", "svg")
@@ -107,8 +110,16 @@ def _label_3d(ax, prefix: str) -> None:
     ax.set_box_aspect(None, zoom=0.88)
 
 
-def fig_disturbance(W: Polytope, traces: Mapping[str, AxisTrace]) -> Figure:
-    """Fig. 1: W (translucent hull of its vertices) and each axis's realisations W_k^m (``W_meas``)."""
+def _mark_outside(ax, pts: np.ndarray, name: str, gid: str) -> None:
+    """Red crosses on the points outside the set (the replay's events), when there are any."""
+    if len(pts):
+        ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=60, marker="x", color="red", linewidths=1.5,
+                   depthshade=False, label=f"outside {name} ({len(pts)})", gid=gid)
+
+
+def fig_disturbance(W: Polytope, traces: Mapping[str, AxisTrace], tol: float = TOLERANCE) -> Figure:
+    """Fig. 1: W (translucent hull of its vertices) and each axis's realisations W_k^m (``W_meas``);
+    realisations farther than ``tol`` (∞-norm, the replay's test) from W are crossed in red."""
     fig = _new_figure((6.8, 5.6))
     V = W.vertex_enumeration()
     ax = _set_3d(fig, W, V, "W", "tab:gray")
@@ -119,6 +130,8 @@ def fig_disturbance(W: Polytope, traces: Mapping[str, AxisTrace]) -> Figure:
         ax.scatter(w[:, 0], w[:, 1], w[:, 2], s=7, depthshade=False, label=f"W_k^m, axis {axis} ({len(w)})",
                    gid=f"W_meas_{axis}", **st)
         clouds.append(w)
+    both = np.vstack(clouds[1:]) if len(clouds) > 1 else np.zeros((0, 3))
+    _mark_outside(ax, both[polytope_distance(W, both) > tol] if len(both) else both, "W", "outside_W")
     _limits_3d(ax, clouds)
     _label_3d(ax, "w")
     ax.set_title("Fig. 1: disturbance set W and the flight's realisations")
@@ -126,9 +139,10 @@ def fig_disturbance(W: Polytope, traces: Mapping[str, AxisTrace]) -> Figure:
     return fig
 
 
-def fig_tube(Z: Polytope, traces: Mapping[str, AxisTrace]) -> Figure:
+def fig_tube(Z: Polytope, traces: Mapping[str, AxisTrace], tube: MRPI | None = None, tol: float = TOLERANCE) -> Figure:
     """Fig. 2: Z (outer polytope, vertices by half-space intersection) and the error X_k − X̄_k of each axis
-    (controlled samples only)."""
+    (controlled samples only). With ``tube`` (the exact set, :meth:`ControllerArtifact.tube`), errors
+    farther than ``tol`` from it (exact ∞-norm distance, the replay's test) are crossed in red."""
     fig = _new_figure((6.8, 5.6))
     try:
         V = Z.vertex_enumeration()
@@ -144,6 +158,9 @@ def fig_tube(Z: Polytope, traces: Mapping[str, AxisTrace]) -> Figure:
         ax.scatter(e[:, 0], e[:, 1], e[:, 2], s=5, depthshade=False, label=f"X − X̄, axis {axis}",
                    gid=f"error_{axis}", **st)
         clouds.append(e)
+    if tube is not None and len(clouds) > 1:
+        errs = np.vstack(clouds[1:])
+        _mark_outside(ax, errs[np.atleast_1d(tube.distance(errs)) > tol] if len(errs) else errs, "Z", "outside_Z")
     _limits_3d(ax, clouds)
     _label_3d(ax, "error")
     ax.set_title("Fig. 2: tube Z and the error trajectory X − X̄")
@@ -274,7 +291,7 @@ def draw_figures(
         raise FigureError(f"{out}: cannot create the figures folder ({err.strerror})") from err
     makers = {
         "fig1_disturbance": lambda: fig_disturbance(art.W, traces),
-        "fig2_tube": lambda: fig_tube(art.Z, traces),
+        "fig2_tube": lambda: fig_tube(art.Z, traces, art.tube()),
     }
     if "x" in traces and "y" in traces:
         makers["fig3_trajectory"] = lambda: fig_trajectory(traces, art.X, art.Xbar)
