@@ -235,3 +235,18 @@ def test_figures_cross_the_realisations_outside_W_and_the_errors_outside_Z(fligh
     # a flight inside W and Z has no crosses
     assert not [c for c in fig_disturbance(art.W, traces).axes[0].collections if c.get_gid() == "outside_W"]
     assert not [c for c in fig_tube(art.Z, traces, Z).axes[0].collections if c.get_gid() == "outside_Z"]
+
+
+def test_fig3_labels_revisited_waypoints_once_with_their_order(flight):
+    art, traces = flight
+    tx, ty = traces["x"], traces["y"]
+    n = len(tx.t)
+    # waypoints (0,0) -> (0.3,0) -> (0,0) -> (0.3,0.3): the first place is visited twice
+    seq = np.array([[0.0, 0.0], [0.3, 0.0], [0.0, 0.0], [0.3, 0.3]])
+    ref = seq[np.minimum(np.arange(n) * 4 // n, 3)]
+    fig = fig_trajectory({"x": dataclasses.replace(tx, reference=ref[:, 0]), "y": dataclasses.replace(ty, reference=ref[:, 1])})
+    ax = fig.axes[0]
+    wp = by_gid(ax, "waypoints")
+    np.testing.assert_array_equal(np.c_[wp.get_xdata(), wp.get_ydata()], seq)
+    labels = {(t.xy[0], t.xy[1]): t.get_text() for t in ax.texts}
+    assert labels == {(0.0, 0.0): "1, 3", (0.3, 0.0): "2", (0.3, 0.3): "4"}

@@ -198,8 +198,11 @@ def fig_trajectory(traces: Mapping[str, AxisTrace], X: Polytope | None = None, X
     ax.plot(tx.X[:, 0], ty.X[:, 0], color="tab:blue", lw=1.0, label="trajectory", gid="trajectory")
     wp = waypoints(np.where(tx.controlled, tx.reference, np.nan), np.where(ty.controlled, ty.reference, np.nan))
     ax.plot(wp[:, 0], wp[:, 1], ls="none", marker="*", ms=12, color="tab:red", label="waypoints", gid="waypoints")
-    for i, (px, py) in enumerate(wp):
-        ax.annotate(str(i + 1), (px, py), textcoords="offset points", xytext=(6, 6), fontsize=8, color="tab:red")
+    order: dict[tuple[float, float], list[str]] = {}
+    for i, (px, py) in enumerate(wp):  # the visiting order, one label per place (waypoints are revisited)
+        order.setdefault((float(px), float(py)), []).append(str(i + 1))
+    for (px, py), idx in order.items():
+        ax.annotate(", ".join(idx), (px, py), textcoords="offset points", xytext=(6, 6), fontsize=8, color="tab:red")
     for S, name, ls in ((X, "flight zone X", "-"), (Xbar, "tightened X̄", "--")):
         if S is None:
             continue
