@@ -230,3 +230,19 @@ def test_redraw_from_replay_series_equals_the_flight(build, tmp_path):
     (root / "replay.json").write_text(json.dumps(doc))
     res = runner.invoke(app, ["report", str(root), "--redraw"])
     assert res.exit_code == 2 and "key 'series': missing" in res.output
+
+
+def test_svg_figures_are_linked_and_embedded(build, tmp_path):
+    from tbmpc_cli.replay.figures import draw_figures
+
+    root = tmp_path / "b"
+    shutil.copytree(build["root"], root)
+    shutil.rmtree(root / "figures")
+    draw_figures(build["traces"], build["art"], root / "figures", fmt="svg")
+    write_report(root)
+    links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", (root / "report.md").read_text())
+    assert links[1:] == [f"figures/{s}.svg" for s in rh_figures()]
+    srcs = re.findall(r'src="([^"]+)"', (root / "report.html").read_text())
+    assert srcs[0].startswith("data:image/png;base64,")  # the heat-map
+    assert all(s.startswith("data:image/svg+xml;base64,") for s in srcs[1:]) and len(srcs) == 6
+    assert base64.b64decode(srcs[1].split(",", 1)[1]) == (root / "figures" / "fig1_disturbance.svg").read_bytes()

@@ -13,7 +13,7 @@ file                      content                                     needed
 ``heatmap.png``           the sweep's heat-map                        optional
 ``disturbance.json``      W and the residuals it was made from        optional
 ``controller.json``       N, Q, R, τ of the online law                optional
-``figures/*.png``         Figs. 1–4 of the replay                     optional
+``figures/*.png``         Figs. 1–4 of the replay (or ``*.svg``)      optional
 ========================  ==========================================  =========
 
 A missing or unreadable optional file is stated in the report; a missing or
@@ -305,18 +305,23 @@ def _required(path: Path, load: Callable[[Path], Any], what: str) -> Any:
         raise ReportError(f"{path}: malformed content ({type(err).__name__}: {err}); regenerate it with {what}") from err
 
 
-def _png(path: Path) -> str | None:
-    """None when ``path`` is a usable PNG, else why not."""
+def _image(path: Path) -> str | None:
+    """None when ``path`` is a usable PNG (or SVG, by suffix), else why not."""
     try:
         size = path.stat().st_size
         if size > MAX_IMAGE_BYTES:
             return f"larger than {MAX_IMAGE_BYTES >> 20} MiB"
         with open(path, "rb") as fh:
-            if fh.read(8) != PNG_MAGIC:
-                return "not a PNG file"
+            head = fh.read(512)
     except OSError as err:
         return f"unreadable ({err.strerror})"
-    return None
+    if path.suffix == ".svg":
+        return None if b"<svg" in head else "not an SVG file"
+    return None if head.startswith(PNG_MAGIC) else "not a PNG file"
+
+
+def _mime(path: Path) -> str:
+    return "image/svg+xml" if path.suffix == ".svg" else "image/png"
 
 
 def _stale(folder: Path, name: str, doc: Artifact | None) -> list[str]:
@@ -357,17 +362,18 @@ def read_build(folder: str | Path, figures: str | Path | None = None) -> Build:
             b.missing[name] = f"unreadable: {err}"
     candidates = {"heatmap": root / "heatmap.png"}
     fig_dir = Path(figures) if figures is not None else root / "figures"
-    for stem in FIGURE_CAPTIONS:
-        candidates[stem] = fig_dir / f"{stem}.png"
+    for stem in FIGURE_CAPTIONS:  # PNG, or SVG when tbmpc replay --svg drew them
+        png, svg = fig_dir / f"{stem}.png", fig_dir / f"{stem}.svg"
+        candidates[stem] = svg if svg.is_file() and not png.is_file() else png
     if fig_dir.is_dir():
-        for p in sorted(fig_dir.glob("*.png")):
+        for p in sorted([*fig_dir.glob("*.png"), *fig_dir.glob("*.svg")]):
             candidates.setdefault(p.stem, p)
     for stem, p in candidates.items():
         name = p.name if stem == "heatmap" else f"figures/{p.name}"
         if not p.is_file():
             b.missing[name] = "not in the build directory" if stem == "heatmap" or figures is None else f"not in {fig_dir}"
             continue
-        why = _png(p)
+        why = _image(p)
         if why:
             b.missing[name] = why
         else:
@@ -638,7 +644,7 @@ _CSS = (
 
 
 def render_html(blocks: Sequence[Block]) -> str:
-    """A self-contained HTML page: images embedded as base64 ``data:image/png`` URIs."""
+    """A self-contained HTML page: images embedded as base64 ``data:`` URIs (PNG or SVG)."""
     e = html.escape
     title = next((b.text for b in blocks if isinstance(b, Heading)), "TBMPC report")
     parts = [f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{e(title)}</title>"
@@ -654,7 +660,7 @@ def render_html(blocks: Sequence[Block]) -> str:
             parts.append(f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>")
         elif isinstance(blk, Image):
             data = base64.b64encode(blk.path.read_bytes()).decode("ascii")
-            parts.append(f"<figure><img alt=\"{e(blk.caption)}\" src=\"data:image/png;base64,{data}\">"
+            parts.append(f"<figure><img alt=\"{e(blk.caption)}\" src=\"data:{_mime(blk.path)};base64,{data}\">"
                          f"<figcaption>{e(blk.caption)}</figcaption></figure>")
     parts.append("</body></html>\n")
     return "\n".join(parts)
