@@ -122,3 +122,13 @@ def test_infeasible_and_failed_cells(ds: Dataset, cfg, fast: SweepResult) -> Non
     bad = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, K=(0.5, 0.4, 1.0)))
     cell = evaluate_cell(c.alpha, c.beta, c.A, c.B, flat, bad, HullOptions(inflate=(1e-4, 1e-4, 1e-4)))
     assert "not Schur" in cell.reason and not cell.feasible
+
+
+def test_edge_of_grid_is_reported(fast: SweepResult) -> None:
+    best = fast.best
+    assert best is not None
+    notes = fast.edge_notes()
+    on_edge = [best.alpha in (GRID_A[0], GRID_A[-1]), best.beta in (GRID_B[0], GRID_B[-1])]
+    assert len(notes) == sum(on_edge)
+    assert all("value of the grid; a better cell may lie outside it" in n for n in notes)
+    assert fast.payload()["notes"] == notes

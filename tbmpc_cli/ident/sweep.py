@@ -138,8 +138,23 @@ class SweepResult:
             "epsilon": self.epsilon,
             "hull": {"trim_quantile": self.hull.trim_quantile, "inflate": list(self.hull.inflate)},
             "n_feasible": int(sum(c.feasible for c in self.cells)),
-            "notes": self.notes,
+            "notes": [*self.notes, *self.edge_notes()],
         }
+
+    def edge_notes(self) -> list[str]:
+        """Warnings when the choice sits on the border of the grid (a better cell may lie outside)."""
+        best = self.best
+        out = []
+        if best is None:
+            return out
+        for name, vals, v in (("alpha", self.alphas, best.alpha), ("beta", self.betas, best.beta)):
+            if len(vals) > 1 and v in (min(vals), max(vals)):
+                side = "lowest" if v == min(vals) else "highest"
+                out.append(
+                    f"the chosen {name} = {v:g} is the {side} value of the grid; a better cell may lie outside it "
+                    f"(widen identification.sweep.{name} or --{name}-grid)"
+                )
+        return out
 
     def require_best(self) -> SweepCell:
         """The chosen cell, or :class:`NoFeasibleCell` naming the closest cell and why it fails."""
@@ -175,11 +190,13 @@ def evaluate_cell(alpha: float, beta: float, A: np.ndarray, B: np.ndarray, cloud
         return cell
     X, U, xn, un = constraint_sets(cfg.constraints)
     tight = tighten(Z, K, X, U, xn, un, cfg.sets.margin)
-    hz = Z.support(_AXES_DIRS)
+    # tighten's rows are X's [I; −I] then U's [1; −1]: h_Z(±e_j) and h_KZ(±1) = h_Z(±Kᵀ)
+    sup = [row["support"] for row in tight.rows]
+    assert np.array_equal(X.H, _AXES_DIRS) and np.array_equal(U.H, [[1.0], [-1.0]])
     cell.mrpi_s = Z.s
-    cell.z_support = hz.tolist()
-    cell.kz_support = Z.support(np.vstack([K, -K])).tolist()
-    cell.z_position_width = float(hz[0] + hz[3])
+    cell.z_support = sup[:6]
+    cell.kz_support = sup[6:8]
+    cell.z_position_width = float(sup[0] + sup[3])
     cell.slack = float(tight.worst()["slack"])
     cell.feasible = tight.feasible
     if not cell.feasible:
