@@ -250,3 +250,17 @@ def test_fig3_labels_revisited_waypoints_once_with_their_order(flight):
     np.testing.assert_array_equal(np.c_[wp.get_xdata(), wp.get_ydata()], seq)
     labels = {(t.xy[0], t.xy[1]): t.get_text() for t in ax.texts}
     assert labels == {(0.0, 0.0): "1, 3", (0.3, 0.0): "2", (0.3, 0.3): "4"}
+
+
+def test_hull_triangles_of_a_cube_and_of_a_flat_cloud():
+    from tbmpc_cli.replay.figures import hull_triangles
+    from tbmpc_cli.sets.polytope import Polytope
+
+    cube = Polytope.from_box([-1, -2, -3], [1, 2, 3]).vertices
+    tri = hull_triangles(cube)
+    assert tri.shape == (12, 3, 3)  # 6 faces, 2 triangles each
+    # total area equals the box's surface 2(ab + bc + ca) with edges 2, 4, 6
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
+    assert area == pytest.approx(2 * (2 * 4 + 4 * 6 + 6 * 2))
+    flat = np.c_[np.random.default_rng(0).uniform(size=(20, 2)), np.zeros(20)]
+    assert hull_triangles(flat) is None and hull_triangles(cube[:3]) is None

@@ -30,7 +30,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 from matplotlib.ticker import MaxNLocator
-from mpl_toolkits.mplot3d import Axes3D  # noqa: F401  (registers the "3d" projection)
+from mpl_toolkits.mplot3d import Axes3D  # also registers the "3d" projection
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 from scipy.spatial import ConvexHull, QhullError
 
@@ -78,7 +78,8 @@ def hull_triangles(points: np.ndarray) -> np.ndarray | None:
     return pts[hull.simplices]
 
 
-def _set_3d(fig: Figure, S: Polytope, vertices: np.ndarray, name: str, color: str):
+def _set_3d(fig: Figure, vertices: np.ndarray, name: str, color: str) -> Axes3D:
+    """A 3-D axes with conv(vertices) as a translucent hull (its vertices alone when it is flat)."""
     ax = fig.add_subplot(projection="3d")
     tri = hull_triangles(vertices)
     if tri is not None:
@@ -122,7 +123,7 @@ def fig_disturbance(W: Polytope, traces: Mapping[str, AxisTrace], tol: float = T
     realisations farther than ``tol`` (∞-norm, the replay's test) from W are crossed in red."""
     fig = _new_figure((6.8, 5.6))
     V = W.vertex_enumeration()
-    ax = _set_3d(fig, W, V, "W", "tab:gray")
+    ax = _set_3d(fig, V, "W", "tab:gray")
     clouds = [V]
     for i, (axis, tr) in enumerate(traces.items()):
         w = np.asarray(tr.W_meas, dtype=float).reshape(-1, 3)
@@ -148,7 +149,7 @@ def fig_tube(Z: Polytope, traces: Mapping[str, AxisTrace], tube: MRPI | None = N
         V = Z.vertex_enumeration()
     except TbmpcError as err:
         raise FigureError(f"Fig. 2: cannot enumerate the vertices of Z ({err})") from err
-    ax = _set_3d(fig, Z, V, "Z", "tab:green")
+    ax = _set_3d(fig, V, "Z", "tab:green")
     clouds = [V]
     for i, (axis, tr) in enumerate(traces.items()):
         e = tr.tube_error
