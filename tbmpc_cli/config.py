@@ -252,8 +252,9 @@ class SimulateConfig:
     mocap_drop: float = 0.01
     #: probability per frame that an occlusion burst starts
     mocap_burst: float = 0.002
-    #: an occlusion burst drops 2..this many consecutive frames
-    mocap_burst_frames: int = 8
+    #: an occlusion burst drops 2..this many consecutive frames (4: up to 33 ms, the rigid body is
+    #: lost only while fewer than 3 of its markers are seen)
+    mocap_burst_frames: int = 4
     #: pose log time = header stamp + a latency uniform in [lo, hi] [s] (VRPN over the network)
     mocap_latency: tuple[float, float] = (0.002, 0.006)
     #: the controller's causal estimate: least-squares line through the frames received in this window [s]
