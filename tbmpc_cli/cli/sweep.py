@@ -80,8 +80,6 @@ def sweep_cmd(
             run = run_sweep(inputs, cfg, out_path, progress=bar.update, **kwargs)
     else:
         run = run_sweep(inputs, cfg, out_path, **kwargs)
-    for note in run.sweep.edge_notes():
-        out.warn(note)
     summary = {"out": str(out_path), "model": str(run.model_path), **{k: v for k, v in run.sweep.payload().items() if k != "cells"}}
     summary["chosen"] = run.chosen.summary()
     out.result(summary, _human(run, out_path, plot))

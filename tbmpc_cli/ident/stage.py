@@ -72,7 +72,14 @@ def run_sweep(
     result = sweep_alpha_beta(ds, cfg, axes=axes, alphas=alphas, betas=betas, hull=hull, jobs=jobs, progress=progress)
     best = result.require_best()
     chosen = identify(ds, cfg, alpha=best.alpha, beta=best.beta, axes=axes)
-    chosen.model.extra["sweep"] = {"z_position_width": best.z_position_width, "z_support": best.z_support}
+    chosen.model.extra["sweep"] = {
+        "z_position_width": best.z_position_width,
+        "z_support": best.z_support,
+        "hull": {"trim_quantile": hull.trim_quantile, "inflate": list(hull.inflate)},
+    }
+    if warn is not None:
+        for note in result.edge_notes():
+            warn(note)
     model_path = Path(model_out) if model_out is not None else Path(out).with_name("model.json")
     prov = _provenance(inputs, cfg)
     write_json_artifact(out, SWEEP_SCHEMA, result.payload(), prov)
