@@ -86,6 +86,16 @@ class _Corrupt(Exception):
     pass
 
 
+_ERRORS = (_Corrupt, struct.error, ValueError, UnicodeDecodeError, EOFError, zstandard.ZstdError, RuntimeError)
+
+
+@dataclass
+class _ChunkResult:
+    messages: list[tuple[int, int, bytes]] = field(default_factory=list)
+    channels: list[Channel] = field(default_factory=list)
+    schemas: list[Schema] = field(default_factory=list)
+
+
 def read_mcap(path: str | Path, wanted_topics: set[str], *, recover: bool = False,
               progress: Optional[Callable[[int, int], None]] = None) -> McapContent:
     """Read the messages of ``wanted_topics`` from a bare MCAP file.
@@ -142,7 +152,20 @@ def _read(p: Path, buf: memoryview, size: int, wanted: set[str], recover: bool, 
     else:
         data_end = size - len(MAGIC) - 29
     index_counts: dict[int, int] = {}
-    pos, lost_chunks, lost_bytes = 8, 0, 0
+    lost = [0, 0]  # records, bytes
+
+    def fail(pos: int, op: int, length: int, err: Exception) -> None:
+        what = "chunk" if op == OP_CHUNK else f"record (opcode 0x{op:02x})"
+        if not recover:
+            raise LogError(f"{p}: corrupt MCAP {what} at byte {pos} ({err}); "
+                           "the file is damaged: rerun with --recover to skip it, or re-export the log") from None
+        lost[0] += 1
+        lost[1] += length
+
+    def wanted_ids() -> frozenset[int]:
+        return frozenset(c for c, ch in out.channels.items() if ch.topic in wanted)
+
+    pos = 8  # one pass over the data section, record by record in file order
     while pos < data_end:
         if pos + 9 > data_end:
             _truncated(p, out, recover, pos, size)
@@ -167,7 +190,9 @@ def _read(p: Path, buf: memoryview, size: int, wanted: set[str], recover: bool, 
                 skip = (ci is not None and summary_channels and ci.message_index_offsets
                         and not any(out.channels[c].topic in wanted for c in ci.message_index_offsets if c in out.channels))
                 if not skip:
-                    _keep(out, _chunk(out, buf, body_at, end, wanted))
+                    _merge_chunk(out, wanted, _chunk(buf, body_at, end, wanted_ids(), frozenset(out.channels)))
+                    if progress is not None:
+                        progress(end, size)
             elif op == OP_MESSAGE_INDEX:
                 cid, nbytes = struct.unpack_from("<HI", buf, body_at)
                 index_counts[cid] = index_counts.get(cid, 0) + nbytes // 16
@@ -176,16 +201,10 @@ def _read(p: Path, buf: memoryview, size: int, wanted: set[str], recover: bool, 
                 out.metadata[m.name] = dict(m.metadata)
             elif op == OP_DATA_END or op == OP_FOOTER:
                 break
-        except (_Corrupt, struct.error, ValueError, UnicodeDecodeError, EOFError, zstandard.ZstdError, RuntimeError) as err:
-            what = "chunk" if op == OP_CHUNK else f"record (opcode 0x{op:02x})"
-            if not recover:
-                raise LogError(f"{p}: corrupt MCAP {what} at byte {pos} ({err}); "
-                               "the file is damaged: rerun with --recover to skip it, or re-export the log") from None
-            lost_chunks += 1
-            lost_bytes += length
+        except _ERRORS as err:
+            fail(pos, op, length, err)
         pos = end
-        if progress is not None and op == OP_CHUNK:
-            progress(pos, size)
+    lost_chunks, lost_bytes = lost
     if lost_chunks:
         out.warnings.append(f"{p}: skipped {lost_chunks} corrupt record(s) ({lost_bytes} bytes) with --recover; "
                             "their messages are lost")
@@ -266,8 +285,9 @@ def _keep(out: McapContent, msgs: list[tuple[int, int, bytes]]) -> None:
         out.data.setdefault(cid, []).append(data)
 
 
-def _chunk(out: McapContent, buf: memoryview, at: int, end: int, wanted: set[str]) -> list[tuple[int, int, bytes]]:
-    """The wanted messages of one chunk (all or nothing: a corrupt chunk raises)."""
+def _chunk(buf: memoryview, at: int, end: int, wanted_ids: frozenset[int], known_ids: frozenset[int]) -> _ChunkResult:
+    """Decompress and CRC-check one chunk; keep the messages of ``wanted_ids`` (and of channels
+    not known yet, resolved by :func:`_merge_chunk`). All or nothing: a corrupt chunk raises."""
     _start, _stop, usize, crc = _CHUNK.unpack_from(buf, at)
     q = at + _CHUNK.size
     (clen,) = struct.unpack_from("<I", buf, q)
@@ -292,7 +312,7 @@ def _chunk(out: McapContent, buf: memoryview, at: int, end: int, wanted: set[str
         raise _Corrupt("chunk CRC mismatch")
     view = memoryview(data)
     pos, n = 0, len(data)
-    found: list[tuple[int, int, bytes]] = []
+    res = _ChunkResult()
     while pos < n:
         if pos + 9 > n:
             raise _Corrupt("record runs past the chunk end")
@@ -301,13 +321,27 @@ def _chunk(out: McapContent, buf: memoryview, at: int, end: int, wanted: set[str
         if e > n:
             raise _Corrupt("record runs past the chunk end")
         if op == OP_MESSAGE:
-            m = _message(out, view, b, e, wanted)
-            if m is not None:
-                found.append(m)
+            cid, _seq, log_time, _pub = _MSG.unpack_from(view, b)
+            if cid in wanted_ids or cid not in known_ids:
+                res.messages.append((cid, log_time, bytes(view[b + _MSG.size:e])))
         elif op == OP_CHANNEL:
-            _add_channel(out, _parse(Channel, bytes(view[b:e])))
+            res.channels.append(_parse(Channel, bytes(view[b:e])))
         elif op == OP_SCHEMA:
-            s = _parse(Schema, bytes(view[b:e]))
-            out.schemas[s.id] = s
+            res.schemas.append(_parse(Schema, bytes(view[b:e])))
         pos = e
-    return found
+    return res
+
+
+def _merge_chunk(out: McapContent, wanted: set[str], res: _ChunkResult) -> None:
+    for s in res.schemas:
+        out.schemas[s.id] = s
+    for ch in res.channels:
+        _add_channel(out, ch)
+    keep = []
+    for cid, log_time, data in res.messages:
+        ch = out.channels.get(cid)
+        if ch is None:
+            raise _Corrupt(f"message on unknown channel {cid}")
+        if ch.topic in wanted:
+            keep.append((cid, log_time, data))
+    _keep(out, keep)
