@@ -17,7 +17,7 @@ of §3, A_K not Schur, X̄/Ū not in the [I; −I] form the runtime relies on).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -124,6 +124,11 @@ class ControllerArtifact:
         """λ(X_r) of DESIGN.md §3 in closed form from the stored support values
         (:func:`tbmpc_cli.sets.design.terminal_lambda`; U_r = 0); negative when X_r ∉ X̄."""
         return terminal_lambda(self, x_r)  # type: ignore[arg-type]  # same attributes as SetsDesign
+
+    def without_time_limit(self) -> "ControllerArtifact":
+        """The same law with OSQP's wall-clock limit off, for simulated time (a simulated flight
+        and a replayed nominal trajectory must not depend on the machine's load)."""
+        return replace(self, solver=replace(self.solver, time_limit=0.0))
 
     def tube(self) -> MRPI:
         """The ε-outer mRPI set Z = (1 − α)⁻¹ ⊕_{i<s} A_K^i W, for exact support values and membership."""

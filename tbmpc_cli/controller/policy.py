@@ -6,6 +6,8 @@
 * ``command(t, states, references)``: a scheduled waypoint that differs from the tracked
   one is tried with ``set_reference`` at every step until it is admissible (the tracked
   waypoint lags the schedule meanwhile), then ``U = TubeMPC.step(X_meas)``;
+* the QP runs without OSQP's wall-clock limit (``solver.time_limit``): in simulation the
+  flight must be deterministic per seed, whatever the machine's load;
 * ``reference()`` and ``nominal()`` give what the flight logs on ``/tbmpc/reference`` and
   ``/tbmpc/nominal``: the tracked waypoint and (X̄_k, Ū_k) of the last command.
 """
@@ -28,6 +30,7 @@ class TubePolicy:
     """Both horizontal axes flown by the Tube-Based MPC of one controller artifact."""
 
     def __init__(self, art: ControllerArtifact, source: str = "controller.json"):
+        art = art.without_time_limit()  # simulated time is not wall time: deterministic per seed
         missing = [a for a in SIM_AXES if a not in art.axes]
         if missing:
             raise ControllerError(f"{source}: key 'axes' lacks {missing[0]}; the simulator flies both x and y")

@@ -25,6 +25,9 @@ and q = −2 [Q X_r, …, Q X_r, P X_r, 0, …, 0].
 
 from __future__ import annotations
 
+import contextlib
+from typing import Iterator
+
 import time
 from dataclasses import dataclass
 
@@ -114,6 +117,17 @@ class NominalQP:
         N, art = self.N, self.art
         q = np.concatenate([np.tile(-2 * art.Q @ x_r, N - 1), -2 * art.P @ x_r, np.zeros(N)])
         return q, lam * self.hf + self.Hf @ x_r - art.solver.margin
+
+    @contextlib.contextmanager
+    def untimed(self) -> Iterator[None]:
+        """Solve without OSQP's wall-clock limit inside the block (initialisation is not on the
+        real-time path: a cold start must not be refused because the machine is busy)."""
+        limit = self.art.solver.osqp()["time_limit"]
+        self.solver.update_settings(time_limit=1e10)
+        try:
+            yield
+        finally:
+            self.solver.update_settings(time_limit=limit)
 
     def set_reference(self, x_r: np.ndarray, lam: float) -> None:
         self.q, self.u[self.i_term :] = self.reference_vectors(x_r, lam)

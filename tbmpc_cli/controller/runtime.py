@@ -135,7 +135,8 @@ class TubeMPC:
         self.last = None
         self._x_r = np.full(3, np.nan)
         try:
-            self.set_reference(reference)
+            with self.qp.untimed():  # initialisation: not bounded by the real-time limit
+                self.set_reference(reference)
         except ValueError:
             self._x = None
             raise

@@ -90,7 +90,7 @@ def rebuild_nominal(
     """
     from tbmpc_cli.controller.runtime import TubeMPC
 
-    ctl = TubeMPC(art, axis=axis)
+    ctl = TubeMPC(art.without_time_limit(), axis=axis)  # replayed time is not wall time
     n = len(controlled)
     Xbar, Ubar = np.full((n, 3), np.nan), np.full(n, np.nan)
     starts = phase_starts(controlled)
