@@ -12,6 +12,7 @@ from test_ingest_roundtrip import assert_recovers, cfg_with
 from tbmpc_cli.logs.ingest import ingest_logs
 from tbmpc_cli.logs.messages import typestore
 from tbmpc_cli.logs.reader import read_log
+from tbmpc_cli.logs.writer import write_flight
 
 POSE, CMD = "/vrpn_client_node/ardrone/pose", "/cmd_vel"
 
@@ -77,3 +78,36 @@ def test_mcap_library_trap_reproduced(tmp_path, rec):
     with open(path, "rb") as fh, pytest.raises(KeyError):
         list(make_reader(fh).iter_messages(topics=[CMD]))
     assert len(read_log(path, {CMD}).messages[CMD].data) == len(rec.cmd.log_time)
+
+
+def test_split_rosbag2_mcap(tmp_path, rec):
+    """A ROS 2 bag split into two mcap files (ros2 bag record --max-bag-duration) reads as one log."""
+    import dataclasses
+
+    import yaml
+
+    from tbmpc_cli.logs.record import TimedArray
+
+    def part(lo, hi):
+        def cut(ta, key="log_time"):
+            m = (getattr(ta, key) >= lo) & (getattr(ta, key) < hi)
+            return TimedArray(ta.stamp[m], ta.log_time[m], ta.data[m])
+        return dataclasses.replace(rec, pose=cut(rec.pose), cmd=cut(rec.cmd), truth=cut(rec.truth))
+
+    mid = rec.pose.log_time[0] + 5.0
+    write_flight(part(0, mid), tmp_path / "bag", "rosbag2", "mcap")
+    write_flight(part(mid, 1e12), tmp_path / "b2", "rosbag2", "mcap")
+    (tmp_path / "b2" / "b2_0.mcap").rename(tmp_path / "bag" / "bag_1.mcap")
+    meta = tmp_path / "bag" / "metadata.yaml"
+    doc = yaml.safe_load(meta.read_text())
+    info = doc["rosbag2_bagfile_information"]
+    other = yaml.safe_load((tmp_path / "b2" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    info["relative_file_paths"].append("bag_1.mcap")
+    more = {t["topic_metadata"]["name"]: t["message_count"] for t in other["topics_with_message_count"]}
+    for t in info["topics_with_message_count"]:
+        t["message_count"] += more[t["topic_metadata"]["name"]]
+    meta.write_text(yaml.safe_dump(doc))
+    raw = read_log(tmp_path / "bag", {POSE, CMD})
+    assert len(raw.messages[POSE].data) == len(rec.pose.stamp) == raw.messages[POSE].declared
+    assert np.all(np.diff(raw.messages[POSE].log_ns) > 0)
+    assert_recovers(ingest_logs([tmp_path / "bag"], cfg_with()))

@@ -107,11 +107,12 @@ def _from_mcap(parts: list[McapContent], path: Path, kind: str, declared: Option
     encodings = set()
     warnings: list[str] = []
     metadata: dict[str, str] = {}
+    #: one decoder per distinct (encoding, schema): the files of a split ROS 2 bag share them
+    decoders: dict[tuple[str, str, str, bytes], Callable] = {}
     for c in parts:
         warnings.extend(c.warnings)
         for name, kv in c.metadata.items():
             metadata.update({f"{name}.{k}": v for k, v in kv.items()})
-        decoders: dict[int, Callable] = {}
         for cid, ch in c.channels.items():
             schema = c.schemas.get(ch.schema_id)
             msgtype = normalize_msgtype(schema.name) if schema is not None else "(no schema)"
@@ -123,18 +124,18 @@ def _from_mcap(parts: list[McapContent], path: Path, kind: str, declared: Option
                 continue
             if schema is None:
                 raise LogError(f"{path}: topic '{ch.topic}' has no schema (message definition); cannot decode it")
-            if schema.id not in decoders:
-                decoders[schema.id] = _mcap_decoder(path, ch.topic, ch.encoding, schema.encoding, msgtype, schema.data)
+            key = (ch.encoding, schema.encoding, schema.name, bytes(schema.data))
+            if key not in decoders:
+                decoders[key] = _mcap_decoder(path, ch.topic, ch.encoding, schema.encoding, msgtype, schema.data)
             chunks.setdefault(ch.topic, []).append((np.asarray(c.log_ns[cid], dtype=np.int64), c.data[cid],
-                                                    decoders[schema.id]))
+                                                    decoders[key]))
         have_counts = have_counts and c.declared is not None
     by = declared_by or (parts[0].declared_by if parts else "none")
     messages = {}
     for topic, items in chunks.items():
-        decs = {id(d) for _, _, d in items}
-        if len(decs) > 1:
-            types = {topics[topic]}
-            raise LogError(f"{path}: topic '{topic}' appears with several schemas ({', '.join(types)}); split the log")
+        if len({id(d) for _, _, d in items}) > 1:
+            raise LogError(f"{path}: topic '{topic}' appears with several different message definitions; "
+                           "ingest the parts as separate logs")
         ns = np.concatenate([a for a, _, _ in items])
         enc = next(ch.encoding for c in parts for ch in c.channels.values() if ch.topic == topic)
         data = [d for _, ds, _ in items for d in ds]
