@@ -234,3 +234,25 @@ def test_regression_fit_matches_identify(noisy: Dataset) -> None:
     np.testing.assert_allclose(A, r.model.A, atol=1e-14)
     np.testing.assert_allclose(B, r.model.B, atol=1e-14)
     np.testing.assert_allclose(W, r.W, atol=1e-14)
+
+
+@settings(max_examples=30, deadline=None)
+@given(lengths=st.lists(st.integers(1, 60), min_size=1, max_size=12), drop=st.integers(0, 10_000))
+def test_split_property_disjoint_and_complete(lengths: list[int], drop: int) -> None:
+    n = sum(lengths)
+    seg = np.repeat(np.arange(len(lengths)), lengths)
+    valid = np.random.default_rng(drop).random(n) > 0.1
+    X = {"x": np.zeros((n, 3))}
+    U = {"x": np.zeros(n)}
+    ds = Dataset(t=np.arange(n) * 0.05, segment=seg, valid=valid, X=X, U=U, tau=0.05)
+    train, val, _ = split_by_segment(ds)
+    full, tm, vm = ds.pair_mask(), train.pair_mask(), val.pair_mask()
+    assert not np.any(tm & vm) and not np.any((tm | vm) & ~full)
+    # every usable pair lands in one part, except the one pair cut when a lone segment is split
+    lost = int(full.sum() - tm.sum() - vm.sum())
+    used_segments = len(np.unique(seg[:-1][full]))
+    assert lost == 0 or (used_segments == 1 and lost <= 1)
+    if used_segments >= 2:
+        # held-out segments are whole segments
+        for s in np.unique(seg[:-1][vm]):
+            assert not np.any(tm & (seg[:-1] == s))
