@@ -143,3 +143,15 @@ def test_identify_and_hull_read_a_flight_log_directly(tmp_path: Path) -> None:
     assert json.loads(out.read_text())["inputs"][0]["path"] == str(log)
     r = run("hull", log, "--model", out, "--config", CONFIG, "--out", tmp_path / "w.json")
     assert r.exit_code == 0, r.output
+
+
+def test_sweep_on_a_flat_residual_cloud_needs_inflate(tmp_path: Path) -> None:
+    # no position noise: row 1 of (12) is exact, the residuals are coplanar, W has no interior
+    save_dataset(tmp_path / "flat.npz", simulate_dataset(n=800, noise=(0.0, 4e-3, 2e-3), seed=8))
+    args = ["sweep-alpha-beta", tmp_path / "flat.npz", "--config", CONFIG, "--out", tmp_path / "s.json",
+            "--alpha-grid", "0.95,0.97,2", "--beta-grid", "0.93,0.95,2"]
+    r = run(*args)
+    assert r.exit_code == 1 and "no cell has an mRPI set" in r.output and "--inflate" in r.output
+    r = run(*args, "--inflate", "1e-4,0,0")
+    assert r.exit_code == 0, r.output
+    assert json.loads((tmp_path / "s.json").read_text())["hull"]["inflate"] == [1e-4, 0.0, 0.0]
