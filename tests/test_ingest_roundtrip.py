@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import yaml
 
-from logs_synth import T0, quat_zyx, synth_record, truth_at
+from logs_synth import T0, synth_record, truth_at
 from tbmpc_cli.config import parse_config
 from tbmpc_cli.logs.ingest import ingest_logs
 from tbmpc_cli.logs.record import TimedArray

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
 
@@ -44,7 +45,7 @@ from tbmpc_cli.logs.extract import Stream, extract_command, extract_pose, extrac
 from tbmpc_cli.logs.reader import RawLog, read_log
 from tbmpc_cli.logs.states import (circular_mean, frame_matrix, heading_tilts, local_quadratic, nlerp, rot_z,
                                    world_attitude, yaw_of)
-from tbmpc_cli.logs.timebase import bracket_span, clean, hold_index, in_gap, make_grid, near, segments
+from tbmpc_cli.logs.timebase import Timed, bracket_span, clean, hold_index, in_gap, make_grid, near, segments
 
 #: a grid sample whose smoothing window holds fewer mocap samples is flagged sparse
 MIN_WINDOW_SAMPLES = 5
@@ -143,12 +144,23 @@ def _rate(t: np.ndarray) -> float:
     return float(1.0 / np.median(np.diff(t))) if len(t) > 2 else 0.0
 
 
-def _resample(path: Path, raw: RawLog, cfg: Config, pose: Stream, cmd: Stream, vel: Optional[Stream],
-              warn: Callable[[str], None]) -> dict:
-    lc, tau, h = cfg.log, cfg.tau, cfg.log.smoothing
-    ref_ns = int(min(s.t_ns[0] for s in (pose, cmd, vel) if s is not None))
-    counts: dict[str, Any] = {}
-    # -- pose: time checks, non-finite, glitches, frozen
+@dataclass
+class _Pose:
+    """Mocap samples after the checks: ``t``/``p``/``q`` the good ones (world positions, raw
+    quaternions), ``t_all`` every sample with masks ``glitch`` and ``frozen``."""
+
+    t: np.ndarray
+    p: np.ndarray
+    q: np.ndarray
+    t_all: np.ndarray
+    glitch: np.ndarray
+    frozen: np.ndarray
+    nonfinite: int
+    duplicates: int
+
+
+def _clean_pose(path: Path, pose: Stream, ref_ns: int, cfg: Config, M: np.ndarray, warn: Callable[[str], None]) -> _Pose:
+    lp, gap = cfg.log.pose, cfg.log.gap
     P = clean(path, pose, ref_ns, "log.pose")
     finite = np.all(np.isfinite(P.values), axis=1) & (np.linalg.norm(np.nan_to_num(P.values[:, 3:]), axis=1) > 1e-6)
     n_bad = int((~finite).sum())
@@ -156,113 +168,127 @@ def _resample(path: Path, raw: RawLog, cfg: Config, pose: Stream, cmd: Stream, v
         warn(f"{path}: topic '{pose.topic}': dropped {n_bad} pose(s) with NaN/Inf or a zero quaternion")
     if not finite.any():
         raise LogError(f"{path}: topic '{pose.topic}': no finite pose at all; the mocap stream is unusable")
-    M = frame_matrix(lc.pose.up_axis, lc.pose.signs)
     pw = P.values[:, :3] @ M.T
     fr = np.zeros(len(P.t), dtype=bool)
-    fr[finite] = F.frozen(P.values[finite], lc.pose.frozen_samples)
+    fr[finite] = F.frozen(P.values[finite], lp.frozen_samples)
     gl = np.zeros(len(P.t), dtype=bool)  # after the frozen runs: the jump out of a freeze is real motion
-    gl[finite & ~fr] = F.glitches(P.t[finite & ~fr], pw[finite & ~fr], lc.pose.max_speed, lc.gap)
-    good = finite & ~gl & ~fr
-    if gl.sum():
+    gl[finite & ~fr] = F.glitches(P.t[finite & ~fr], pw[finite & ~fr], lp.max_speed, gap)
+    if gl.any():
         warn(f"{path}: topic '{pose.topic}': {int(gl.sum())} mocap glitch sample(s) (a jump faster than "
-             f"log.pose.max_speed = {lc.pose.max_speed} m/s) removed and flagged")
-    if fr.sum():
+             f"log.pose.max_speed = {lp.max_speed} m/s) removed and flagged")
+    if fr.any():
         warn(f"{path}: topic '{pose.topic}': {int(fr.sum())} frozen mocap sample(s) (runs of ≥ "
-             f"{lc.pose.frozen_samples} identical poses) removed and flagged")
+             f"{lp.frozen_samples} identical poses) removed and flagged")
+    good = finite & ~gl & ~fr
     if good.sum() < 3:
         raise LogError(f"{path}: topic '{pose.topic}': fewer than 3 usable poses after removing glitches")
-    tp, pwg, qg = P.t[good], pw[good], P.values[good, 3:]
-    # -- commands
-    C = clean(path, cmd, ref_ns, "log.command")
-    cfin = np.all(np.isfinite(C.values), axis=1)
-    if not cfin.all():
-        warn(f"{path}: topic '{cmd.topic}': dropped {int((~cfin).sum())} command(s) with NaN/Inf")
-    tc, uc = C.t[cfin], C.values[cfin]
-    hover = cmd.marks["auto_hover"][C.keep][cfin]
-    if len(tc) == 0:
-        raise LogError(f"{path}: topic '{cmd.topic}': no finite command")
-    streams = {"pose": tp, "command": tc}
-    Vt = None
-    if vel is not None:
-        Vt = clean(path, vel, ref_ns, "log.velocity")
-        vfin = np.all(np.isfinite(Vt.values), axis=1)
-        Vt.t, Vt.values = Vt.t[vfin], Vt.values[vfin] @ M.T
-        if len(Vt.t) < 2:
-            raise LogError(f"{path}: topic '{vel.topic}': fewer than 2 finite velocity messages")
-        streams["velocity"] = Vt.t
-    # -- grid, gaps, segments
+    return _Pose(P.t[good], pw[good], P.values[good, 3:], P.t, gl, fr, n_bad, P.duplicates)
+
+
+def _clean_values(path: Path, s: Stream, ref_ns: int, key: str, warn: Callable[[str], None]) -> tuple[Timed, int]:
+    """A command or velocity stream with its non-finite samples dropped (warned)."""
+    S = clean(path, s, ref_ns, key)
+    ok = np.all(np.isfinite(S.values), axis=1)
+    if not ok.all():
+        warn(f"{path}: topic '{s.topic}': dropped {int((~ok).sum())} message(s) with NaN/Inf")
+    S.t, S.values, S.keep = S.t[ok], S.values[ok], S.keep[ok]
+    if len(S.t) < 2:
+        raise LogError(f"{path}: topic '{s.topic}' ({key}): fewer than 2 finite messages")
+    return S, int((~ok).sum())
+
+
+def _pose_states(pose: _Pose, tg: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """World position and velocity at the grid (local quadratic fit, module docstring of .states);
+    where the window holds < 3 samples, the neighbours are interpolated and differenced."""
+    pos, vel, used = local_quadratic(pose.t, pose.p, tg, h)
+    thin = used < 3
+    if thin.any():
+        tp, p = pose.t, pose.p
+        j = np.clip(np.searchsorted(tp, tg[thin], side="right") - 1, 0, len(tp) - 2)
+        a = np.clip((tg[thin] - tp[j]) / (tp[j + 1] - tp[j]), 0.0, 1.0)[:, None]
+        pos[thin] = (1 - a) * p[j] + a * p[j + 1]
+        vel[thin] = (p[j + 1] - p[j]) / (tp[j + 1] - tp[j])[:, None]
+    return pos, vel, used
+
+
+def _resample(path: Path, raw: RawLog, cfg: Config, pose_s: Stream, cmd_s: Stream, vel_s: Optional[Stream],
+              warn: Callable[[str], None]) -> dict:
+    lc, tau, h = cfg.log, cfg.tau, cfg.log.smoothing
+    ref_ns = int(min(s.t_ns[0] for s in (pose_s, cmd_s, vel_s) if s is not None))
+    M = frame_matrix(lc.pose.up_axis, lc.pose.signs)
+    pose = _clean_pose(path, pose_s, ref_ns, cfg, M, warn)
+    cmd, cmd_bad = _clean_values(path, cmd_s, ref_ns, "log.command", warn)
+    hover = cmd_s.marks["auto_hover"][cmd.keep]
+    streams = {"pose": pose.t, "command": cmd.t}
+    vel = None
+    if vel_s is not None:
+        vel, _ = _clean_values(path, vel_s, ref_ns, "log.velocity", warn)
+        vel.values = vel.values @ M.T
+        streams["velocity"] = vel.t
+    # -- grid, gaps, segments, flags
     tg = make_grid(path, streams, tau)
-    dropped = in_gap(tp, tg, lc.gap) | in_gap(tc, tg, lc.gap)
-    if Vt is not None:
-        dropped |= in_gap(Vt.t, tg, lc.gap)
+    dropped = np.zeros(len(tg), dtype=bool)
+    for t_src in streams.values():
+        dropped |= in_gap(t_src, tg, lc.gap)
+    keep = ~dropped
+    if keep.sum() < 2:
+        raise LogError(f"{path}: no grid sample outside the gaps (log.gap = {lc.gap} s); the streams are too sparse")
     n_gaps = int(np.sum(dropped & ~np.concatenate([[False], dropped[:-1]])))
     if n_gaps:
         warn(f"{path}: {n_gaps} gap(s) longer than log.gap = {lc.gap} s: {int(dropped.sum())} grid sample(s) "
              "dropped, a new segment after each gap")
     flags = np.zeros(len(tg), dtype=np.int64)
     flags[near(dropped, int(math.ceil((h + tau) / tau)))] |= F.NEAR_GAP
-    flags[F.near_bad(P.t, gl, tg, h)] |= F.MOCAP_GLITCH
-    flags[F.near_bad(P.t, fr, tg, h)] |= F.MOCAP_FROZEN
-    # -- states
-    pos, dpos, used = local_quadratic(tp, pwg, tg, h)
+    flags[F.near_bad(pose.t_all, pose.glitch, tg, h)] |= F.MOCAP_GLITCH
+    flags[F.near_bad(pose.t_all, pose.frozen, tg, h)] |= F.MOCAP_FROZEN
+    # -- states in the heading frame of the mean yaw
+    pos, dpos, used = _pose_states(pose, tg, h)
     flags[used < MIN_WINDOW_SAMPLES] |= F.SPARSE_POSE
-    thin = used < 3  # a hole in the mocap wider than the window: interpolate and difference the neighbours
-    if thin.any():
-        jj = np.clip(np.searchsorted(tp, tg[thin], side="right") - 1, 0, len(tp) - 2)
-        a = np.clip((tg[thin] - tp[jj]) / (tp[jj + 1] - tp[jj]), 0.0, 1.0)[:, None]
-        pos[thin] = (1 - a) * pwg[jj] + a * pwg[jj + 1]
-        dpos[thin] = (pwg[jj + 1] - pwg[jj]) / (tp[jj + 1] - tp[jj])[:, None]
-    yaw_all = yaw_of(world_attitude(qg, M))
-    psi, spread = circular_mean(yaw_all)
+    psi, spread = circular_mean(yaw_of(world_attitude(pose.q, M)))
     if spread > YAW_SPREAD_WARN:
-        warn(f"{path}: topic '{pose.topic}': yaw varies (circular std {spread:.2f} rad around {psi:.2f} rad); "
+        warn(f"{path}: topic '{pose_s.topic}': yaw varies (circular std {spread:.2f} rad around {psi:.2f} rad); "
              "the heading frame assumes a constant yaw")
     Rh = rot_z(-psi)
-    pos_h = pos @ Rh.T
-    if Vt is not None:
-        vel_w = np.stack([np.interp(tg, Vt.t, Vt.values[:, i]) for i in range(3)], axis=1)
-        vel_h = vel_w @ Rh.T
-    else:
-        vel_h = dpos @ Rh.T
-    tilt = heading_tilts(world_attitude(nlerp(qg, tp, tg), M), psi)
-    j = hold_index(tc, tg)
-    if np.any(j < 0):  # cannot happen: the grid starts when every stream has data
-        raise LogError(f"{path}: topic '{cmd.topic}': no command before the grid start")
-    U = uc[j]
+    if vel is not None:
+        dpos = np.stack([np.interp(tg, vel.t, vel.values[:, i]) for i in range(3)], axis=1)
+    pos_h, vel_h = pos @ Rh.T, dpos @ Rh.T
+    tilt = heading_tilts(world_attitude(nlerp(pose.q, pose.t, tg), M), psi)
+    # -- commands: zero-order hold
+    j = hold_index(cmd.t, tg)
+    assert np.all(j >= 0), "the grid starts when every stream has data"
+    U = cmd.values[j]
     if lc.exclude_auto_hover:
         flags[hover[j]] |= F.AUTO_HOVER
-    n_hover = int(hover[j][~dropped].sum())
+    n_hover = int(hover[j][keep].sum())
     if n_hover:
-        warn(f"{path}: topic '{cmd.topic}': {n_hover} grid sample(s) hold an all-zero Twist (AR.Drone auto-hover)"
+        warn(f"{path}: topic '{cmd_s.topic}': {n_hover} grid sample(s) hold an all-zero Twist (AR.Drone auto-hover)"
              + ("; flagged, excluded from identification" if lc.exclude_auto_hover else ""))
-    med = float(np.median(np.diff(tp)))
-    interpolated = int(np.sum((bracket_span(tp, tg) > 1.5 * med) & ~dropped))
-    keep = ~dropped
-    X = {}
+    X, Ud = {}, {}
     for k, a in enumerate(cfg.axes):
         ai = 0 if a == "x" else 1
         X[a] = np.stack([pos_h[:, ai], vel_h[:, ai], tilt[:, ai]], axis=1)[keep]
-    Ud = {a: U[:, k][keep] for k, a in enumerate(cfg.axes)}
-    flags, seg = flags[keep], segments(dropped)[keep]
-    if not np.all(np.isfinite(np.concatenate([x.ravel() for x in X.values()]))):
-        raise LogError(f"{path}: topic '{pose.topic}': the resampled states contain NaN (too few poses); "
-                       "check the mocap stream")
-    counts.update({
-        "pose_messages": len(pose.t_ns), "command_messages": len(cmd.t_ns),
-        "duplicates": {"pose": P.duplicates, "command": C.duplicates, **({"velocity": Vt.duplicates} if Vt else {})},
-        "dropped_nonfinite": {"pose": n_bad, "command": int((~cfin).sum())},
-        "mocap_glitch_raw": int(gl.sum()), "mocap_frozen_raw": int(fr.sum()),
+        Ud[a] = U[:, k][keep]
+    if not all(np.all(np.isfinite(x)) for x in X.values()):
+        raise LogError(f"{path}: topic '{pose_s.topic}': the resampled states contain NaN; check the mocap stream")
+    interpolated = int(np.sum((bracket_span(pose.t, tg) > 1.5 * np.median(np.diff(pose.t))) & keep))
+    counts = {
+        "pose_messages": len(pose_s.t_ns), "command_messages": len(cmd_s.t_ns),
+        "duplicates": {"pose": pose.duplicates, "command": cmd.duplicates, **({"velocity": vel.duplicates} if vel else {})},
+        "dropped_nonfinite": {"pose": pose.nonfinite, "command": cmd_bad},
+        "mocap_glitch_raw": int(pose.glitch.sum()), "mocap_frozen_raw": int(pose.frozen.sum()),
         "grid_dropped_in_gaps": int(dropped.sum()), "gaps": n_gaps, "interpolated": interpolated,
-    })
-    topics = {"pose": _topic_info(raw, pose, tp), "command": _topic_info(raw, cmd, tc)}
-    if vel is not None and Vt is not None:
-        topics["velocity"] = _topic_info(raw, vel, Vt.t)
+    }
+    topics = {"pose": _topic_info(raw, pose_s, pose.t), "command": _topic_info(raw, cmd_s, cmd.t)}
+    if vel_s is not None and vel is not None:
+        topics["velocity"] = _topic_info(raw, vel_s, vel.t)
+    start_ns = ref_ns + int(round(tg[0] * 1e9))
     source = {
-        "path": str(path), "sha256": "", "format": raw.format, "declared_by": raw.declared_by,
-        "topics": topics, "grid_start_unix": (ref_ns + round(tg[0] * 1e9)) * 1e-9, "grid_start_ns": ref_ns + int(round(tg[0] * 1e9)),
+        "path": str(path), "sha256": "", "format": raw.format, "declared_by": raw.declared_by, "topics": topics,
+        "grid_start_unix": start_ns * 1e-9, "grid_start_ns": start_ns,
         "yaw": psi, "yaw_spread": spread, "counts": counts, "metadata": raw.metadata,
     }
-    return {"t": tg[keep] - tg[0], "X": X, "U": Ud, "flags": flags, "segment": seg, "source": source}
+    return {"t": tg[keep] - tg[0], "X": X, "U": Ud, "flags": flags[keep], "segment": segments(dropped)[keep],
+            "source": source}
 
 
 def _topic_info(raw: RawLog, s: Stream, t: np.ndarray) -> dict:
