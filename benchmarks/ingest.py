@@ -5,11 +5,12 @@ The log: 120 Hz mocap (PoseStamped), 20 Hz commands (Twist), 200 Hz truth, and a
 bare MCAP with zstd chunks (the writer's default). Target: ingest under 5 s; unused
 topics are never decoded.
 
-Camera frames are synthetic (a moving gradient and bars, see ``frame``): they compress
-far better than a real camera's, so the file is small and the sha256 of the source
-(0.7 GB/s here) stays cheap; every frame is still decompressed and CRC-checked, because
-the camera shares its chunks with the mocap. ``--noise`` adds sensor noise (real-camera
-compression ratios) to show how the sha256 and the read scale with the file size.
+Camera frames are synthetic (a moving gradient and bars, see ``frame``): zstd packs them
+about 9:1 (a 450 MB file), while every frame is still decompressed and CRC-checked,
+because the camera shares its chunks with the mocap. ``--noise 3`` adds sensor noise so
+the frames compress like a real camera's (~1.1:1, a 3.6 GB file): then zstd
+decompression (~5 s for 4 GB) and the sha256 of the source (~2.4 s) dominate and the
+5 s target is out of reach on two cores — the figures say so rather than hide it.
 
 Prints the machine, messages per second, the time per part (container read with CRCs,
 decode + extract, resample + states + flags = the rest) and, as a baseline measured in the same
