@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import subprocess
 import sys
 import tempfile
 import time
@@ -128,6 +129,14 @@ def main() -> None:
         print(f"  resample + states + flags + sha256 (the rest):        {max(t_total - t_read - t_decode, 0):.2f} s")
         print(f"  throughput: {n_all / t_total:,.0f} messages/s of the log, {n_used / t_total:,.0f} used messages/s, "
               f"{size / t_total / 1e6:,.0f} MB/s of file")
+        cfg_path = Path(tmp) / "bench.yaml"
+        cfg_path.write_text(CFG)
+        t0 = time.perf_counter()
+        proc = subprocess.run([sys.executable, "-m", "tbmpc_cli", "--quiet", "ingest", str(path), "--config", str(cfg_path),
+                               "--out", str(Path(tmp) / "dataset.npz")], capture_output=True, text=True, cwd=ROOT)
+        t_cli = time.perf_counter() - t0
+        print(f"tbmpc ingest end to end (new process: imports, ingest, dataset.npz/json with input sha256s): "
+              f"{t_cli:.2f} s, exit {proc.returncode}")
         if not args.no_baseline:
             n_b, t_b = baseline(path, topics)
             print(f"baseline (mcap reader + mcap-ros2-support decoder, same 2 topics, CRCs on): {t_b:.2f} s for "
