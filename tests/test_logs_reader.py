@@ -111,3 +111,12 @@ def test_split_rosbag2_mcap(tmp_path, rec):
     assert len(raw.messages[POSE].data) == len(rec.pose.stamp) == raw.messages[POSE].declared
     assert np.all(np.diff(raw.messages[POSE].log_ns) > 0)
     assert_recovers(ingest_logs([tmp_path / "bag"], cfg_with()))
+
+
+@pytest.mark.parametrize("compression", ["lz4", "none"])
+def test_other_chunk_compressions(tmp_path, rec, compression):
+    path = tmp_path / "f.mcap"
+    write_flight(rec, path, compression=compression, chunk_size=16 << 10)
+    raw = read_log(path, {POSE, CMD})
+    assert len(raw.messages[CMD].data) == len(rec.cmd.log_time) == raw.messages[CMD].declared
+    assert_recovers(ingest_logs([path], cfg_with()))

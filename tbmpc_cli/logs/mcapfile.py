@@ -301,7 +301,7 @@ def _chunk(buf: memoryview, at: int, end: int, wanted_ids: frozenset[int], known
     if compression == "zstd":
         data = zstandard.ZstdDecompressor().decompress(raw, max_output_size=usize)
     elif compression == "lz4":
-        data = lz4.frame.decompress(raw)
+        data = lz4.frame.LZ4FrameDecompressor().decompress(raw, max_length=usize)
     elif compression == "":
         data = raw
     else:
