@@ -38,6 +38,8 @@ flagged or recovered and a warning):
 24  MCAP without chunks or statistics                      dataset
 25  every pose written twice (duplicates)                  dataset, duplicates counted in dataset.json
 26  auto-hover: all-zero Twist for 2 s                     dataset, auto_hover flags + warning
+27  bit flip in the MCAP summary (chunk index)             exit 2 "summary section fails its CRC"; with
+                                                           --recover: dataset of every message + warning
 ==  =====================================================  ============================================================
 """
 
@@ -371,3 +373,16 @@ def test_26_auto_hover(tmp_path, cfg_file, rec):
     assert meta["counts"]["flagged"]["auto_hover"] == 40
     flags = ds.extra["flags"]
     assert np.all(ds.valid[flags & 1 != 0] == False)  # noqa: E712
+
+
+def test_27_bitflip_in_summary(tmp_path, cfg_file, rec):
+    good = tmp_path / "good.mcap"
+    write_flight(rec, good, chunk_size=64 << 10)
+    data = bytearray(good.read_bytes())
+    data[-200] ^= 0x04  # inside the summary section (statistics / chunk indexes), before the footer
+    bad = tmp_path / "flip.mcap"
+    bad.write_bytes(bytes(data))
+    fails(bad, cfg_file, "summary section fails its CRC", "--recover")
+    ds, meta = succeeds(bad, cfg_file, "ignored it with --recover", extra=["--recover"])
+    assert meta["sources"][0]["topics"]["pose"]["messages"] == len(rec.pose.stamp)
+    assert_recovers(ds)

@@ -142,13 +142,22 @@ def _read(p: Path, buf: memoryview, size: int, wanted: set[str], recover: bool, 
     elif footer.summary_start:
         if not 8 <= footer.summary_start < size:
             raise LogError(f"{p}: corrupt MCAP footer (summary offset {footer.summary_start} outside the file)")
-        _check_summary_crc(p, buf, size, footer)
         data_end = footer.summary_start
-        stats, ci = _summary(p, buf, footer.summary_start, size - len(MAGIC) - 29, out)
-        chunk_index = {c.chunk_start_offset: c for c in ci}
-        summary_channels = bool(out.channels)
-        if stats is not None:
-            out.declared, out.declared_by = dict(stats.channel_message_counts), "MCAP statistics"
+        try:
+            _check_summary_crc(p, buf, size, footer)
+            stats, ci = _summary(p, buf, footer.summary_start, size - len(MAGIC) - 29, out)
+        except LogError as err:
+            if not recover:
+                raise
+            out.schemas.clear()
+            out.channels.clear()
+            out.warnings.append(f"{err}; ignored it with --recover and read the data section alone "
+                                "(declared message counts are unavailable)")
+        else:
+            chunk_index = {c.chunk_start_offset: c for c in ci}
+            summary_channels = bool(out.channels)
+            if stats is not None:
+                out.declared, out.declared_by = dict(stats.channel_message_counts), "MCAP statistics"
     else:
         data_end = size - len(MAGIC) - 29
     index_counts: dict[int, int] = {}
