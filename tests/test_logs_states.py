@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 from scipy.spatial.transform import Rotation, Slerp
 
 from tbmpc_cli.logs import timebase as T
@@ -85,3 +86,17 @@ def test_timebase_helpers():
     np.testing.assert_array_equal(T.segments(dropped)[~dropped], [0, 0, 0, 1, 1])
     np.testing.assert_array_equal(T.near(np.array([0, 0, 0, 0, 1, 0, 0, 0, 0, 0], bool), 1),
                                   [1, 0, 0, 1, 1, 1, 0, 0, 0, 1])
+
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.floats(0, 10, allow_nan=False), min_size=2, max_size=40, unique=True),
+       st.floats(0.01, 0.5), st.floats(0.05, 2.0))
+def test_hold_and_gap_against_brute_force(times, tau, gap):
+    ts = np.array(sorted(times))
+    grid = ts[0] + tau * np.arange(int((ts[-1] - ts[0]) / tau) + 1)
+    hold = T.hold_index(ts, grid)
+    want = np.array([max(i for i, s in enumerate(ts) if s <= t + T.HOLD_TOLERANCE) for t in grid])
+    np.testing.assert_array_equal(hold, want)
+    inside = np.array([any(a < t < b and b - a > gap for a, b in zip(ts[:-1], ts[1:])) for t in grid])
+    np.testing.assert_array_equal(T.in_gap(ts, grid, gap), inside)
