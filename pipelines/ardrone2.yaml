@@ -42,6 +42,11 @@ identification:
   sweep:                  # grid for tbmpc sweep-alpha-beta: [lo, hi, count]
     alpha: [0.90, 0.99, 10]
     beta: [0.90, 0.99, 10]
+  # W = conv of the residuals, inflated by this box [position, velocity, tilt] (tbmpc hull --inflate):
+  # the hull of a finite sample misses rarer realisations, chiefly the residual of a large input
+  # step held back by the 20-80 ms WiFi delay, which the TBMPC's waypoint changes produce more
+  # than the linear identification law did (the paper refines W with TBMPC flights for this).
+  inflate: [2.0e-4, 2.0e-3, 2.0e-3]
 
 sets:
   epsilon: 1.0e-4         # mRPI outer approximation accuracy (inf-norm, scaled states)

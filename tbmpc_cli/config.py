@@ -280,9 +280,10 @@ class SimulateConfig:
     )
     #: time spent at each identification waypoint [s]
     waypoint_hold: float = 5.0
-    #: validation waypoints: close to one another so that the TBMPC problems stay feasible
+    #: validation waypoints: close to one another so that the TBMPC problems stay feasible, and in
+    #: the middle of the flight zone, where they stay inside X̄ = X ⊖ Z (Z takes ~0.5 m off each side)
     validation_waypoints: tuple[tuple[float, float], ...] = (
-        (0.0, 0.0), (0.3, 0.0), (0.3, 0.3), (0.6, 0.3), (0.6, 0.6), (0.3, 0.6), (0.0, 0.3),
+        (0.4, 0.4), (0.7, 0.4), (0.7, 0.7), (1.0, 0.7), (1.0, 1.0), (0.7, 1.0), (0.4, 0.7),
     )
     #: time spent at each validation waypoint [s]
     validation_hold: float = 6.0

@@ -81,7 +81,8 @@ def test_sweep_then_hull_then_sets(data: Path, tmp_path: Path) -> None:
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
 
     dist = tmp_path / "disturbance.json"
-    r = run("hull", data / "dataset.npz", "--model", model, "--out", dist)
+    # the same W as the sweep's: the config's identification.inflate applies to both
+    r = run("hull", data / "dataset.npz", "--model", model, "--config", CONFIG, "--out", dist)
     assert r.exit_code == 0, r.output
     assert "vertices" in r.output and "bounding box" in r.output
     assert load_disturbance(dist).vertices is not None
@@ -150,7 +151,7 @@ def test_sweep_on_a_flat_residual_cloud_needs_inflate(tmp_path: Path) -> None:
     save_dataset(tmp_path / "flat.npz", simulate_dataset(n=800, noise=(0.0, 4e-3, 2e-3), seed=8))
     args = ["sweep-alpha-beta", tmp_path / "flat.npz", "--config", CONFIG, "--out", tmp_path / "s.json",
             "--alpha-grid", "0.95,0.97,2", "--beta-grid", "0.93,0.95,2"]
-    r = run(*args)
+    r = run(*args, "--inflate", "0,0,0")  # the bare hull (the config's own margin switched off)
     assert r.exit_code == 1 and "no cell has an mRPI set" in r.output and "--inflate" in r.output
     r = run(*args, "--inflate", "1e-4,0,0")
     assert r.exit_code == 0, r.output

@@ -86,7 +86,7 @@ def test_sweep_cell_is_what_tbmpc_sets_computes(ds: Dataset, cfg, fast: SweepRes
     best = fast.best
     assert best is not None
     model = identify(ds, cfg, alpha=best.alpha, beta=best.beta).model
-    W = disturbance_set(ds, model, ds.axes).W
+    W = disturbance_set(ds, model, ds.axes, inflate=cfg.identification.inflate).W
     d = design_sets(model, W, cfg)
     assert d.feasible and d.mrpi.s == best.mrpi_s
     hz = d.z_axis_support()

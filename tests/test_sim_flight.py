@@ -109,8 +109,9 @@ def test_yawed_flight_rotates_the_world_pose_and_keeps_the_heading_frame_truth(y
     assert np.abs(yaw - 1.2).max() < 8 * SIM.mocap_angle_noise
     assert np.abs(pitch - T[:, 2]).max() < 8 * SIM.mocap_angle_noise
     assert np.abs(-roll - T[:, 5]).max() < 8 * SIM.mocap_angle_noise
-    # references are logged in the world frame like the pose
-    rx, ry = world_to_heading(r.reference.data[:, 0], r.reference.data[:, 1], 1.2)
+    # references are logged per heading axis, exactly as tracked (frame_id "heading")
+    assert r.reference_frame == "heading"
+    rx, ry = r.reference.data[:, 0], r.reference.data[:, 1]
     wp = np.asarray(SIM.waypoints)
     assert np.abs(np.c_[rx, ry][:, None, :] - wp[None]).sum(axis=2).min(axis=1).max() < 1e-9
 

@@ -43,6 +43,8 @@ typedef struct {
     OSQPFloat q[TBMPC_NZ];
     OSQPFloat l[TBMPC_M];
     OSQPFloat u[TBMPC_M];
+    OSQPFloat ws_x[TBMPC_NZ];   /* warm start: the last accepted solution (zeros after a reset) */
+    OSQPFloat ws_y[TBMPC_M];
 } tbmpc_t;
 
 void tbmpc_init(tbmpc_t *c, OSQPSolver *solver);
@@ -116,9 +118,16 @@ static void solve_at(tbmpc_t *c, const OSQPFloat x0[3]) {
     mat3_vec(TBMPC_A, x0, b);
     for (int i = 0; i < 3; i++) { c->l[i] = b[i]; c->u[i] = b[i]; }
     osqp_update_data_vec(c->solver, OSQP_NULL, c->l, c->u);
+    osqp_warm_start(c->solver, c->ws_x, c->ws_y);
     osqp_solve(c->solver);
     c->status = c->solver->info->status_val;
     c->iterations = c->solver->info->iter;
+}
+
+/* keep the last solution as the warm start of the next solves (it passed the checks) */
+static void accept(tbmpc_t *c) {
+    memcpy(c->ws_x, c->solver->solution->x, sizeof(c->ws_x));
+    memcpy(c->ws_y, c->solver->solution->y, sizeof(c->ws_y));
 }
 
 /* 1 and the plan in out when OSQP solved and the plan, propagated exactly from xbar, is feasible */
@@ -160,6 +169,7 @@ int tbmpc_set_reference(tbmpc_t *c, OSQPFloat r) {
         if (c->have_ref) set_qp_reference(c, c->xr, c->lam);
         return TBMPC_UNREACHABLE;
     }
+    accept(c);
     memcpy(c->xr, xr, sizeof(xr));
     c->lam = lam;
     c->have_ref = 1;
@@ -176,6 +186,8 @@ int tbmpc_reset(tbmpc_t *c, const OSQPFloat x0[3], OSQPFloat r) {
     c->fallbacks = 0;
     c->fallback = 0;
     c->have_ref = 0;
+    memset(c->ws_x, 0, sizeof(c->ws_x));
+    memset(c->ws_y, 0, sizeof(c->ws_y));
     return tbmpc_set_reference(c, r);
 }
 
@@ -201,6 +213,7 @@ OSQPFloat tbmpc_step(tbmpc_t *c, const OSQPFloat x[3]) {
         fallback_plan(c);
         c->fallbacks++;
     } else {
+        accept(c);
         memcpy(c->plan_u, plan, sizeof(plan));
         memcpy(c->plan_xr, c->xr, sizeof(c->xr));
         c->plan_k = c->steps;

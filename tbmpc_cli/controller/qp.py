@@ -106,8 +106,12 @@ class NominalQP:
         np.clip(self.u, -inf, inf, out=self.u)
         # the extension object behind osqp.OSQP (osqp >= 1.0): calling it directly saves ~12 µs per step
         # of Python-level bookkeeping (derivative caches, result namespaces); public API otherwise
+        # the warm start of every solve: the last accepted solution (zeros before the first), never
+        # OSQP's internal iterate, so that a trial solve that was refused leaves no trace
+        self.ws_x = np.zeros(self.n)
+        self.ws_y = np.zeros(self.m)
         self._ext = getattr(self.solver, "_solver", None)
-        if not all(hasattr(self._ext, a) for a in ("update_data_vec", "solve", "info", "solution")):
+        if not all(hasattr(self._ext, a) for a in ("update_data_vec", "solve", "info", "solution", "warm_start")):
             self._ext = None
 
     # ------------------------------------------------------------------ vectors
@@ -133,14 +137,26 @@ class NominalQP:
         self.q, self.u[self.i_term :] = self.reference_vectors(x_r, lam)
         self.solver.update(q=self.q)
 
+    def accept(self) -> None:
+        """Keep the last solution as the warm start of the next solves (it passed the runtime's checks)."""
+        sol = (self._ext or self.solver).solution
+        self.ws_x = np.array(sol.x, dtype=float)
+        self.ws_y = np.array(sol.y, dtype=float)
+
+    def cold(self) -> None:
+        """Warm start from zeros (a new control phase: nothing before it carries over)."""
+        self.ws_x = np.zeros(self.n)
+        self.ws_y = np.zeros(self.m)
+
     def solve(self, x0: np.ndarray) -> QPSolution:
-        """Solve QP (10) at X̄_0 = x0 (warm-started from the last iterate)."""
+        """Solve QP (10) at X̄_0 = x0, warm-started from the last accepted solution."""
         b = self.A_model @ x0
         self.l[:3] = b
         self.u[:3] = b
         ext = self._ext
         if ext is not None:
             ext.update_data_vec(q=None, l=self.l, u=self.u)
+            ext.warm_start(self.ws_x, self.ws_y)
             t = time.perf_counter()
             ext.solve()
             dt = time.perf_counter() - t
@@ -148,6 +164,7 @@ class NominalQP:
             z = np.array(ext.solution.x)
         else:
             self.solver.update(l=self.l, u=self.u)
+            self.solver.warm_start(x=self.ws_x, y=self.ws_y)
             t = time.perf_counter()
             res = self.solver.solve(raise_error=False)
             dt = time.perf_counter() - t

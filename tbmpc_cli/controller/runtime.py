@@ -134,6 +134,7 @@ class TubeMPC:
         self.steps = 0
         self.last = None
         self._x_r = np.full(3, np.nan)
+        self.qp.cold()
         try:
             with self.qp.untimed():  # initialisation: not bounded by the real-time limit
                 self.set_reference(reference)
@@ -171,6 +172,7 @@ class TubeMPC:
                 f"{np.round(self._x, 4).tolist()} within N = {art.N} steps (QP (10): {sol.status}); "
                 "choose a closer waypoint"
             )
+        self.qp.accept()
         self._x_r, self._lam = x_r, lam
         self._plan = _Plan(u, x_r, self.steps)
 
@@ -188,6 +190,7 @@ class TubeMPC:
             u = self._fallback_plan()
             self.fallbacks += 1
         else:
+            self.qp.accept()
             self._plan = _Plan(u, self._x_r, self.steps)
         ubar = float(u[0])
         U = ubar + float(self._K @ (x - xb))

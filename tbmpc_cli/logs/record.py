@@ -46,7 +46,9 @@ class FlightRecord:
       geometry_msgs/Twist (no header: only ``log_time`` is written);
     * ``truth``: the simulator's true state in the heading frame, data (p, 6) =
       [x, v_x, tilt_x, y, v_y, tilt_y] — std_msgs/Float64MultiArray, for tests;
-    * ``reference`` (optional): the waypoint, data (q, 3) — geometry_msgs/PointStamped;
+    * ``reference`` (optional): the waypoint, data (q, 3) — geometry_msgs/PointStamped in
+      ``reference_frame``: ``"heading"`` (x, y per heading axis, exactly what the controller
+      tracked; the default of tbmpc's flights) or the world frame (``frame_id``);
     * ``nominal`` (optional): data (r, 8) = X̄ of x (3), X̄ of y (3), Ū of x, Ū of y —
       std_msgs/Float64MultiArray (DESIGN.md §2);
     * ``yaw``: the constant heading ψ (rad) the flight was flown at.
@@ -59,6 +61,8 @@ class FlightRecord:
     nominal: Optional[TimedArray] = None
     yaw: float = 0.0
     frame_id: str = "world"
+    #: header.frame_id of /tbmpc/reference: "heading", or frame_id for world coordinates
+    reference_frame: str = "heading"
     topics: dict[str, str] = field(
         default_factory=lambda: {
             "pose": "/vrpn_client_node/ardrone/pose",

@@ -137,12 +137,12 @@ def _record_streams(ts: Typestore, rec: FlightRecord, pose_type: str, ros_versio
     T = ts.types
     seq = ros_version == 1
 
-    def header(ns: int, i: int) -> object:
+    def header(ns: int, i: int, frame_id: str = rec.frame_id) -> object:
         sec, nsec = stamp_parts(ns)
         stamp = T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec)
         if seq:
-            return T["std_msgs/msg/Header"](seq=i, stamp=stamp, frame_id=rec.frame_id)
-        return T["std_msgs/msg/Header"](stamp=stamp, frame_id=rec.frame_id)
+            return T["std_msgs/msg/Header"](seq=i, stamp=stamp, frame_id=frame_id)
+        return T["std_msgs/msg/Header"](stamp=stamp, frame_id=frame_id)
 
     def multiarray(arr: TimedArray) -> Callable[[int], object]:
         layout = T["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0)
@@ -186,7 +186,8 @@ def _record_streams(ts: Typestore, rec: FlightRecord, pose_type: str, ros_versio
 
         def point(i: int) -> object:
             d = ref.data[i]
-            return T["geometry_msgs/msg/PointStamped"](header=header(int(ref_ns[i]), i), point=P(x=d[0], y=d[1], z=d[2]))
+            return T["geometry_msgs/msg/PointStamped"](header=header(int(ref_ns[i]), i, rec.reference_frame),
+                                                        point=P(x=d[0], y=d[1], z=d[2]))
 
         out.append(_Stream(rec.topics["reference"], "geometry_msgs/msg/PointStamped", seconds_to_ns(ref.log_time), point,
                            extra={"key": "reference"}))

@@ -7,7 +7,8 @@ is aligned to the grid by time.
 Rebuilt: the nominal system (4) does not depend on measurements — X̄_{k+1} =
 A X̄_k + B Ū_k with Ū_k the first move of QP (10) at X̄_k for the tracked
 waypoint — so it is replayed exactly from ``/tbmpc/reference``
-(geometry_msgs/PointStamped, world frame) with the runtime itself
+(geometry_msgs/PointStamped: per heading axis when ``frame_id`` is "heading",
+as tbmpc's flights log it, else world coordinates rotated by the flight's yaw) with the runtime itself
 (:class:`tbmpc_cli.controller.runtime.TubeMPC`), starting each control phase
 (a run of steps after an auto-hover pause, where the runtime is reset) from
 X̄_0 — the first logged nominal state of the phase when the log has one, else
@@ -27,6 +28,8 @@ from tbmpc_cli.replay.errors import ReplayError
 
 NOMINAL_TOPIC = "/tbmpc/nominal"
 REFERENCE_TOPIC = "/tbmpc/reference"
+#: header.frame_id of a waypoint given per heading axis (anything else is world coordinates)
+HEADING_FRAME = "heading"
 NOMINAL_LAYOUT = {"x": (slice(0, 3), 6), "y": (slice(3, 6), 7)}
 
 

@@ -28,6 +28,7 @@ from tbmpc_cli.replay.checks import TOLERANCE, check_flight, disturbances
 from tbmpc_cli.replay.data import SECTIONS, AxisTrace, Section
 from tbmpc_cli.replay.errors import ReplayError
 from tbmpc_cli.replay.nominal import (
+    HEADING_FRAME,
     NOMINAL_TOPIC,
     REFERENCE_TOPIC,
     Nominal,
@@ -85,7 +86,9 @@ def nominal_on_grid(log: Path, ds: Dataset, art: ControllerArtifact, axes: tuple
     if not ref_msgs:
         raise ReplayError(f"{log}: topic '{REFERENCE_TOPIC}' is missing or empty; a validation log flown with "
                           "tbmpc's controller logs the waypoint there (tbmpc simulate --controller ...)")
-    xy = heading_frame(np.array([[m.point.x, m.point.y] for m in ref_msgs], dtype=float), yaw)
+    xy = np.array([[m.point.x, m.point.y] for m in ref_msgs], dtype=float)
+    world = np.array([m.header.frame_id != HEADING_FRAME for m in ref_msgs])
+    xy[world] = heading_frame(xy[world], yaw)  # a world-frame waypoint: into the heading frame
     ridx = align(ds.t, rel(ref_ns), ds.tau, REFERENCE_TOPIC)
     reference = {a: np.full(K, np.nan) for a in axes}
     for a in axes:

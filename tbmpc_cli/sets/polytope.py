@@ -89,7 +89,9 @@ class Polytope:
             raise SetsError("convex hull: need a non-empty (k, n) array of finite points")
         n = pts.shape[1]
         c = pts.mean(axis=0)
-        _, sv, vt = np.linalg.svd(pts - c, full_matrices=True)
+        # thin SVD (an m×m factor for a large cloud would cost gigabytes); its n rows of Vᵀ are a
+        # complete basis whenever the cloud has at least n points
+        _, sv, vt = np.linalg.svd(pts - c, full_matrices=len(pts) < n)
         scale = sv[0] if sv.size and sv[0] > 0 else 1.0
         r = int(np.sum(sv > tol * max(scale, 1e-300))) if sv.size and sv[0] > 0 else 0
         U, N = vt[:r].T, vt[r:].T  # basis of the subspace and of its orthogonal complement

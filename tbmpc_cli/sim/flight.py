@@ -32,7 +32,7 @@ from tbmpc_cli.logs.record import FlightRecord, TimedArray
 from tbmpc_cli.sim.disturbance import active_commands, command_delays, gust_series
 from tbmpc_cli.sim.errors import SimError
 from tbmpc_cli.sim.estimator import MocapEstimator
-from tbmpc_cli.sim.mocap import MocapSchedule, heading_to_world
+from tbmpc_cli.sim.mocap import MocapSchedule
 from tbmpc_cli.sim.policy import LinearFeedback, Policy
 from tbmpc_cli.sim.scenario import SCENARIOS, build_scenario
 from tbmpc_cli.sim.vehicle import AxisParams, rk4_step
@@ -188,14 +188,15 @@ def simulate_flight(
     t_frames = sim.start_time + np.arange(n_frames) * (per_frame * dt)
     idx = np.asarray(pose_idx, dtype=np.int64)
     t_cmd = sim.start_time + publish * dt
-    rx, ry = heading_to_world(refs[:, 0], refs[:, 1], psi)
     twist = np.zeros((n_cmd, 6))
     twist[:, :2] = cmd
     record = FlightRecord(
         pose=TimedArray(t_frames[idx], t_frames[idx] + frames.latency[idx], np.asarray(pose_rows)),
         cmd=TimedArray(t_cmd, t_cmd, twist),
         truth=TimedArray(t_frames, t_frames, truth),
-        reference=TimedArray(t_cmd, t_cmd, np.column_stack([rx, ry, np.full(n_cmd, sim.altitude)])),
+        # the waypoint per heading axis, exactly as the policy tracked it (frame_id "heading"), so that
+        # a replay rebuilds the nominal trajectory bit for bit without re-estimating the yaw
+        reference=TimedArray(t_cmd, t_cmd, np.column_stack([refs[:, 0], refs[:, 1], np.full(n_cmd, sim.altitude)])),
         yaw=psi,
         metadata={
             "simulator": f"tbmpc {__version__}",
