@@ -62,7 +62,7 @@ def fly(art, n: int = 600, kicks: dict[int, np.ndarray] | None = None, seed: int
     X = {"x": [np.array([0.2, 0.0, 0.0])], "y": [np.array([0.3, 0.0, 0.0])]}
     U, Wd = {"x": [], "y": []}, {"x": [], "y": []}
     refs, noms = [], []
-    schedule = lambda k: {"x": 0.2 if k < n // 3 else (0.6 if k < 2 * n // 3 else 0.9), "y": 0.3 if k < n // 2 else 0.7}  # noqa: E731
+    schedule = lambda k: {"x": 0.2 if k < n // 3 else (0.35 if k < 2 * n // 3 else 0.5), "y": 0.3 if k < n // 2 else 0.45}  # noqa: E731
     pol.reset({a: X[a][0] for a in X}, schedule(0))
     for k in range(n):
         u = pol.command(k * TAU, {a: X[a][-1] for a in X}, schedule(k))

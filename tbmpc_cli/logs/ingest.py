@@ -12,10 +12,12 @@ Per log (several logs become separate segments, in the order given):
    (``log.pose.frozen_samples`` identical poses) are removed (:mod:`.flags`);
 4. the τ grid from the first time every stream has data; samples inside a gap
    (> ``log.gap``) of any stream are dropped and start a new segment;
-5. states (:mod:`.states`): position and velocity by the centred local quadratic
-   fit of half-width ``log.smoothing`` (or velocity from ``log.velocity``,
-   interpolated), tilt from the interpolated quaternion, all in the heading
-   frame of the mean yaw; commands by zero-order hold;
+5. states (:mod:`.states`): position interpolated linearly at the grid times
+   (DESIGN.md §5: a pose stamped on a grid time comes back exactly), velocity by
+   the centred local quadratic fit of half-width ``log.smoothing`` (a smoothing
+   differentiator; or from ``log.velocity``, interpolated), tilt from the
+   interpolated quaternion, all in the heading frame of the mean yaw; commands by
+   zero-order hold;
 6. flags (bits of the ``flags`` array, all excluded from ``valid``): auto-hover
    (all-zero Twist held; when ``log.exclude_auto_hover``), mocap glitch, frozen
    mocap (grid times within h of a removed sample), near a gap or an end (within h + τ),
@@ -198,7 +200,8 @@ def _clean_values(path: Path, s: Stream, ref_ns: int, key: str, warn: Callable[[
 
 
 def _pose_states(pose: _Pose, tg: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """World position and velocity at the grid (local quadratic fit, module docstring of .states);
+    """World position and velocity at the grid by the local quadratic fit (module docstring of .states;
+    ingest takes the velocity and interpolates the position);
     where the window holds < 3 samples, the neighbours are interpolated and differenced."""
     pos, vel, used = local_quadratic(pose.t, pose.p, tg, h)
     thin = used < 3
@@ -242,8 +245,10 @@ def _resample(path: Path, raw: RawLog, cfg: Config, pose_s: Stream, cmd_s: Strea
     flags[F.near_bad(pose.t_all, pose.glitch, tg, h)] |= F.MOCAP_GLITCH
     flags[F.near_bad(pose.t_all, pose.frozen, tg, h)] |= F.MOCAP_FROZEN
     # -- states in the heading frame of the mean yaw
-    pos, dpos, used = _pose_states(pose, tg, h)
-    flags[used < MIN_WINDOW_SAMPLES] |= F.SPARSE_POSE
+    _, dpos, used = _pose_states(pose, tg, h)
+    pos = np.stack([np.interp(tg, pose.t, pose.p[:, i]) for i in range(3)], axis=1)
+    if vel is None:  # the differentiator needs a full window; a velocity topic does not
+        flags[used < MIN_WINDOW_SAMPLES] |= F.SPARSE_POSE
     psi, spread = circular_mean(yaw_of(world_attitude(pose.q, M)))
     if spread > YAW_SPREAD_WARN:
         warn(f"{path}: topic '{pose_s.topic}': yaw varies (circular std {spread:.2f} rad around {psi:.2f} rad); "

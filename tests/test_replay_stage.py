@@ -1,0 +1,115 @@
+"""tbmpc replay on real log files (issue 6 acceptance).
+
+The flights are the paper's linear model under the TBMPC, logged with pose,
+velocity, commands, /tbmpc/reference and /tbmpc/nominal on the τ grid
+(tests/replay_helpers.py), so the disturbance realisations the replay computes
+must equal the injected ones and every event is known in advance.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from tbmpc_cli.cli import app
+from tbmpc_cli.config import load_config
+from tbmpc_cli.replay.stage import load_replay, run_replay
+
+import replay_helpers as rh
+
+N_STEPS = 400
+KICK_STEPS = (150, 151, 260)
+KICK = np.array([0.0, 0.8, 0.0])  # a velocity kick [m/s] far outside W
+
+
+@pytest.fixture(scope="module")
+def env(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("replay")
+    cfg_path = rh.replay_config(tmp)
+    cfg = load_config(cfg_path)
+    art, ctl = rh.controller_for(cfg, tmp)
+    clean, rec = rh.fly(art, n=N_STEPS, seed=1)
+    rh.write(rec, tmp / "clean.mcap")
+    rh.write(rec, tmp / "no-nominal.mcap", skip=["nominal"])
+    kicked, krec = rh.fly(art, n=N_STEPS, seed=1, kicks={k: KICK for k in KICK_STEPS})
+    rh.write(krec, tmp / "kicked.mcap")
+    return {"tmp": tmp, "cfg_path": cfg_path, "cfg": cfg, "art": art, "ctl": ctl, "clean": clean, "kicked": kicked}
+
+
+def _cli(env, log: str, out: str, *extra: str):
+    args = ["replay", str(env["tmp"] / log), "--controller", str(env["ctl"]), "--config", str(env["cfg_path"]),
+            "--out", str(env["tmp"] / out), *extra]
+    return CliRunner().invoke(app, args)
+
+
+def test_a_flight_inside_W_holds_every_section_and_exits_0(env):
+    res = _cli(env, "clean.mcap", "clean.json", "--json")
+    assert res.exit_code == 0, res.output
+    doc = load_replay(env["tmp"] / "clean.json")
+    for name in ("disturbance", "tube", "state_constraints", "input_constraints"):
+        sec = doc[name]
+        assert sec["total"] > 0.9 * 2 * N_STEPS and sec["inside"] == sec["total"] and sec["events"] == []
+    assert doc["nominal"]["source"] == "logged"
+    # the replay's W_k^m are the disturbances the flight injected (exact states in the log, up to
+    # ROS time: stamps near 1.7e9 s round to whole nanoseconds, and interpolating at the grid
+    # times then moves a state by its rate times ~100 ns)
+    for axis in ("x", "y"):
+        s = doc["series"][axis]
+        k = np.asarray(s["W_k"], dtype=int)
+        np.testing.assert_allclose(np.asarray(s["W_meas"]), env["clean"].w[axis][k], atol=1e-7, rtol=0)
+        np.testing.assert_allclose(np.asarray(s["X"]), env["clean"].X[axis][: len(s["t"])], atol=1e-7, rtol=0)
+
+
+def test_the_rebuilt_nominal_equals_the_logged_one(env, tmp_path):
+    logged = run_replay(env["tmp"] / "clean.mcap", env["ctl"], env["cfg"], tmp_path / "a.json")
+    assert logged.nominal_source == "logged" and logged.rebuild_max_diff is not None
+    assert logged.rebuild_max_diff <= 1e-9
+    rebuilt = run_replay(env["tmp"] / "no-nominal.mcap", env["ctl"], env["cfg"], tmp_path / "b.json")
+    assert rebuilt.nominal_source == "rebuilt"
+    for axis in ("x", "y"):
+        a, b = logged.traces[axis], rebuilt.traces[axis]
+        np.testing.assert_array_equal(a.controlled, b.controlled)
+        c = a.controlled
+        np.testing.assert_allclose(b.Xbar[c], a.Xbar[c], atol=1e-9, rtol=0)
+        np.testing.assert_allclose(b.Ubar[c], a.Ubar[c], atol=1e-9, rtol=0)
+    assert {k: s.to_dict() for k, s in rebuilt.sections.items()} == {k: s.to_dict() for k, s in logged.sections.items()}
+
+
+def test_a_kick_outside_W_is_found_at_exactly_its_steps_and_exits_1(env):
+    res = _cli(env, "kicked.mcap", "kicked.json")
+    assert res.exit_code == 1, res.output
+    assert len(res.stderr.strip().splitlines()) == 1 and "disturbance" in res.stderr and "Traceback" not in res.output
+    doc = json.loads((env["tmp"] / "kicked.json").read_text())
+    events = doc["disturbance"]["events"]
+    assert sorted((e["axis"], e["k"]) for e in events) == sorted((a, k) for a in ("x", "y") for k in KICK_STEPS)
+    assert all(e["t"] == pytest.approx(e["k"] * 0.05) for e in events)
+    assert doc["disturbance"]["max_excess"] > 0.5
+    # never before the kicks; the error leaves Z once the burst of two kicks (1.6 m/s, more than
+    # Z's velocity extent) has entered it: at the step after the second kick
+    tube = doc["tube"]["events"]
+    assert tube and min(e["k"] for e in tube) == KICK_STEPS[1] + 1
+    assert doc["tube"]["inside"] < doc["tube"]["total"]
+
+
+def test_bad_inputs_are_one_line_exit_2_and_write_nothing(env, tmp_path):
+    rh.write(rh.fly(env["art"], n=20, seed=2)[1], tmp_path / "noref.mcap", skip=["reference", "nominal"])
+    cfg_path = env["cfg_path"]
+    cases = {
+        "noref": ["replay", str(tmp_path / "noref.mcap"), "--controller", str(env["ctl"])],
+        "missing log": ["replay", str(tmp_path / "nope.mcap"), "--controller", str(env["ctl"])],
+        "tampered controller": ["replay", str(env["tmp"] / "clean.mcap"), "--controller", str(tmp_path / "c.json")],
+    }
+    doc = json.loads(Path(env["ctl"]).read_text())
+    doc["K"][0][0] = -0.6
+    (tmp_path / "c.json").write_text(json.dumps(doc))
+    expect = {"noref": "/tbmpc/reference", "missing log": "nope.mcap", "tampered controller": "checksum"}
+    for name, args in cases.items():
+        res = CliRunner().invoke(app, [*args, "--config", str(cfg_path), "--out", str(tmp_path / "r.json")])
+        assert res.exit_code == 2, (name, res.output)
+        err = [line for line in res.stderr.splitlines() if not line.startswith("warning:")]
+        assert len(err) == 1 and expect[name] in err[0] and "Traceback" not in res.output, (name, err)
+        assert not (tmp_path / "r.json").exists()
