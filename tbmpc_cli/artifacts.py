@@ -261,7 +261,13 @@ def load_json_artifact(path: str | Path, schema: str | Sequence[str]) -> Artifac
             raise ArtifactError(f"{p}: schema '{found}' is not supported (expected {' or '.join(schemas)}); regenerate it")
         raise ArtifactError(f"{p}: key 'schema': expected {' or '.join(schemas)}, got {found!r}; wrong file?")
     if "checksum" in doc:
-        if hashlib.sha256(_canonical(doc)).hexdigest() != doc["checksum"]:
+        try:
+            actual = hashlib.sha256(_canonical(doc)).hexdigest()
+        except ValueError as err:  # a number JSON reads as inf (e.g. 1e999) cannot match a checksum
+            raise ArtifactError(
+                f"{p}: holds a number out of the float range (e.g. 1e999); the file is edited or damaged, regenerate it"
+            ) from err
+        if actual != doc["checksum"]:
             raise ArtifactError(f"{p}: content does not match its recorded checksum (edited or damaged); regenerate it")
     return Artifact(p, doc)
 
