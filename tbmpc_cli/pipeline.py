@@ -175,13 +175,22 @@ def _state(c: Context, stage: Stage) -> dict:
     for p in stage.inputs(c):
         if not p.exists():
             raise ConfigError(f"stage '{stage.name}': input {p} is missing; rerun with --from {stage.name} or an earlier stage")
-        inputs[str(p)] = {"sha256": sha256_file(p), "mtime_ns": _mtime(p)}
+        inputs[_name(c, p)] = {"sha256": sha256_file(p), "mtime_ns": _mtime(p)}
     key = hashlib.sha256(json.dumps({
         "version": __version__,
         "inputs": {k: v["sha256"] for k, v in inputs.items()},
         "config": c.cfg.section_digest(*stage.sections),
     }, sort_keys=True).encode()).hexdigest()
     return {"key": key, "inputs": inputs}
+
+
+def _name(c: Context, p: Path) -> str:
+    """A file's name in a record: relative to the build folder when inside it (a moved or copied
+    build folder keeps its cache), else as given."""
+    try:
+        return str(p.resolve().relative_to(c.build.resolve()))
+    except ValueError:
+        return str(p)
 
 
 def _mtime(p: Path) -> int:
@@ -203,11 +212,11 @@ def _up_to_date(c: Context, stage: Stage, state: dict) -> bool:
     if any(rec.get("inputs", {}).get(k, {}).get("mtime_ns") != v["mtime_ns"] for k, v in state["inputs"].items()):
         return False  # touched: re-run, as make would
     outputs = rec.get("outputs", {})
-    return all(p.exists() and outputs.get(str(p)) == sha256_file(p) for p in stage.outputs(c))
+    return all(p.exists() and outputs.get(_name(c, p)) == sha256_file(p) for p in stage.outputs(c))
 
 
 def _write_record(c: Context, stage: Stage, state: dict) -> None:
-    rec = {**state, "outputs": {str(p): sha256_file(p) for p in stage.outputs(c) if p.exists()}}
+    rec = {**state, "outputs": {_name(c, p): sha256_file(p) for p in stage.outputs(c) if p.exists()}}
     path = _record_path(c, stage)
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(rec, indent=1))
