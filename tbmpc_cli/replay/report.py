@@ -353,7 +353,7 @@ def read_build(folder: str | Path, figures: str | Path | None = None) -> Build:
         p = root / name
         if not p.is_file():
             b.optional[name] = None
-            b.missing[name] = "not in the build directory"
+            b.missing[name] = "unreadable: a directory, not a file" if p.is_dir() else "not in the build directory"
             continue
         try:
             b.optional[name] = load_json_artifact(p, schema)
