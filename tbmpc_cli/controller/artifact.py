@@ -238,7 +238,7 @@ def from_design(design: Any, cfg: Config, where: str = "sets.json") -> Controlle
         if not _same(found, want):
             raise ControllerError(
                 f"{where}: was designed with {key} = {np.asarray(found).ravel().tolist()} but {cfg_name} "
-                f"key 'controller.{key}' is {list(np.ravel(want))}; rerun tbmpc sets with this config"
+                f"key 'controller.{key}' is {np.asarray(want, dtype=float).ravel().tolist()}; rerun tbmpc sets with this config"
             )
     k = cfg.constraints
     X_cfg = Polytope.from_box([k.position[0], -k.velocity, -k.angle], [k.position[1], k.velocity, k.angle])
