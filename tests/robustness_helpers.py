@@ -1,0 +1,106 @@
+"""Shared set-up of the robustness and UX tests (tests/test_robustness_*.py, tests/test_cli_ux.py).
+
+:func:`pristine_build` runs the real pipeline (``tbmpc_cli.pipeline.run_pipeline``
+on the bundled ``data/`` logs and ``pipelines/ardrone2.yaml``) once per test
+process into a temporary folder; tests copy what they need from it before they
+damage anything. The other helpers invoke the CLI in-process and check the
+contract of DESIGN.md §2 for a failed command: the exit code, exactly one
+``error:`` line on stderr naming the file/key, no traceback, the artifact at
+``--out`` byte-identical, no ``.NAME.*.tmp`` left behind.
+"""
+
+from __future__ import annotations
+
+import atexit
+import dataclasses
+import functools
+import hashlib
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any, Iterable
+
+import yaml
+from typer.testing import CliRunner, Result
+
+from tbmpc_cli.cli import app
+from tbmpc_cli.config import load_config
+from tbmpc_cli.pipeline import run_pipeline
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "pipelines" / "ardrone2.yaml"
+LOGS = sorted((ROOT / "data").glob("*.mcap"))
+
+#: every JSON/NPZ artifact a full run writes, by file name
+ARTIFACTS = ("dataset.npz", "dataset.json", "model.json", "sweep.json", "disturbance.json",
+             "sets.json", "controller.json", "replay.json")
+
+_runner = CliRunner()
+
+
+@functools.lru_cache(maxsize=None)
+def pristine_build() -> Path:
+    """A complete build folder made by the real stages (once per process, ~12 s); never modify it."""
+    root = Path(tempfile.mkdtemp(prefix="tbmpc-robust-"))
+    atexit.register(shutil.rmtree, root, True)
+    cfg = load_config(CONFIG)
+    cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, logs=tuple(str(p) for p in LOGS), c_code=False))
+    build = root / "build"
+    run_pipeline(cfg, build, say=lambda _: None, warn=lambda _: None)
+    return build
+
+
+def invoke(*args: Any) -> Result:
+    """Run ``tbmpc ARGS`` in-process (stdout and stderr kept apart)."""
+    return _runner.invoke(app, [str(a) for a in args])
+
+
+def config_doc() -> dict[str, Any]:
+    """The paper's config as a fresh, mutable mapping."""
+    return yaml.safe_load(CONFIG.read_text())
+
+
+def write_config(path: Path, doc: dict[str, Any]) -> Path:
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+def digest_tree(folder: Path) -> dict[str, str]:
+    """sha256 of every file under ``folder`` by relative path (hidden files included)."""
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def temp_leftovers(folder: Path) -> list[Path]:
+    """Temporary files or folders of :func:`tbmpc_cli.artifacts.atomic_path` (``.NAME.*.tmp``, ``.NAME.old``)."""
+    return [p for p in folder.rglob(".*") if p.name.endswith(".tmp") or p.name.endswith(".old")]
+
+
+def copy_artifacts(dest: Path, names: Iterable[str] = ARTIFACTS) -> Path:
+    """Copy the named files of :func:`pristine_build` into ``dest`` (created)."""
+    dest.mkdir(parents=True, exist_ok=True)
+    for n in names:
+        shutil.copy2(pristine_build() / n, dest / n)
+    return dest
+
+
+def assert_user_error(r: Result, *needles: str, code: int = 2) -> str:
+    """The failed command's contract: exit ``code``, nothing on stdout, exactly one stderr line
+    ``error: ...`` containing every needle, no traceback. Returns the line."""
+    err = r.stderr
+    detail = f"exit {r.exit_code}\nstdout: {r.stdout!r}\nstderr: {err!r}\nexception: {r.exception!r}"
+    assert r.exit_code == code, detail
+    assert "Traceback" not in err and "Traceback" not in r.stdout, detail
+    errors = [ln for ln in err.splitlines() if ln.startswith("error:")]
+    assert len(errors) == 1, detail
+    assert not [ln for ln in err.splitlines() if ln.startswith(("internal error", "  File "))], detail
+    line = errors[0]
+    for n in needles:
+        assert n in line, f"{n!r} not in {line!r}"
+    return line
+
+
+def assert_untouched(out: Path, before: bytes) -> None:
+    """``out`` still holds exactly ``before`` and no temporary file is left beside it."""
+    assert out.read_bytes() == before, f"{out} was changed by a failed command"
+    assert not temp_leftovers(out.parent), temp_leftovers(out.parent)

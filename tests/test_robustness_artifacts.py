@@ -1,0 +1,373 @@
+"""Tampered or mismatched artifacts for every stage input (issue 7, DESIGN.md §2).
+
+Each stage's input artifact — made by the real stages on the bundled logs
+(:func:`robustness_helpers.pristine_build`) — is damaged in one way (truncated,
+edited without its checksum, another artifact's content, a non-finite value,
+a wrong shape, a pickle in the ``.npz``, a directory in its place) and handed to
+every command that reads it. The command must exit 2 with exactly one
+``error:`` line naming the file (and the key where one is to blame), print no
+traceback, and leave the artifact already at ``--out`` byte-identical with no
+temporary file beside it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import pytest
+
+from robustness_helpers import CONFIG, assert_untouched, assert_user_error, invoke, pristine_build, temp_leftovers
+
+# --------------------------------------------------------------------------- consumers
+
+
+@dataclass(frozen=True)
+class Consumer:
+    """A command reading some artifacts of a build folder ``d`` and writing ``out`` into it."""
+
+    name: str
+    needs: tuple[str, ...]
+    out: str
+    args: Callable[[Path], list[Any]]
+
+
+CONSUMERS = {
+    "identify": Consumer("identify", ("dataset.npz", "dataset.json", "model.json"), "model.json",
+                         lambda d: ["identify", d / "dataset.npz", "--config", CONFIG, "--out", d / "model.json"]),
+    "sweep": Consumer("sweep", ("dataset.npz", "dataset.json", "sweep.json", "model.json"), "sweep.json",
+                      lambda d: ["sweep-alpha-beta", d / "dataset.npz", "--config", CONFIG, "--out", d / "sweep.json",
+                                 "--model-out", d / "model.json", "--alpha-grid", "0.94,0.95,2", "--beta-grid", "0.9,0.91,2"]),
+    "hull": Consumer("hull", ("dataset.npz", "dataset.json", "model.json", "disturbance.json"), "disturbance.json",
+                     lambda d: ["hull", d / "dataset.npz", "--model", d / "model.json", "--config", CONFIG,
+                                "--out", d / "disturbance.json"]),
+    "sets": Consumer("sets", ("model.json", "disturbance.json", "sets.json"), "sets.json",
+                     lambda d: ["sets", "--model", d / "model.json", "--disturbance", d / "disturbance.json",
+                                "--config", CONFIG, "--out", d / "sets.json"]),
+    "export": Consumer("export", ("sets.json", "controller.json"), "controller.json",
+                       lambda d: ["export", "--sets", d / "sets.json", "--config", CONFIG, "--out", d / "controller.json"]),
+    "replay": Consumer("replay", ("validation.mcap", "controller.json", "replay.json"), "replay.json",
+                       lambda d: ["replay", d / "validation.mcap", "--controller", d / "controller.json",
+                                  "--config", CONFIG, "--out", d / "replay.json"]),
+    "simulate": Consumer("simulate", ("controller.json", "validation.mcap"), "validation.mcap",
+                         lambda d: ["simulate", "--config", CONFIG, "--scenario", "validation", "--duration", "2",
+                                    "--controller", d / "controller.json", "--out", d / "validation.mcap"]),
+    "report": Consumer("report", ("model.json", "sweep.json", "heatmap.png", "disturbance.json", "sets.json",
+                                  "controller.json", "replay.json", "figures", "report.md", "report.html"), "report.md",
+                       lambda d: ["report", d, "--out", d / "report.md"]),
+}
+
+#: artifact -> the commands that read it
+READERS = {
+    "model.json": ("hull", "sets", "report"),
+    "disturbance.json": ("sets", "report"),
+    "dataset.npz": ("identify", "sweep", "hull"),
+    "sweep.json": ("report",),
+    "sets.json": ("export", "report"),
+    "controller.json": ("replay", "simulate", "report"),
+    "replay.json": ("report",),
+}
+#: where in each JSON artifact a number is damaged (its shape or finiteness); the error must name the top key
+TARGET: dict[str, tuple[Any, ...]] = {
+    "model.json": ("A", 1, 2),
+    "disturbance.json": ("W", "H", 0, 0),
+    "sweep.json": ("cells", 3, "A", 0, 1),
+    "sets.json": ("AK", 2, 0),
+    "controller.json": ("A", 0, 1),
+    "replay.json": ("tube", "inside"),
+}
+#: another artifact's content, for "wrong schema" (e.g. a model.json passed as --sets)
+IMPOSTOR = {
+    "model.json": "disturbance.json",
+    "disturbance.json": "model.json",
+    "sweep.json": "model.json",
+    "sets.json": "model.json",
+    "controller.json": "sets.json",
+    "replay.json": "sets.json",
+}
+
+
+def stage(tmp: Path, consumer: Consumer) -> Path:
+    """Copy the consumer's inputs and its current output from the pristine build into ``tmp``."""
+    src = pristine_build()
+    for n in consumer.needs:
+        if (src / n).is_dir():
+            shutil.copytree(src / n, tmp / n)
+        else:
+            shutil.copy2(src / n, tmp / n)
+    return tmp
+
+
+# --------------------------------------------------------------------------- tampering (JSON)
+
+
+def _canonical_checksum(doc: dict[str, Any]) -> str:
+    """The checksum rule of DESIGN.md §2, derived independently: sha256 of the sorted, compact JSON
+    of the document without its ``checksum``."""
+    body = {k: v for k, v in doc.items() if k != "checksum"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()).hexdigest()
+
+
+def _set(doc: Any, path: tuple, new: Any) -> None:
+    for k in path[:-1]:
+        doc = doc[k]
+    doc[path[-1]] = new
+
+
+def _get(doc: Any, path: tuple) -> Any:
+    for k in path:
+        doc = doc[k]
+    return doc
+
+
+def truncated(p: Path, where: tuple[Any, ...]) -> tuple[str, ...]:
+    data = p.read_bytes()
+    p.write_bytes(data[: len(data) // 2])
+    return ("not valid JSON",)
+
+
+def edited(p: Path, where: tuple[Any, ...]) -> tuple[str, ...]:
+    """One number changed by hand; the checksum no longer matches."""
+    doc = json.loads(p.read_text())
+    _set(doc, where, _get(doc, where) + 1)
+    p.write_text(json.dumps(doc, indent=1))
+    return ("checksum",)
+
+
+def not_finite(p: Path, where: tuple[Any, ...]) -> tuple[str, ...]:
+    """A hand-written copy (no checksum, which the loaders accept) with 1e999 (= inf) at ``where``."""
+    doc = json.loads(p.read_text())
+    doc.pop("checksum")
+    _set(doc, where, 424242.25)
+    text = json.dumps(doc, indent=1)
+    assert text.count("424242.25") == 1
+    p.write_text(text.replace("424242.25", "1e999"))
+    return (f"'{where[0]}",)
+
+
+def not_finite_signed(p: Path, where: tuple[Any, ...]) -> tuple[str, ...]:
+    """1e999 (= inf) written over a number while the old checksum stays: refused, never a crash."""
+    text = p.read_text()
+    doc = json.loads(text)
+    _set(doc, where, 424242.25)
+    text = json.dumps(doc, indent=1)
+    p.write_text(text.replace("424242.25", "1e999"))
+    return ("1e999",)
+
+
+def nan_token(p: Path, where: tuple[Any, ...]) -> tuple[str, ...]:
+    """A bare NaN (not JSON) at ``where``."""
+    doc = json.loads(p.read_text())
+    _set(doc, where, float("nan"))
+    p.write_text(json.dumps(doc, indent=1))
+    return ("NaN",)
+
+
+def wrong_shape(p: Path, where: tuple[Any, ...]) -> tuple[str, ...]:
+    """The list holding the number at ``where`` loses its last entry (a number: becomes a pair);
+    re-signed, so only the loader's shape check can catch it."""
+    doc = json.loads(p.read_text())
+    holder = _get(doc, where[:-1])
+    if isinstance(holder, list):
+        holder.pop()
+    else:
+        holder[where[-1]] = [holder[where[-1]]] * 2
+    doc["checksum"] = _canonical_checksum(doc)
+    p.write_text(json.dumps(doc, indent=1))
+    return (f"'{where[0]}",)
+
+
+def wrong_schema(p: Path, where: tuple[Any, ...]) -> tuple[str, ...]:
+    shutil.copy2(pristine_build() / IMPOSTOR[p.name], p)
+    return ("schema",)
+
+
+def directory(p: Path, where: tuple[Any, ...]) -> tuple[str, ...]:
+    p.unlink()
+    p.mkdir()
+    (p / "x").write_text("not an artifact")
+    return ()
+
+
+JSON_TAMPERS = {f.__name__: f for f in (truncated, edited, not_finite, not_finite_signed, nan_token, wrong_shape, wrong_schema, directory)}
+
+#: controller.json must carry its checksum (only tbmpc export writes one): a hand-written copy is refused as such
+NEEDLE_OVERRIDE = {("controller.json", "not_finite"): ("checksum",)}
+#: the report states an unreadable *optional* artifact in the report and goes on (tbmpc_cli.replay.report,
+#: tests/test_report.py); only sets.json and replay.json are required
+REPORT_OPTIONAL = ("model.json", "disturbance.json", "sweep.json", "controller.json")
+
+JSON_CASES = [(art, reader, t) for art, readers in READERS.items() if art != "dataset.npz"
+              for reader in readers for t in JSON_TAMPERS if not (reader == "report" and art in REPORT_OPTIONAL)]
+
+
+@pytest.mark.parametrize("artifact,reader,tamper", JSON_CASES, ids=["-".join(c) for c in JSON_CASES])
+def test_tampered_json_artifact(tmp_path: Path, artifact: str, reader: str, tamper: str) -> None:
+    consumer = CONSUMERS[reader]
+    d = stage(tmp_path, consumer)
+    out = d / consumer.out
+    before = out.read_bytes()
+    needles = JSON_TAMPERS[tamper](d / artifact, TARGET[artifact])
+    r = invoke(*consumer.args(d))
+    assert_user_error(r, str(d / artifact), *NEEDLE_OVERRIDE.get((artifact, tamper), needles))
+    assert_untouched(out, before)
+
+
+#: the report checks an optional artifact's schema and checksum, not its arrays: a hand-written
+#: (checksum-free) or re-signed file with a bad number or shape is shown as it is
+REPORT_CASES = [(art, t) for art in REPORT_OPTIONAL for t in JSON_TAMPERS if t not in ("not_finite", "wrong_shape")]
+
+
+@pytest.mark.parametrize("artifact,tamper", REPORT_CASES, ids=["-".join(c) for c in REPORT_CASES])
+def test_report_states_a_damaged_optional_artifact(tmp_path: Path, artifact: str, tamper: str) -> None:
+    """Exit 0, no traceback, and the report says why the file is not used (the reason of the loader)."""
+    consumer = CONSUMERS["report"]
+    d = stage(tmp_path, consumer)
+    needles = JSON_TAMPERS[tamper](d / artifact, TARGET[artifact])
+    r = invoke(*consumer.args(d), "--json")
+    assert r.exit_code == 0, (r.stdout, r.stderr)
+    assert "Traceback" not in r.stderr and "internal error" not in r.stderr
+    why = json.loads(r.stdout)["missing"][artifact]
+    assert why.startswith("unreadable:") and all(n in why for n in NEEDLE_OVERRIDE.get((artifact, tamper), needles)), why
+    assert why in (d / "report.md").read_text()
+    assert not temp_leftovers(d)
+
+
+# --------------------------------------------------------------------------- tampering (dataset.npz + dataset.json)
+
+
+def _resave(p: Path, change: Callable[[dict[str, np.ndarray]], None]) -> None:
+    with np.load(p, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    change(arrays)
+    with open(p, "wb") as fh:
+        np.savez(fh, **arrays)
+
+
+def npz_truncated(d: Path) -> tuple[str, tuple[str, ...]]:
+    p = d / "dataset.npz"
+    data = p.read_bytes()
+    p.write_bytes(data[: len(data) // 3])
+    return "dataset.npz", ("not a readable .npz",)
+
+
+def npz_pickle(d: Path) -> tuple[str, tuple[str, ...]]:
+    """An object array (pickled) among the arrays: must be refused, never unpickled."""
+    _resave(d / "dataset.npz", lambda a: a.update(evil=np.array([{"__reduce__": "os.system"}], dtype=object)))
+    return "dataset.npz", ("not a readable .npz",)
+
+
+def npz_nan(d: Path) -> tuple[str, tuple[str, ...]]:
+    def change(a: dict[str, np.ndarray]) -> None:
+        a["X_x"] = a["X_x"].copy()
+        a["X_x"][10, 1] = np.nan
+    _resave(d / "dataset.npz", change)
+    return "dataset.npz", ("'X_x'", "NaN")
+
+
+def npz_shape(d: Path) -> tuple[str, tuple[str, ...]]:
+    _resave(d / "dataset.npz", lambda a: a.update(X_y=a["X_y"][:, :2]))
+    return "dataset.npz", ("'X_y'",)
+
+
+def npz_length(d: Path) -> tuple[str, tuple[str, ...]]:
+    _resave(d / "dataset.npz", lambda a: a.update(valid=a["valid"][:-5]))
+    return "dataset.npz", ("'valid'",)
+
+
+def npz_missing_key(d: Path) -> tuple[str, tuple[str, ...]]:
+    _resave(d / "dataset.npz", lambda a: a.pop("segment"))
+    return "dataset.npz", ("'segment'",)
+
+
+def npz_directory(d: Path) -> tuple[str, tuple[str, ...]]:
+    (d / "dataset.npz").unlink()
+    (d / "dataset.npz").mkdir()
+    return "dataset.npz", ()
+
+
+def meta_edited(d: Path) -> tuple[str, tuple[str, ...]]:
+    edited(d / "dataset.json", ("n_samples",))
+    return "dataset.json", ("checksum",)
+
+
+def meta_truncated(d: Path) -> tuple[str, tuple[str, ...]]:
+    truncated(d / "dataset.json", ())
+    return "dataset.json", ("not valid JSON",)
+
+
+def meta_wrong_schema(d: Path) -> tuple[str, tuple[str, ...]]:
+    shutil.copy2(pristine_build() / "model.json", d / "dataset.json")
+    return "dataset.json", ("schema",)
+
+
+NPZ_TAMPERS = {f.__name__: f for f in (npz_truncated, npz_pickle, npz_nan, npz_shape, npz_length, npz_missing_key,
+                                       npz_directory, meta_edited, meta_truncated, meta_wrong_schema)}
+NPZ_CASES = [(reader, t) for reader in READERS["dataset.npz"] for t in NPZ_TAMPERS]
+
+
+@pytest.mark.parametrize("reader,tamper", NPZ_CASES, ids=["-".join(c) for c in NPZ_CASES])
+def test_tampered_dataset(tmp_path: Path, reader: str, tamper: str) -> None:
+    consumer = CONSUMERS[reader]
+    d = stage(tmp_path, consumer)
+    out = d / consumer.out
+    before = out.read_bytes()
+    name, needles = NPZ_TAMPERS[tamper](d)
+    r = invoke(*consumer.args(d))
+    assert_user_error(r, str(d / name), *needles)
+    assert_untouched(out, before)
+
+
+def test_pickle_in_npz_is_never_unpickled(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The object array above would run code when unpickled: prove no unpickling happens at all."""
+    import pickle
+
+    consumer = CONSUMERS["identify"]
+    d = stage(tmp_path, consumer)
+    npz_pickle(d)
+
+    def refuse(*a: Any, **k: Any) -> None:
+        raise AssertionError("tbmpc unpickled an array of a dataset")
+
+    monkeypatch.setattr(pickle, "load", refuse)
+    monkeypatch.setattr(pickle, "loads", refuse)
+    assert_user_error(invoke(*consumer.args(d)), str(d / "dataset.npz"))
+
+
+# --------------------------------------------------------------------------- mismatched (valid, but not together)
+
+
+def test_sets_from_another_config_refused_by_export(tmp_path: Path) -> None:
+    """sets.json designed with one K, exported with a config holding another: exit 2 naming both."""
+    import yaml
+
+    consumer = CONSUMERS["export"]
+    d = stage(tmp_path, consumer)
+    doc = yaml.safe_load(CONFIG.read_text())
+    doc["controller"]["K"] = [-0.6, -0.4, -1.0]
+    cfg = d / "other.yaml"
+    cfg.write_text(yaml.safe_dump(doc))
+    before = (d / "controller.json").read_bytes()
+    r = invoke("export", "--sets", d / "sets.json", "--config", cfg, "--out", d / "controller.json")
+    line = assert_user_error(r, str(d / "sets.json"), "controller.K")
+    assert "np.float64" not in line, line
+    assert "-0.6" in line and "-0.5" in line, line
+    assert_untouched(d / "controller.json", before)
+
+
+def test_missing_required_input_names_it(tmp_path: Path) -> None:
+    for reader, art in (("sets", "disturbance.json"), ("export", "sets.json"), ("replay", "controller.json"),
+                        ("report", "replay.json"), ("hull", "model.json")):
+        consumer = CONSUMERS[reader]
+        d = stage(tmp_path / reader, consumer) if (tmp_path / reader).mkdir() is None else None
+        assert d is not None
+        (d / art).unlink()
+        out = d / consumer.out
+        before = out.read_bytes()
+        assert_user_error(invoke(*consumer.args(d)), str(d / art))
+        assert_untouched(out, before)
