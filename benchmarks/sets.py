@@ -1,8 +1,9 @@
 """Benchmark: `tbmpc sets` on the paper's system with a data-driven W (DESIGN.md §7: < 5 s incl. MOAS).
 
 W is the hull of the one-step residuals of the paper's published (A, B) on the
-bundled sample logs (data/*.mcap, ingested with pipelines/ardrone2.yaml): a
-real residual cloud of about a hundred hull vertices. The script times each
+bundled sample logs (data/*.mcap, ingested with pipelines/ardrone2.yaml), with
+the config's stated inflation (identification.inflate), as the pipeline builds
+it: a real residual cloud of about a hundred hull vertices. The script times each
 part of the design in-process, then the whole `tbmpc sets` command as a
 subprocess (interpreter start-up included), and, as the baseline in the same
 run, the straightforward path: Z's supports one direction and one power at a
@@ -35,6 +36,7 @@ from tbmpc_cli.ident.model import LinearModel, save_model  # noqa: E402
 from tbmpc_cli.sets.design import constraint_sets, design_sets, state_scale, tighten  # noqa: E402
 from tbmpc_cli.sets.moas import moas  # noqa: E402
 from tbmpc_cli.sets.mrpi import mrpi_outer  # noqa: E402
+from tbmpc_cli.sets.polytope import Polytope  # noqa: E402
 
 CONFIG = ROOT / "pipelines" / "ardrone2.yaml"
 A = np.array([[1.0, 0.049, 0.0524], [0.0, 0.97, 0.4294], [0.0, 0.0, 0.9389]])
@@ -62,7 +64,7 @@ def moas_unpruned(AK: np.ndarray, C: np.ndarray, c: np.ndarray, max_iter: int = 
             res = linprog(-d, A_ub=H, b_ub=h, bounds=[(None, None)] * 3, method="highs")
             done &= -res.fun <= c[i] + 1e-9
         if done:
-            return len(h)
+            return len(Polytope(H, h).minimal().h)  # the same redundancy removal as the real path
         rows.append(C @ At)
         bounds.append(c)
         At = AK @ At
@@ -74,12 +76,14 @@ def main() -> None:
     logs = [Path(p) for p in sys.argv[1:]] or sorted((ROOT / "data").glob("*.mcap"))
     if not logs:
         sys.exit("no sample logs in data/ (make data) and none given")
-    print(f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores, "
+    cpu = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
+                if ln.startswith("model name")), platform.processor()) if Path("/proc/cpuinfo").exists() else ""
+    print(f"machine: {platform.machine()} {cpu}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}, numpy {np.__version__}")
     t = time.perf_counter()
     ds = load_inputs(logs, cfg)
     model = LinearModel(tau=cfg.tau, A=A, B=B)
-    dist = disturbance_set(ds, model, ds.axes)
+    dist = disturbance_set(ds, model, ds.axes, inflate=cfg.identification.inflate)
     W = dist.W
     print(f"W: hull of {dist.n_points} residuals of the paper's (A, B) on {len(logs)} log(s): "
           f"{len(W.vertices)} vertices, {len(W.h)} facets ({time.perf_counter() - t:.2f} s to ingest and hull)")
@@ -122,7 +126,8 @@ def main() -> None:
     t = time.perf_counter()
     pruned = moas(d.AK, C, c)
     times["MOAS with row pruning"] = time.perf_counter() - t
-    print(f"  rows before redundancy removal: pruned {pruned.rows_before}, unpruned {rows_unpruned}")
+    print(f"  rows before redundancy removal: pruned {pruned.rows_before}; irredundant rows: pruned "
+          f"{len(pruned.set.h)}, unpruned {rows_unpruned}")
     print()
     for name, sec in times.items():
         print(f"{name:<46} {sec:8.3f} s")
