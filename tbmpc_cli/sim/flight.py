@@ -35,10 +35,33 @@ from tbmpc_cli.sim.estimator import MocapEstimator
 from tbmpc_cli.sim.mocap import MocapSchedule
 from tbmpc_cli.sim.policy import LinearFeedback, Policy
 from tbmpc_cli.sim.scenario import SCENARIOS, build_scenario
-from tbmpc_cli.sim.vehicle import AxisParams, rk4_step
+from tbmpc_cli.sim.vehicle import AxisParams, continuous_linearization, discretize, rk4_step
 
 MAX_DURATION = 4 * 3600.0
 AXES = ("x", "y")
+
+
+def require_stabilising(cfg: Config) -> None:
+    """Refuse an identification law U = K (X − X_r) that cannot hold the simulated drone.
+
+    The truth linearised about hover (the paper's (1), :func:`tbmpc_cli.sim.vehicle.continuous_linearization`)
+    is discretised with a zero-order hold at τ, with the shortest and the longest command delay of
+    ``simulate.delay`` (Åström & Wittenmark §2.3, :func:`discretize`); the closed loop A + B K must be
+    Schur at both. This is necessary, not sufficient (the true loop is nonlinear and saturates), but a
+    K that fails it flies the drone away. :class:`SimError` (exit 2) names controller.K."""
+    Ac, Bc = continuous_linearization(AxisParams.from_config(cfg.simulate))
+    K = np.asarray(cfg.controller.K, dtype=float)
+    for delay in sorted(set(cfg.simulate.delay)):
+        A, B = discretize(Ac, Bc, cfg.tau, delay)
+        K_aug = np.zeros((1, A.shape[0]))
+        K_aug[0, :3] = K  # the law feeds back the vehicle state only, not the delayed inputs
+        rho = float(np.max(np.abs(np.linalg.eigvals(A + B @ K_aug))))
+        if not rho < 1.0:
+            raise SimError(
+                f"key 'controller.K' = {K.tolist()}: the identification flight's law U = K (X − X_r) does not "
+                f"stabilise the simulated drone (spectral radius {rho:.4f} >= 1 at a command delay of {delay:g} s); "
+                "use a stabilising K such as the paper's [-0.5, -0.4, -1.0]"
+            )
 
 
 def _ratio(value: float, key: str, what: str) -> int:
@@ -73,6 +96,7 @@ def simulate_flight(
                 "scenario 'validation' needs a controller: pass --controller controller.json "
                 "(made by tbmpc export), or fly --scenario identification"
             )
+        require_stabilising(cfg)
         policy = LinearFeedback(cfg.controller.K)
     if not (isinstance(seed, int) and seed >= 0):
         raise SimError(f"seed must be an integer >= 0 (got {seed!r})")
