@@ -387,6 +387,8 @@ _INTERNAL = {"path", "raw"}
 def load_config(path: str | Path) -> Config:
     """Read and validate a pipeline config; raise :class:`ConfigError` naming file and key."""
     p = Path(path)
+    if p.is_dir():
+        raise ConfigError(f"{p}: is a directory, not a config file; pass a YAML file (e.g. pipelines/ardrone2.yaml)")
     if not p.is_file():
         raise ConfigError(f"{p}: config file not found; pass an existing YAML file (e.g. pipelines/ardrone2.yaml)")
     if p.stat().st_size > MAX_CONFIG_BYTES:
