@@ -34,6 +34,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from tbmpc_cli.config import Config
+from tbmpc_cli.errors import ConfigError
 from tbmpc_cli.ident.errors import IdentError, NoFeasibleCell
 from tbmpc_cli.ident.hull import disturbance_from_points
 from tbmpc_cli.ident.identify import Regression, assemble, row_data, row_upper, solve_direct, usable_pairs
@@ -168,6 +169,9 @@ class SweepResult:
             why = f"the closest, α = {c.alpha:g}, β = {c.beta:g}: {c.reason}"
         else:
             c = self.cells[0]
+            if all("is not Schur" in x.reason for x in self.cells):  # the config's K, not the data: bad input
+                raise ConfigError(f"key 'controller.K': stabilises no model of the {grid}; e.g. α = {c.alpha:g}, "
+                                  f"β = {c.beta:g}: {c.reason}")
             why = f"no cell has an mRPI set; e.g. α = {c.alpha:g}, β = {c.beta:g}: {c.reason}"
             if "interior" in c.reason:
                 why += " (for the sweep: --inflate, or identification.inflate in the config)"
