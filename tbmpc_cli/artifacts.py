@@ -52,9 +52,11 @@ def sha256_file(path: str | Path) -> str:
     return h.hexdigest()
 
 
-def input_record(paths: Sequence[str | Path]) -> list[dict[str, str]]:
-    """The ``inputs`` entry of an artifact: path and sha256 of each input file."""
-    return [{"path": str(p), "sha256": sha256_file(p)} for p in paths]
+def input_record(paths: Sequence[str | Path], known: Mapping[str, str] | None = None) -> list[dict[str, str]]:
+    """The ``inputs`` entry of an artifact: path and sha256 of each input file (a hash already
+    computed for a path, given in ``known``, is reused rather than computed again)."""
+    known = known or {}
+    return [{"path": str(p), "sha256": known.get(str(p)) or sha256_file(p)} for p in paths]
 
 
 def _canonical(doc: Mapping[str, Any]) -> bytes:
@@ -129,9 +131,10 @@ def write_json_artifact(
     schema: str,
     payload: Mapping[str, Any],
     inputs: Sequence[str | Path] = (),
+    known_sha256: Mapping[str, str] | None = None,
 ) -> dict[str, Any]:
     """Write ``payload`` with the artifact header atomically; return the document written."""
-    doc: dict[str, Any] = {"schema": schema, "created_by": CREATED_BY, "inputs": input_record(inputs)}
+    doc: dict[str, Any] = {"schema": schema, "created_by": CREATED_BY, "inputs": input_record(inputs, known_sha256)}
     doc.update(to_jsonable(dict(payload)))
     try:
         doc["checksum"] = hashlib.sha256(_canonical(doc)).hexdigest()

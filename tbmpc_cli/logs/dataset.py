@@ -88,7 +88,9 @@ def save_dataset(path: str | Path, ds: Dataset, inputs: Sequence[str | Path] = (
     write_npz_artifact(path, arrays)
     meta = dict(ds.meta)
     meta.update({"tau": ds.tau, "axes": ds.axes, "n_samples": int(len(ds.t)), "npz": Path(path).name})
-    write_json_artifact(json_path(path), SCHEMA, meta, inputs=[*inputs, path])
+    # the logs were hashed by ingest (meta["sources"]): do not read gigabytes twice
+    known = {str(src["path"]): src["sha256"] for src in meta.get("sources", []) if "path" in src and "sha256" in src}
+    write_json_artifact(json_path(path), SCHEMA, meta, inputs=[*inputs, path], known_sha256=known)
 
 
 def load_dataset(path: str | Path) -> Dataset:
