@@ -12,7 +12,6 @@ contract of DESIGN.md §2 for a failed command: the exit code, exactly one
 from __future__ import annotations
 
 import atexit
-import dataclasses
 import functools
 import hashlib
 import shutil
@@ -43,11 +42,18 @@ def pristine_build() -> Path:
     """A complete build folder made by the real stages (once per process, ~12 s); never modify it."""
     root = Path(tempfile.mkdtemp(prefix="tbmpc-robust-"))
     atexit.register(shutil.rmtree, root, True)
-    cfg = load_config(CONFIG)
-    cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, logs=tuple(str(p) for p in LOGS), c_code=False))
+    cfg = load_config(write_config(root / "pipeline.yaml", build_config_doc()))
     build = root / "build"
     run_pipeline(cfg, build, say=lambda _: None, warn=lambda _: None)
     return build
+
+
+def build_config_doc() -> dict[str, Any]:
+    """The config :func:`pristine_build` ran: the paper's, with the bundled logs by absolute path and
+    no C code (a `tbmpc run` with it skips every stage of that build)."""
+    doc = config_doc()
+    doc["run"] = {"logs": [str(p) for p in LOGS], "c_code": False}
+    return doc
 
 
 def invoke(*args: Any) -> Result:
