@@ -22,7 +22,11 @@ def ingest_cmd(
     recover: bool = typer.Option(False, "--recover", help="Salvage truncated/corrupt MCAP logs (with a warning)."),
     json_out: bool = JSON_OPTION,
 ) -> None:
-    """Resample flight logs onto the uniform τ grid (states per axis, commands, flags)."""
+    """Resample flight logs onto the uniform τ grid (states per axis, commands, flags).
+
+    Example: tbmpc ingest data/ident-seed1.mcap data/ident-seed2.mcap --config pipelines/ardrone2.yaml
+    --out build/dataset.npz
+    """
     cfg = load_config(config)
     ds = ingest_logs(logs, cfg, recover=recover, progress=out.progress, on_warning=out.warn)
     save_dataset(out_path, ds, inputs=[config, *logs])

@@ -47,7 +47,11 @@ def simulate_cmd(
     ),
     json_out: bool = JSON_OPTION,
 ) -> None:
-    """Simulate an identification (or validation) flight and write it as a log."""
+    """Simulate an identification (or validation) flight and write it as a log.
+
+    Example: tbmpc simulate --config pipelines/ardrone2.yaml --seed 1 --duration 120 --out build/ident.mcap
+    (a validation flight with the controller: --scenario validation --controller build/controller.json)
+    """
     from tbmpc_cli.sim.errors import SimError
 
     if scenario not in SCENARIOS:
