@@ -1,0 +1,197 @@
+"""The command line's UX (issue 7): an example in every --help, --json summaries, --quiet,
+--verbose, --version, and the time of each stage in `tbmpc run`.
+
+The commands run in-process on the artifacts of the real stages
+(:func:`robustness_helpers.pristine_build`), each writing into a fresh folder.
+(Progress bars — ingest, sweep-alpha-beta, simulate — draw only on a TTY
+(``Output.progress``); they are checked by reading the code, not here.)
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from pathlib import Path
+from typing import Any, Callable
+
+import pytest
+
+from robustness_helpers import (
+    ARTIFACTS,
+    CONFIG,
+    LOGS,
+    build_config_doc,
+    invoke,
+    pristine_build,
+    write_config,
+)
+from tbmpc_cli import __version__
+from tbmpc_cli.artifacts import load_json_artifact
+from tbmpc_cli.cli import app
+
+COMMANDS = sorted(c.name or c.callback.__name__ for c in app.registered_commands)
+
+
+def test_the_commands_of_design_md_are_all_there() -> None:
+    assert set(COMMANDS) == {"simulate", "ingest", "identify", "sweep-alpha-beta", "hull", "sets", "export",
+                             "replay", "report", "run"}
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_help_has_an_example_that_names_the_command(command: str) -> None:
+    r = invoke(command, "--help")
+    assert r.exit_code == 0, r.stderr
+    text = " ".join(r.stdout.split())  # the help is wrapped to the terminal width
+    assert "Example" in text
+    example = text[text.index("Example"):]
+    assert f"tbmpc {command} " in example, example[:200]
+    assert "--json" in text
+
+
+def test_top_level_help_lists_every_command() -> None:
+    r = invoke("--help")
+    assert r.exit_code == 0
+    for command in COMMANDS:
+        assert command in r.stdout
+
+
+def test_version() -> None:
+    r = invoke("--version")
+    assert r.exit_code == 0 and r.stdout.strip() == f"tbmpc {__version__}"
+    assert re.fullmatch(r"\d+\.\d+\.\d+\S*", __version__)
+
+
+# --------------------------------------------------------------------------- --json on every writer
+
+
+def _copy(names: tuple[str, ...], d: Path) -> Path:
+    src = pristine_build()
+    for n in names:
+        (shutil.copytree if (src / n).is_dir() else shutil.copy2)(src / n, d / n)
+    return d
+
+
+#: command -> (inputs from the pristine build, argv in folder d, the artifact written and its schema or None)
+WRITERS: dict[str, tuple[tuple[str, ...], Callable[[Path], list[Any]], str, str | None]] = {
+    "simulate": ((), lambda d: ["simulate", "--config", CONFIG, "--duration", "2", "--out", d / "f.mcap"], "f.mcap", None),
+    "ingest": ((), lambda d: ["ingest", LOGS[0], "--config", CONFIG, "--out", d / "dataset.npz"], "dataset.json",
+               "tbmpc.dataset/1"),
+    "identify": (("dataset.npz", "dataset.json"),
+                 lambda d: ["identify", d / "dataset.npz", "--config", CONFIG, "--out", d / "m.json"], "m.json",
+                 "tbmpc.model/1"),
+    "sweep-alpha-beta": (("dataset.npz", "dataset.json"),
+                         lambda d: ["sweep-alpha-beta", d / "dataset.npz", "--config", CONFIG, "--out", d / "s.json",
+                                    "--alpha-grid", "0.93,0.95,3", "--beta-grid", "0.9,0.92,3"], "s.json",
+                         "tbmpc.sweep/1"),
+    "hull": (("dataset.npz", "dataset.json", "model.json"),
+             lambda d: ["hull", d / "dataset.npz", "--model", d / "model.json", "--config", CONFIG, "--out", d / "w.json"],
+             "w.json", "tbmpc.disturbance/1"),
+    "sets": (("model.json", "disturbance.json"),
+             lambda d: ["sets", "--model", d / "model.json", "--disturbance", d / "disturbance.json", "--config", CONFIG,
+                        "--out", d / "z.json"], "z.json", "tbmpc.sets/1"),
+    "export": (("sets.json",), lambda d: ["export", "--sets", d / "sets.json", "--config", CONFIG, "--out", d / "c.json"],
+               "c.json", "tbmpc.controller/1"),
+    "replay": (("validation.mcap", "controller.json"),
+               lambda d: ["replay", d / "validation.mcap", "--controller", d / "controller.json", "--config", CONFIG,
+                          "--out", d / "r.json"], "r.json", "tbmpc.replay/1"),
+    "report": (("model.json", "sweep.json", "heatmap.png", "disturbance.json", "sets.json", "controller.json",
+                "replay.json", "figures"), lambda d: ["report", d, "--out", d / "rep.md"], "rep.md", None),
+}
+
+
+@pytest.fixture(scope="module")
+def json_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Any, Path]]:
+    """Every artifact-writing command run once with --json: command -> (result, its folder)."""
+    runs = {}
+    for command, (needs, argv, _, _) in WRITERS.items():
+        d = _copy(needs, tmp_path_factory.mktemp(command.replace("-", "_")))
+        runs[command] = (invoke(*argv(d), "--json"), d)
+    return runs
+
+
+@pytest.mark.parametrize("command", sorted(WRITERS))
+def test_json_summary_is_the_whole_stdout(json_runs: dict[str, tuple[Any, Path]], command: str) -> None:
+    r, d = json_runs[command]
+    assert r.exit_code == 0, (r.stdout, r.stderr)
+    summary = json.loads(r.stdout)  # nothing but one JSON document on stdout
+    assert isinstance(summary, dict) and summary
+    _, _, written, schema = WRITERS[command]
+    assert (d / written).is_file()
+    if schema is not None:
+        load_json_artifact(d / written, schema)
+    assert str(d / written) in json.dumps(summary)  # the summary names the file it wrote
+    assert "running" not in r.stderr and "wrote" not in r.stderr  # --json silences the human progress lines
+
+
+def test_json_summary_numbers_match_the_artifact(json_runs: dict[str, tuple[Any, Path]]) -> None:
+    """The summary is the artifact's numbers, not a paraphrase: sets and identify as examples."""
+    r, d = json_runs["sets"]
+    s, doc = json.loads(r.stdout), load_json_artifact(d / "z.json", "tbmpc.sets/1")
+    assert s["mrpi"]["s"] == doc["mrpi"]["s"] and s["mrpi"]["alpha"] == doc["mrpi"]["alpha"]
+    r, d = json_runs["identify"]
+    s, doc = json.loads(r.stdout), load_json_artifact(d / "m.json", "tbmpc.model/1")
+    assert s["alpha"] == doc["alpha"] and s["n_samples"] == doc["n_samples"]
+
+
+def test_json_on_failure_prints_no_json(tmp_path: Path) -> None:
+    r = invoke("sets", "--model", tmp_path / "none.json", "--disturbance", tmp_path / "none.json", "--config", CONFIG,
+               "--out", tmp_path / "z.json", "--json")
+    assert r.exit_code == 2 and r.stdout == ""
+    assert r.stderr.startswith("error: ") and "none.json" in r.stderr
+
+
+# --------------------------------------------------------------------------- --quiet, --verbose
+
+
+def _sets_argv(d: Path) -> list[Any]:
+    return WRITERS["sets"][1](_copy(WRITERS["sets"][0], d))
+
+
+def test_quiet_prints_nothing_on_success(tmp_path: Path) -> None:
+    r = invoke("--quiet", *_sets_argv(tmp_path))
+    assert r.exit_code == 0, r.stderr
+    assert r.stdout == "" and r.stderr == ""
+    load_json_artifact(tmp_path / "z.json", "tbmpc.sets/1")
+
+
+def test_quiet_still_prints_the_error(tmp_path: Path) -> None:
+    r = invoke("-q", "sets", "--model", tmp_path / "none.json", "--disturbance", tmp_path / "none.json",
+               "--config", CONFIG, "--out", tmp_path / "z.json")
+    assert r.exit_code == 2 and r.stdout == "" and r.stderr.startswith("error: ")
+
+
+def test_verbose_prints_the_time_taken(tmp_path: Path) -> None:
+    r = invoke("--verbose", *_sets_argv(tmp_path))
+    assert r.exit_code == 0, r.stderr
+    m = re.search(r"took (\d+\.\d+) s", r.stderr)
+    assert m and 0 < float(m.group(1)) < 60, r.stderr
+    (tmp_path / "plain").mkdir()
+    plain = invoke(*_sets_argv(tmp_path / "plain"))
+    assert plain.exit_code == 0 and "took" not in plain.stderr
+
+
+# --------------------------------------------------------------------------- tbmpc run
+
+
+def test_run_prints_each_stage_and_its_time(tmp_path: Path) -> None:
+    """On an up-to-date build every stage says it was skipped; --from re-runs from a stage and prints
+    its time ("done in X s") for every stage that ran; --json gives seconds per stage."""
+    b = tmp_path / "build"
+    shutil.copytree(pristine_build(), b)
+    cfg = write_config(tmp_path / "p.yaml", build_config_doc())
+    r = invoke("run", cfg, "--build", b, "--from", "replay")
+    assert r.exit_code == 0, r.stderr
+    lines = r.stderr.splitlines()
+    for stage in ("ingest", "sweep", "hull", "sets", "export", "simulate"):
+        assert any(re.fullmatch(rf"{stage}\s+skipped \(inputs unchanged\)", ln) for ln in lines), (stage, r.stderr)
+    for stage in ("replay", "report"):
+        assert any(re.match(rf"{stage}\s+done in \d+\.\d s: ", ln) for ln in lines), (stage, r.stderr)
+    r = invoke("run", cfg, "--build", b, "--json")
+    assert r.exit_code == 0, r.stderr
+    s = json.loads(r.stdout)
+    assert [st["name"] for st in s["stages"]] == ["ingest", "sweep", "hull", "sets", "export", "simulate", "replay", "report"]
+    assert all(st["status"] == "skipped" and st["seconds"] >= 0 for st in s["stages"])
+    assert s["report"] == str(b / "report.md")
+    for name in ARTIFACTS:
+        assert (b / name).is_file()
