@@ -13,6 +13,7 @@ temporary file beside it.
 from __future__ import annotations
 
 import hashlib
+import re
 import json
 import shutil
 from dataclasses import dataclass
@@ -371,3 +372,80 @@ def test_missing_required_input_names_it(tmp_path: Path) -> None:
         before = out.read_bytes()
         assert_user_error(invoke(*consumer.args(d)), str(d / art))
         assert_untouched(out, before)
+
+
+# --------------------------------------------------------------------------- a run killed in the middle
+
+
+def _load_typed(path: Path) -> None:
+    """Load an artifact with the loader its consumers use (schema, checksum, shapes, finiteness)."""
+    from tbmpc_cli.controller.artifact import load_controller
+    from tbmpc_cli.ident.disturbance import load_disturbance
+    from tbmpc_cli.ident.model import load_model
+    from tbmpc_cli.logs.dataset import load_dataset
+    from tbmpc_cli.replay.stage import load_replay
+    from tbmpc_cli.sets.design import load_sets
+
+    from tbmpc_cli.artifacts import load_json_artifact
+
+    loaders: dict[str, Callable[[Path], Any]] = {
+        "dataset.npz": load_dataset, "dataset.json": lambda p: load_json_artifact(p, "tbmpc.dataset/1"),
+        "model.json": load_model, "sweep.json": lambda p: load_json_artifact(p, "tbmpc.sweep/1"),
+        "disturbance.json": load_disturbance, "sets.json": load_sets, "controller.json": load_controller,
+        "replay.json": load_replay,
+    }
+    loaders[path.name](path)
+
+
+def test_killed_run_leaves_valid_artifacts_and_resumes(tmp_path: Path) -> None:
+    """SIGKILL `tbmpc run` once sets.json's stage record exists (export or the validation flight is
+    running): every artifact on disk loads, every stage record matches its outputs, and the next run
+    skips exactly the stages that had completed and finishes."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from robustness_helpers import ARTIFACTS, ROOT, build_config_doc, write_config
+    from tbmpc_cli.artifacts import sha256_file
+    from tbmpc_cli.pipeline import STAGE_NAMES
+
+    doc = build_config_doc()
+    doc["run"]["validation"] = {"duration": 10.0}
+    cfg = write_config(tmp_path / "p.yaml", doc)
+    b = tmp_path / "build"
+    with open(tmp_path / "log", "wb") as log:
+        proc = subprocess.Popen([sys.executable, "-m", "tbmpc_cli", "run", str(cfg), "--build", str(b)],
+                                cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
+        try:
+            deadline = time.monotonic() + 180
+            while not (b / ".run" / "sets.json").exists():
+                assert proc.poll() is None, (tmp_path / "log").read_text()
+                assert time.monotonic() < deadline, "tbmpc run did not reach the sets stage"
+                time.sleep(0.005)
+            os.kill(proc.pid, signal.SIGKILL)
+        finally:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    done = [s for s in STAGE_NAMES if (b / ".run" / f"{s}.json").is_file()]
+    assert done[:4] == ["ingest", "sweep", "hull", "sets"] and done == STAGE_NAMES[: len(done)]
+    assert "report" not in done, "killed too late: the run had finished"
+    for name in ARTIFACTS:
+        if (b / name).exists():
+            _load_typed(b / name)
+    for stage in done:
+        rec = json.loads((b / ".run" / f"{stage}.json").read_text())
+        for path, digest in rec["outputs"].items():
+            assert sha256_file(b / path) == digest, (stage, path)  # relative to the build (or absolute)
+
+    r = invoke("run", cfg, "--build", b)
+    assert r.exit_code == 0, r.stderr
+    for stage in STAGE_NAMES:
+        skipped = re.search(rf"^{stage}\s+skipped", r.stderr, re.M) is not None
+        ran = re.search(rf"^{stage}\s+done in \d+\.\d s", r.stderr, re.M) is not None
+        assert (skipped, ran) == ((True, False) if stage in done else (False, True)), (stage, done, r.stderr)
+    for name in ARTIFACTS:
+        _load_typed(b / name)
+    assert (b / "report.md").is_file()
