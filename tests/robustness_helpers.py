@@ -49,10 +49,10 @@ def pristine_build() -> Path:
 
 
 def build_config_doc() -> dict[str, Any]:
-    """The config :func:`pristine_build` ran: the paper's, with the bundled logs by absolute path and
-    no C code (a `tbmpc run` with it skips every stage of that build)."""
+    """The config :func:`pristine_build` ran: the paper's, with the bundled logs by absolute path, a
+    20 s validation flight and no C code (a `tbmpc run` with it skips every stage of that build)."""
     doc = config_doc()
-    doc["run"] = {"logs": [str(p) for p in LOGS], "c_code": False}
+    doc["run"] = {"logs": [str(p) for p in LOGS], "c_code": False, "validation": {"duration": 20.0}}
     return doc
 
 

@@ -412,7 +412,7 @@ def test_killed_run_leaves_valid_artifacts_and_resumes(tmp_path: Path) -> None:
     from tbmpc_cli.pipeline import STAGE_NAMES
 
     doc = build_config_doc()
-    doc["run"]["validation"] = {"duration": 10.0}
+    doc["run"]["validation"]["duration"] = 10.0
     cfg = write_config(tmp_path / "p.yaml", doc)
     b = tmp_path / "build"
     with open(tmp_path / "log", "wb") as log:
