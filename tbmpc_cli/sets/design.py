@@ -27,7 +27,7 @@ from typing import Any, Sequence
 import numpy as np
 from scipy.linalg import solve_discrete_lyapunov
 
-from tbmpc_cli.artifacts import load_json_artifact, write_json_artifact
+from tbmpc_cli.artifacts import load_json_artifact, sha256_file, write_json_artifact
 from tbmpc_cli.config import Config, ConstraintsConfig
 from tbmpc_cli.ident.model import LinearModel, load_model
 from tbmpc_cli.sets.errors import InfeasibleDesign, SetsError
@@ -332,6 +332,20 @@ def load_sets(path: str | Path) -> SetsDesign:
     )
 
 
+def _require_same_model(model_path: str | Path, disturbance_path: str | Path) -> None:
+    """W is the hull of one model's residuals W_k = X_{k+1} − A X_k − B U_k (paper (11)): refuse a
+    disturbance.json whose provenance (``inputs``: the model is its only ``.json`` input, beside
+    datasets and the config) records a model other than ``model_path``. A hand-written W without
+    provenance is taken as it is."""
+    recorded = [i for i in load_json_artifact(disturbance_path, "tbmpc.disturbance/1").get("inputs") or []
+                if isinstance(i, dict) and str(i.get("path", "")).endswith(".json")]
+    if recorded and sha256_file(model_path) not in {i.get("sha256") for i in recorded}:
+        raise SetsError(
+            f"{disturbance_path}: W was made from the residuals of another model ({recorded[-1].get('path')}, "
+            f"since changed or replaced), not {model_path}; rerun tbmpc hull with this model"
+        )
+
+
 def build_sets(model_path: str | Path, disturbance_path: str | Path, cfg: Config, out_path: str | Path) -> SetsDesign:
     """``tbmpc sets``: load model.json and disturbance.json, design, write sets.json atomically
     (nothing is written when the design fails)."""
@@ -340,7 +354,9 @@ def build_sets(model_path: str | Path, disturbance_path: str | Path, cfg: Config
     model = load_model(model_path)
     if abs(model.tau - cfg.tau) > 1e-12:
         raise SetsError(f"{model_path}: key 'tau' is {model.tau:g} s but the config's tau is {cfg.tau:g} s; re-identify")
-    design = design_sets(model, load_disturbance(disturbance_path), cfg)
+    W = load_disturbance(disturbance_path)
+    _require_same_model(model_path, disturbance_path)
+    design = design_sets(model, W, cfg)
     inputs = [model_path, disturbance_path] + ([cfg.path] if cfg.path else [])
     save_sets(out_path, design, inputs)
     return design
