@@ -35,6 +35,7 @@ class TubePolicy:
         if missing:
             raise ControllerError(f"{source}: key 'axes' lacks {missing[0]}; the simulator flies both x and y")
         self.source = source
+        self.tau = float(art.tau)  #: the sampling period it was designed for (the simulator checks it)
         self.ctl = {a: TubeMPC(art, axis=a) for a in SIM_AXES}
         self._xbar: dict[str, np.ndarray] = {}
         self._ubar: dict[str, float] = {}

@@ -98,6 +98,12 @@ def simulate_flight(
             )
         require_stabilising(cfg)
         policy = LinearFeedback(cfg.controller.K)
+    designed_tau = getattr(policy, "tau", None)  # a controller artifact's sampling period
+    if designed_tau is not None and abs(designed_tau - cfg.tau) > 1e-12:
+        raise SimError(
+            f"{getattr(policy, 'source', 'the controller')}: key 'tau' is {designed_tau:g} s but the config's tau is "
+            f"{cfg.tau:g} s; fly it with the config it was exported with, or export it again"
+        )
     if not (isinstance(seed, int) and seed >= 0):
         raise SimError(f"seed must be an integer >= 0 (got {seed!r})")
     if not (math.isfinite(duration) and 0 < duration <= MAX_DURATION):
