@@ -15,7 +15,14 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from tbmpc_cli.artifacts import ArtifactError, load_json_artifact, load_npz, write_json_artifact, write_npz_artifact
+from tbmpc_cli.artifacts import (
+    ArtifactError,
+    load_json_artifact,
+    load_npz,
+    sha256_file,
+    write_json_artifact,
+    write_npz_artifact,
+)
 
 SCHEMA = "tbmpc.dataset/1"
 AXES = ("x", "y")
@@ -93,6 +100,18 @@ def save_dataset(path: str | Path, ds: Dataset, inputs: Sequence[str | Path] = (
     write_json_artifact(json_path(path), SCHEMA, meta, inputs=[*inputs, path], known_sha256=known)
 
 
+def _require_described(p: Path, meta: dict[str, Any]) -> None:
+    """``dataset.json`` records the sha256 of the ``.npz`` it describes (an ``inputs`` entry named as
+    its ``npz`` key): refuse it beside another one (a swapped or re-written ``.npz``)."""
+    name = meta.get("npz")
+    recorded = [i for i in meta.get("inputs") or [] if isinstance(i, dict) and Path(str(i.get("path", ""))).name == name]
+    if recorded and recorded[-1].get("sha256") != sha256_file(p):
+        raise ArtifactError(
+            f"{json_path(p)}: describes another {name} than {p} (sha256 differs); ingest again, "
+            f"or delete the stale {json_path(p).name}"
+        )
+
+
 def load_dataset(path: str | Path) -> Dataset:
     """Load and check a dataset; ``dataset.json`` beside it is read when present."""
     p = Path(path)
@@ -107,6 +126,7 @@ def load_dataset(path: str | Path) -> Dataset:
     meta: dict[str, Any] = {}
     if json_path(p).is_file():
         meta = dict(load_json_artifact(json_path(p), SCHEMA).doc)
+        _require_described(p, meta)
     if "tau" in z:
         tau = float(z["tau"])
     elif "tau" in meta:
