@@ -242,12 +242,16 @@ def test_report_states_a_damaged_optional_artifact(tmp_path: Path, artifact: str
 # --------------------------------------------------------------------------- tampering (dataset.npz + dataset.json)
 
 
-def _resave(p: Path, change: Callable[[dict[str, np.ndarray]], None]) -> None:
+def _resave(p: Path, change: Callable[[dict[str, np.ndarray]], None], keep_meta: bool = False) -> None:
+    """Rewrite the .npz with ``change`` applied; by default as a hand-made dataset (no dataset.json,
+    which the loader accepts) so that the array checks themselves are exercised."""
     with np.load(p, allow_pickle=False) as z:
         arrays = {k: z[k] for k in z.files}
     change(arrays)
     with open(p, "wb") as fh:
         np.savez(fh, **arrays)
+    if not keep_meta:
+        p.with_suffix(".json").unlink()
 
 
 def npz_truncated(d: Path) -> tuple[str, tuple[str, ...]]:
@@ -286,6 +290,15 @@ def npz_missing_key(d: Path) -> tuple[str, tuple[str, ...]]:
     return "dataset.npz", ("'segment'",)
 
 
+def npz_swapped(d: Path) -> tuple[str, tuple[str, ...]]:
+    """A valid .npz that is not the one dataset.json describes (one sample less valid)."""
+    def change(a: dict[str, np.ndarray]) -> None:
+        a["valid"] = a["valid"].copy()
+        a["valid"][7] = not a["valid"][7]
+    _resave(d / "dataset.npz", change, keep_meta=True)
+    return "dataset.json", ("describes another dataset.npz", "sha256")
+
+
 def npz_directory(d: Path) -> tuple[str, tuple[str, ...]]:
     (d / "dataset.npz").unlink()
     (d / "dataset.npz").mkdir()
@@ -308,7 +321,7 @@ def meta_wrong_schema(d: Path) -> tuple[str, tuple[str, ...]]:
 
 
 NPZ_TAMPERS = {f.__name__: f for f in (npz_truncated, npz_pickle, npz_nan, npz_shape, npz_length, npz_missing_key,
-                                       npz_directory, meta_edited, meta_truncated, meta_wrong_schema)}
+                                       npz_swapped, npz_directory, meta_edited, meta_truncated, meta_wrong_schema)}
 NPZ_CASES = [(reader, t) for reader in READERS["dataset.npz"] for t in NPZ_TAMPERS]
 
 
@@ -359,6 +372,46 @@ def test_sets_from_another_config_refused_by_export(tmp_path: Path) -> None:
     assert "np.float64" not in line, line
     assert "-0.6" in line and "-0.5" in line, line
     assert_untouched(d / "controller.json", before)
+
+
+def test_sets_refuses_w_of_another_model(tmp_path: Path) -> None:
+    """disturbance.json is the hull of the sweep model's residuals; a model.json identified at other
+    (α, β) (a real `tbmpc identify`) does not go with it."""
+    consumer = CONSUMERS["sets"]
+    d = stage(tmp_path, consumer)
+    for n in ("dataset.npz", "dataset.json"):
+        shutil.copy2(pristine_build() / n, d / n)
+    r = invoke("identify", d / "dataset.npz", "--config", CONFIG, "--alpha", "0.97", "--beta", "0.97",
+               "--out", d / "model.json")
+    assert r.exit_code == 0, r.stderr
+    before = (d / "sets.json").read_bytes()
+    r = invoke(*consumer.args(d))
+    assert_user_error(r, str(d / "disturbance.json"), "another model", str(d / "model.json"))
+    assert_untouched(d / "sets.json", before)
+    # W made again from this model: accepted
+    assert invoke("hull", d / "dataset.npz", "--model", d / "model.json", "--config", CONFIG,
+                  "--out", d / "disturbance.json").exit_code == 0
+    r = invoke(*consumer.args(d))
+    assert r.exit_code in (0, 1), r.stderr  # designed (or condition (8) fails for this model): no longer refused
+    assert "another model" not in r.stderr
+
+
+@pytest.mark.parametrize("reader", ["replay", "simulate"])
+def test_controller_flown_at_another_tau_is_refused(tmp_path: Path, reader: str) -> None:
+    import yaml
+
+    consumer = CONSUMERS[reader]
+    d = stage(tmp_path, consumer)
+    doc = yaml.safe_load(CONFIG.read_text())
+    doc["tau"] = 0.1
+    cfg = d / "tau.yaml"
+    cfg.write_text(yaml.safe_dump(doc))
+    argv = [str(a) for a in consumer.args(d)]
+    argv[argv.index("--config") + 1] = str(cfg)
+    out = d / consumer.out
+    before = out.read_bytes()
+    assert_user_error(invoke(*argv), str(d / "controller.json"), "0.1")
+    assert_untouched(out, before)
 
 
 def test_missing_required_input_names_it(tmp_path: Path) -> None:
