@@ -94,15 +94,23 @@ def atomic_path(path: str | Path, *, directory: bool = False) -> Iterator[Path]:
     is left as it was.
     """
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    if directory:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
-        shutil.rmtree(tmp)  # the writer creates it (rosbags refuses an existing directory)
-    else:
-        fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-        os.close(fd)
-        tmp = Path(name)
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; artifacts get the usual mode
+    if target.exists() and target.is_dir() != directory:
+        what = "a directory" if target.is_dir() else "a file"
+        raise ArtifactError(f"{target}: is {what}; give another output path (nothing was written)")
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        if directory:
+            tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent))
+            shutil.rmtree(tmp)  # the writer creates it (rosbags refuses an existing directory)
+        else:
+            fd, name = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+            os.close(fd)
+            tmp = Path(name)
+            os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; artifacts get the usual mode
+    except OSError as err:  # a parent that is a file, no permission, ...
+        blocker = next((q for q in target.parents if q.exists() and not q.is_dir()), None)
+        why = f"{blocker} is a file, not a folder" if blocker is not None else err.strerror or str(err)
+        raise ArtifactError(f"{target}: cannot write here ({why}); give another output path") from err
     try:
         yield tmp
         if directory:
