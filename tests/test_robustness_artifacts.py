@@ -23,7 +23,16 @@ from typing import Any, Callable
 import numpy as np
 import pytest
 
-from robustness_helpers import CONFIG, assert_untouched, assert_user_error, invoke, pristine_build, temp_leftovers
+from robustness_helpers import (
+    CONFIG,
+    LOGS,
+    assert_untouched,
+    assert_user_error,
+    digest_tree,
+    invoke,
+    pristine_build,
+    temp_leftovers,
+)
 
 # --------------------------------------------------------------------------- consumers
 
@@ -502,3 +511,51 @@ def test_killed_run_leaves_valid_artifacts_and_resumes(tmp_path: Path) -> None:
     for name in ARTIFACTS:
         _load_typed(b / name)
     assert (b / "report.md").is_file()
+
+
+# --------------------------------------------------------------------------- outputs that cannot be written
+
+#: writer -> (inputs, argv with the output path o in folder d)
+WRITERS: dict[str, tuple[tuple[str, ...], Callable[[Path, Path], list[Any]]]] = {
+    "simulate": ((), lambda d, o: ["simulate", "--config", CONFIG, "--duration", "1", "--out", o]),
+    "ingest": ((), lambda d, o: ["ingest", LOGS[0], "--config", CONFIG, "--out", o]),
+    "identify": (("dataset.npz", "dataset.json"), lambda d, o: ["identify", d / "dataset.npz", "--config", CONFIG, "--out", o]),
+    "sweep": (("dataset.npz", "dataset.json"),
+              lambda d, o: ["sweep-alpha-beta", d / "dataset.npz", "--config", CONFIG, "--out", o,
+                            "--alpha-grid", "0.94,0.95,2", "--beta-grid", "0.9,0.91,2"]),
+    "hull": (("dataset.npz", "dataset.json", "model.json"),
+             lambda d, o: ["hull", d / "dataset.npz", "--model", d / "model.json", "--out", o]),
+    "sets": (("model.json", "disturbance.json"),
+             lambda d, o: ["sets", "--model", d / "model.json", "--disturbance", d / "disturbance.json",
+                           "--config", CONFIG, "--out", o]),
+    "export": (("sets.json",), lambda d, o: ["export", "--sets", d / "sets.json", "--config", CONFIG, "--out", o]),
+    "replay": (("validation.mcap", "controller.json"),
+               lambda d, o: ["replay", d / "validation.mcap", "--controller", d / "controller.json",
+                             "--config", CONFIG, "--out", o]),
+    "report": (("sets.json", "replay.json"), lambda d, o: ["report", d, "--out", o, "--no-html"]),
+}
+OUT_CASES = [(w, k) for w in WRITERS for k in ("out_is_a_directory", "parent_is_a_file")]
+
+
+@pytest.mark.parametrize("writer,case", OUT_CASES, ids=["-".join(c) for c in OUT_CASES])
+def test_unwritable_output(tmp_path: Path, writer: str, case: str) -> None:
+    """--out naming an existing directory, or a path under a file: exit 2, one line naming the path,
+    the directory (or file) in the way untouched, no temporary file left."""
+    needs, argv = WRITERS[writer]
+    d = tmp_path / "in"
+    d.mkdir()
+    stage(d, Consumer(writer, needs, "", lambda _: []))
+    if case == "out_is_a_directory":
+        out = tmp_path / "out.dat"
+        out.mkdir()
+        (out / "keep").write_text("mine")
+        blocker = out
+    else:
+        blocker = tmp_path / "a-file"
+        blocker.write_text("mine")
+        out = blocker / "out.dat"
+    before = digest_tree(tmp_path)
+    r = invoke(*argv(d, out))
+    assert_user_error(r, str(out), "give another output path")
+    assert digest_tree(tmp_path) == before
+    assert not temp_leftovers(tmp_path)
