@@ -195,3 +195,37 @@ def test_run_prints_each_stage_and_its_time(tmp_path: Path) -> None:
     assert s["report"] == str(b / "report.md")
     for name in ARTIFACTS:
         assert (b / name).is_file()
+
+
+# --------------------------------------------------------------------------- usage errors, interrupts
+
+
+@pytest.mark.parametrize("argv", [["sets", "--bogus"], ["sets", "--model", "m.json"], ["no-such-command"],
+                                  ["simulate", "--config", str(CONFIG), "--seed", "-1", "--out", "x.mcap"]],
+                         ids=["unknown-option", "missing-option", "unknown-command", "out-of-range"])
+def test_usage_errors_exit_2_without_traceback(argv: list[str]) -> None:
+    r = invoke(*argv)
+    assert r.exit_code == 2, (r.stdout, r.stderr)
+    assert r.stdout == "" and "Traceback" not in r.stderr and "Try 'tbmpc" in r.stderr
+
+
+def test_interrupt_while_writing_keeps_the_old_artifact(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Ctrl-C after the temporary file is written and before it is renamed: exit 130, one line,
+    the old sets.json byte-identical and the temporary file removed."""
+    import os
+
+    argv = _sets_argv(tmp_path)
+    out = tmp_path / "z.json"
+    out.write_bytes((pristine_build() / "sets.json").read_bytes())
+    before = out.read_bytes()
+
+    def interrupted(fd: int) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(os, "fsync", interrupted)
+    r = invoke(*argv)
+    monkeypatch.undo()
+    assert r.exit_code == 130, (r.stdout, r.stderr)
+    assert r.stderr.strip().splitlines() == ["interrupted; earlier artifacts are untouched"]
+    assert out.read_bytes() == before
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
