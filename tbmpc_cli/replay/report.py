@@ -292,6 +292,23 @@ OPTIONAL_JSON = {
 }
 
 
+def _check_optional(name: str, path: Path) -> None:
+    """Shapes and finiteness of an optional artifact, by the loader of the stage that reads it
+    (a hand-written file without a checksum, or a re-signed one, is refused as that stage would)."""
+    if name == "model.json":
+        from tbmpc_cli.ident.model import load_model
+
+        load_model(path)
+    elif name == "disturbance.json":
+        from tbmpc_cli.ident.disturbance import load_disturbance
+
+        load_disturbance(path)
+    elif name == "controller.json":
+        from tbmpc_cli.controller.artifact import load_controller
+
+        load_controller(path)
+
+
 def _required(path: Path, load: Callable[[Path], Any], what: str) -> Any:
     if not path.is_file():
         raise ReportError(f"{path}: required file not found; run {what} first (or point tbmpc report at the build directory)")
@@ -357,6 +374,7 @@ def read_build(folder: str | Path, figures: str | Path | None = None) -> Build:
             continue
         try:
             b.optional[name] = load_json_artifact(p, schema)
+            _check_optional(name, p)
         except TbmpcError as err:
             b.optional[name] = None
             b.missing[name] = f"unreadable: {err}"
