@@ -228,9 +228,10 @@ def test_tampered_json_artifact(tmp_path: Path, artifact: str, reader: str, tamp
     assert_untouched(out, before)
 
 
-#: the report checks an optional artifact's schema and checksum, not its arrays: a hand-written
-#: (checksum-free) or re-signed file with a bad number or shape is shown as it is
-REPORT_CASES = [(art, t) for art in REPORT_OPTIONAL for t in JSON_TAMPERS if t not in ("not_finite", "wrong_shape")]
+#: the report checks model, disturbance and controller with their stages' loaders; of sweep.json only the
+#: schema and checksum: a hand-written (checksum-free) or re-signed sweep.json with a bad number is shown as it is
+REPORT_CASES = [(art, t) for art in REPORT_OPTIONAL for t in JSON_TAMPERS
+                if not (art == "sweep.json" and t in ("not_finite", "wrong_shape"))]
 
 
 @pytest.mark.parametrize("artifact,tamper", REPORT_CASES, ids=["-".join(c) for c in REPORT_CASES])
