@@ -157,7 +157,12 @@ def run_replay(
         raise ReplayError(f"{controller}: tau {art.tau:g} s differs from the config's tau {cfg.tau:g} s")
     ds = ingest_logs([log], cfg, on_warning=on_warning, progress=progress)
     axes = tuple(a for a in cfg.axes if a in ds.X)
-    nom, diff = nominal_on_grid(log, ds, art, axes)
+    try:
+        nom, diff = nominal_on_grid(log, ds, art, axes)
+    except ReplayError as err:  # errors about a topic of the log: name the log too
+        if str(err).startswith(str(log)):
+            raise
+        raise ReplayError(f"{log}: {err}") from err
     if not nom.controlled.any():
         raise ReplayError(f"{log}: no grid step carries a nominal state or waypoint; not a validation flight")
     traces = build_traces(ds, art, nom, axes)
