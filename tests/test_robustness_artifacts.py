@@ -560,3 +560,14 @@ def test_unwritable_output(tmp_path: Path, writer: str, case: str) -> None:
     assert_user_error(r, str(out), "give another output path")
     assert digest_tree(tmp_path) == before
     assert not temp_leftovers(tmp_path)
+
+
+def test_replay_of_a_flight_not_flown_with_this_controller_names_the_log(tmp_path: Path) -> None:
+    """An identification log (its waypoints leave this controller's X̄): exit 2 naming the log and the topic."""
+    consumer = CONSUMERS["replay"]
+    d = stage(tmp_path, consumer)
+    before = (d / "replay.json").read_bytes()
+    argv = [str(a) for a in consumer.args(d)]
+    argv[1] = str(LOGS[0])
+    assert_user_error(invoke(*argv), str(LOGS[0]), "/tbmpc/reference")
+    assert_untouched(d / "replay.json", before)
