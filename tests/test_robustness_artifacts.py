@@ -571,3 +571,21 @@ def test_replay_of_a_flight_not_flown_with_this_controller_names_the_log(tmp_pat
     argv[1] = str(LOGS[0])
     assert_user_error(invoke(*argv), str(LOGS[0]), "/tbmpc/reference")
     assert_untouched(d / "replay.json", before)
+
+
+def test_run_rebuilds_a_damaged_artifact_of_the_build(tmp_path: Path) -> None:
+    """A damaged replay.json in an up-to-date build is not trusted: `tbmpc run` re-runs its stage (and
+    the report after it), skips the rest, and the new replay.json loads."""
+    from robustness_helpers import build_config_doc, write_config
+
+    b = tmp_path / "build"
+    shutil.copytree(pristine_build(), b)
+    truncated(b / "replay.json", ())
+    cfg = write_config(tmp_path / "p.yaml", build_config_doc())
+    r = invoke("run", cfg, "--build", b)
+    assert r.exit_code == 0, r.stderr
+    for stage_name in ("ingest", "sweep", "hull", "sets", "export", "simulate"):
+        assert re.search(rf"^{stage_name}\s+skipped", r.stderr, re.M), r.stderr
+    for stage_name in ("replay", "report"):
+        assert re.search(rf"^{stage_name}\s+done in", r.stderr, re.M), r.stderr
+    _load_typed(b / "replay.json")
