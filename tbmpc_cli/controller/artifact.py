@@ -233,6 +233,10 @@ def from_design(design: Any, cfg: Config, where: str = "sets.json") -> Controlle
     cfg_name = cfg.path or "config"
     if not bool(getattr(design, "feasible", False)):
         raise DesignError(f"{where}: condition (8) fails (Z ⊄ X or K Z ⊄ U); there is no controller to export")
+    tau = float(getattr(design, "tau", cfg.tau))
+    if abs(tau - cfg.tau) > 1e-12:  # A, B (and so every set) are for the design's sampling period
+        raise ControllerError(f"{where}: key 'tau' is {tau:g} s but {cfg_name} key 'tau' is {cfg.tau:g} s; "
+                              "rerun tbmpc identify and tbmpc sets with this config")
     checks = {"K": (design.K, c.K), "Q": (np.diag(np.asarray(design.Q, dtype=float)), c.Q), "R": (design.R, c.R)}
     for key, (found, want) in checks.items():
         if not _same(found, want):
