@@ -589,3 +589,19 @@ def test_run_rebuilds_a_damaged_artifact_of_the_build(tmp_path: Path) -> None:
     for stage_name in ("replay", "report"):
         assert re.search(rf"^{stage_name}\s+done in", r.stderr, re.M), r.stderr
     _load_typed(b / "replay.json")
+
+
+def test_export_refuses_sets_of_another_tau(tmp_path: Path) -> None:
+    """A, B of sets.json are for τ = 0.05 s; a config with τ = 0.1 s must not relabel them."""
+    import yaml
+
+    consumer = CONSUMERS["export"]
+    d = stage(tmp_path, consumer)
+    doc = yaml.safe_load(CONFIG.read_text())
+    doc["tau"] = 0.1
+    cfg = d / "tau.yaml"
+    cfg.write_text(yaml.safe_dump(doc))
+    before = (d / "controller.json").read_bytes()
+    r = invoke("export", "--sets", d / "sets.json", "--config", cfg, "--out", d / "controller.json")
+    assert_user_error(r, str(d / "sets.json"), "'tau'", "0.05", "0.1")
+    assert_untouched(d / "controller.json", before)
