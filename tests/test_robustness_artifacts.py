@@ -204,7 +204,8 @@ def directory(p: Path, where: tuple[Any, ...]) -> tuple[str, ...]:
     return ()
 
 
-JSON_TAMPERS = {f.__name__: f for f in (truncated, edited, not_finite, not_finite_signed, nan_token, wrong_shape, wrong_schema, directory)}
+JSON_TAMPERS = {f.__name__: f for f in (truncated, edited, not_finite, not_finite_signed, nan_token, wrong_shape,
+                                        wrong_schema, directory)}
 
 #: controller.json must carry its checksum (only tbmpc export writes one): a hand-written copy is refused as such
 NEEDLE_OVERRIDE = {("controller.json", "not_finite"): ("checksum",)}
@@ -244,7 +245,8 @@ def test_report_states_a_damaged_optional_artifact(tmp_path: Path, artifact: str
     assert r.exit_code == 0, (r.stdout, r.stderr)
     assert "Traceback" not in r.stderr and "internal error" not in r.stderr
     why = json.loads(r.stdout)["missing"][artifact]
-    assert why.startswith("unreadable:") and all(n in why for n in NEEDLE_OVERRIDE.get((artifact, tamper), needles)), why
+    needles = NEEDLE_OVERRIDE.get((artifact, tamper), needles)
+    assert why.startswith("unreadable:") and all(n in why for n in needles), why
     assert why in (d / "report.md").read_text()
     assert not temp_leftovers(d)
 
