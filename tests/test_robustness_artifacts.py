@@ -607,3 +607,47 @@ def test_export_refuses_sets_of_another_tau(tmp_path: Path) -> None:
     r = invoke("export", "--sets", d / "sets.json", "--config", cfg, "--out", d / "controller.json")
     assert_user_error(r, str(d / "sets.json"), "'tau'", "0.05", "0.1")
     assert_untouched(d / "controller.json", before)
+
+
+# --------------------------------------------------------------------------- random damage (bit flips)
+
+
+def _flip_and_run(tmp: Path, artifact: str, reader: str, positions: list[int]) -> tuple[Any, Path, bytes]:
+    consumer = CONSUMERS[reader]
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    d = stage(tmp, consumer)
+    data = bytearray((d / artifact).read_bytes())
+    for pos in positions:
+        data[pos % len(data)] ^= 1 << (pos // len(data) % 8)
+    (d / artifact).write_bytes(bytes(data))
+    out = d / consumer.out
+    before = out.read_bytes()
+    return invoke(*consumer.args(d)), out, before
+
+
+@pytest.mark.parametrize("artifact,reader", [("model.json", "hull"), ("dataset.npz", "identify"),
+                                             ("controller.json", "replay"), ("sets.json", "export")])
+def test_bit_flips_never_crash(tmp_path: Path, artifact: str, reader: str) -> None:
+    """1–3 flipped bits anywhere in the file: exit 2 with one line naming it (or, when the damage left
+    the content equivalent, a normal run); never a traceback, an internal error or a changed --out on failure."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    size = (pristine_build() / artifact).stat().st_size
+
+    @settings(max_examples=25, deadline=None, derandomize=True,
+              suppress_health_check=[HealthCheck.function_scoped_fixture])
+    @given(st.lists(st.integers(0, 8 * size - 1), min_size=1, max_size=3))
+    def check(positions: list[int]) -> None:
+        r, out, before = _flip_and_run(tmp_path / "case", artifact, reader, positions)
+        assert r.exit_code in (0, 2), (positions, r.exit_code, r.stderr)
+        assert "Traceback" not in r.stderr and "internal error" not in r.stderr, r.stderr
+        if r.exit_code == 2:
+            assert_user_error(r)
+            assert_untouched(out, before)
+        else:  # e.g. a flip in the zip's comment-free padding, or a digit beyond double precision
+            _load_typed(out)
+
+    check()
