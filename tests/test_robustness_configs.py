@@ -24,6 +24,7 @@ from robustness_helpers import (
     assert_untouched,
     assert_user_error,
     build_config_doc,
+    config_doc,
     digest_tree,
     invoke,
     pristine_build,
@@ -66,6 +67,7 @@ BAD: dict[str, tuple[Callable[[Path], Any], tuple[str, ...]]] = {
     "alias_bomb": (lambda p: p.write_text(ALIAS_BOMB), ("aliases",)),
     "empty": (lambda p: p.write_text(""), ("YAML mapping",)),
     "binary": (lambda p: p.write_bytes(b"\x89PNG\r\n\x1a\n\xff\xfe\x00\x00" * 8), ("cannot read config",)),
+    "too_large": (lambda p: p.write_text("name: ardrone2\n" + "# padding\n" * 110_000), ("larger than",)),
     "missing": (lambda p: None, ("not found",)),
     "directory": (lambda p: p.mkdir(), ("directory",)),
 }
@@ -182,3 +184,58 @@ def test_alias_bomb_is_refused_before_expansion(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="aliases"):
         load_config(cfg)
     assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss < 50_000  # KiB: far below 3.9e8 list slots
+
+
+# --------------------------------------------------------------------------- random damage
+
+
+def _leaves(doc: Any, path: tuple = ()) -> list[tuple]:
+    if isinstance(doc, dict):
+        return [p for k, v in doc.items() for p in _leaves(v, (*path, k))] + [path] * bool(path)
+    if isinstance(doc, list):
+        return [p for i, v in enumerate(doc) for p in _leaves(v, (*path, i))] + [path]
+    return [path]
+
+
+def test_random_values_anywhere_give_config_error_or_a_config() -> None:
+    """Any key of the paper's config (or a new one) set to a random YAML value: parse_config either
+    returns a Config or raises ConfigError naming a key — never another exception."""
+    import math
+
+    import yaml
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from tbmpc_cli.config import Config, parse_config
+    from tbmpc_cli.errors import ConfigError
+
+    base = config_doc()
+    paths = sorted(set(_leaves(base)), key=str)
+    scalars = st.one_of(st.none(), st.booleans(), st.integers(-10**30, 10**30), st.text(max_size=8),
+                        st.floats(allow_nan=True, allow_infinity=True))
+    values = st.recursive(scalars, lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=5), inner,
+                                                                                              max_size=3), max_leaves=6)
+
+    @settings(max_examples=300, deadline=None, derandomize=True)
+    @given(st.sampled_from(paths), values, st.booleans())
+    def check(path: tuple, value: Any, new_key: bool) -> None:
+        doc = config_doc()
+        holder = doc
+        for k in path[:-1]:
+            holder = holder[k]
+        if new_key and isinstance(holder, dict):
+            holder["x_" + str(path[-1])] = value
+        else:
+            holder[path[-1]] = value
+        try:
+            text = yaml.safe_dump(doc)
+        except yaml.YAMLError:
+            return
+        try:
+            cfg = parse_config(text, source="fuzz.yaml")
+        except ConfigError as err:
+            assert str(err).startswith("fuzz.yaml: ") and "\n" not in str(err), str(err)
+        else:
+            assert isinstance(cfg, Config) and math.isfinite(cfg.tau) and cfg.tau > 0
+
+    check()
