@@ -26,6 +26,7 @@ from tbmpc_cli import __version__
 from tbmpc_cli.artifacts import atomic_path, sha256_file
 from tbmpc_cli.config import Config
 from tbmpc_cli.errors import CheckFailed, ConfigError
+from tbmpc_cli.progress import progress_bar
 from tbmpc_cli.replay.data import SECTIONS
 
 Say = Callable[[str], None]
@@ -87,8 +88,10 @@ def _ingest(c: Context) -> str:
 def _sweep(c: Context) -> str:
     from tbmpc_cli.ident.stage import run_sweep
 
-    r = run_sweep([c.p("dataset.npz")], c.cfg, c.p("sweep.json"), model_out=c.p("model.json"),
-                  plot=c.p("heatmap.png"), jobs=c.cfg.run.jobs, warn=c.warn)
+    sweep = c.cfg.identification.sweep
+    with progress_bar("sweep", len(sweep.grid("alpha")) * len(sweep.grid("beta")), c.progress) as bar:
+        r = run_sweep([c.p("dataset.npz")], c.cfg, c.p("sweep.json"), model_out=c.p("model.json"),
+                      plot=c.p("heatmap.png"), jobs=c.cfg.run.jobs, warn=c.warn, progress=bar.advance if bar else None)
     m = r.chosen.model
     return f"alpha = {m.alpha:.4g}, beta = {m.beta:.4g} chosen of {len(r.sweep.cells)} cells"
 
@@ -119,8 +122,9 @@ def _simulate(c: Context) -> str:
     from tbmpc_cli.sim.run import simulate_to_log
 
     v = c.cfg.run.validation
-    s = simulate_to_log(c.cfg, "validation", v.seed, v.duration, c.validation_log,
-                        policy=TubePolicy.from_artifact(c.p("controller.json")))
+    with progress_bar("simulating", 1.0, c.progress) as bar:
+        s = simulate_to_log(c.cfg, "validation", v.seed, v.duration, c.validation_log,
+                            policy=TubePolicy.from_artifact(c.p("controller.json")), progress=bar.set if bar else None)
     return f"validation flight, seed {v.seed}, {v.duration:g} s" + (f": {s['summary']}" if "summary" in s else "")
 
 
@@ -249,9 +253,15 @@ def run_pipeline(
     if start is not None and start not in STAGE_NAMES:
         raise ConfigError(f"--from {start}: unknown stage; use one of {', '.join(STAGE_NAMES)}")
     build = Path(build) if build is not None else Path("build") / cfg.name
-    build.mkdir(parents=True, exist_ok=True)
+    if build.exists() and not build.is_dir():
+        raise ConfigError(f"--build {build}: is a file; give a folder for the build (default build/{cfg.name})")
     v = cfg.run.validation
-    ctx = Context(cfg=cfg, build=build, logs=resolve_logs(cfg.run.logs), say=say, warn=warn, progress=progress,
+    if v.log and not Path(v.log).exists():
+        raise ConfigError(f"key 'run.validation.log': {v.log} does not exist; give a recorded validation flight "
+                          "or remove the key to simulate one with the controller")
+    logs = resolve_logs(cfg.run.logs)
+    build.mkdir(parents=True, exist_ok=True)
+    ctx = Context(cfg=cfg, build=build, logs=logs, say=say, warn=warn, progress=progress,
                   validation_log=Path(v.log) if v.log else build / "validation.mcap")
     stages = [s for s in STAGES if not (s.name == "simulate" and v.log)]
     forced = False

@@ -2,33 +2,18 @@
 
 from __future__ import annotations
 
-import contextlib
 from pathlib import Path
-from typing import Callable, Iterator, Optional
+from typing import Optional
 
 import typer
 
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.config import load_config
+from tbmpc_cli.progress import progress_bar
 from tbmpc_cli.sim.run import simulate_to_log
 from tbmpc_cli.sim.scenario import SCENARIOS
 
 FORMATS = ("mcap", "mcap-ros1", "bag", "rosbag2")
-
-
-@contextlib.contextmanager
-def _progress(enabled: bool) -> Iterator[Optional[Callable[[float], None]]]:
-    """A rich progress bar on stderr fed with the fraction done (None when disabled)."""
-    if not enabled:
-        yield None
-        return
-    from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-
-    with Progress(TextColumn("simulating"), BarColumn(), TimeRemainingColumn(),
-                  console=Console(stderr=True), transient=True) as bar:
-        task = bar.add_task("sim", total=1.0)
-        yield lambda done: bar.update(task, completed=done)
 
 
 @app.command("simulate")
@@ -66,7 +51,8 @@ def simulate_cmd(
         from tbmpc_cli.controller.policy import TubePolicy
 
         policy = TubePolicy.from_artifact(controller)
-    with _progress(out.progress) as progress:
+    with progress_bar("simulating", 1.0, out.progress) as bar:
+        progress = bar.set if bar else None
         s = simulate_to_log(cfg, scenario, seed, duration, out_path, fmt=fmt, storage=storage, yaw=yaw,
                             policy=policy, progress=progress)
     zone = "inside" if s.get("inside_flight_zone", True) else "OUTSIDE"

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
 from typing import List, Optional
 
@@ -13,6 +12,7 @@ from tbmpc_cli.ident.options import parse_grid, parse_margin
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.cli.identify import describe
 from tbmpc_cli.config import load_config
+from tbmpc_cli.progress import progress_bar
 from tbmpc_cli.ident.stage import SweepRun, run_sweep
 
 
@@ -74,12 +74,9 @@ def sweep_cmd(
         inflate=parse_margin(inflate),
         warn=out.warn,
     )
-    if out.progress:
-        n = len(alphas or cfg.identification.sweep.grid("alpha")) * len(betas or cfg.identification.sweep.grid("beta"))
-        with typer.progressbar(length=n, label="sweep", file=sys.stderr) as bar:
-            run = run_sweep(inputs, cfg, out_path, progress=bar.update, **kwargs)
-    else:
-        run = run_sweep(inputs, cfg, out_path, **kwargs)
+    n = len(alphas or cfg.identification.sweep.grid("alpha")) * len(betas or cfg.identification.sweep.grid("beta"))
+    with progress_bar("sweep", n, out.progress) as bar:
+        run = run_sweep(inputs, cfg, out_path, progress=bar.advance if bar else None, **kwargs)
     summary = {"out": str(out_path), "model": str(run.model_path), **{k: v for k, v in run.sweep.payload().items() if k != "cells"}}
     summary["chosen"] = run.chosen.summary()
     out.result(summary, _human(run, out_path, plot))

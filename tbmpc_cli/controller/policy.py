@@ -4,8 +4,8 @@
   tracking the scheduled waypoint — or, when it is not admissible from there, the measured
   position clipped into X̄ (then the scheduled one as soon as it is admissible);
 * ``command(t, states, references)``: a scheduled waypoint that differs from the tracked
-  one is tried with ``set_reference`` at every step until it is admissible (the tracked
-  waypoint lags the schedule meanwhile), then ``U = TubeMPC.step(X_meas)``;
+  one is tried with ``set_reference``, again every :data:`RETRY_STEPS` steps until it is
+  admissible (the tracked waypoint lags the schedule meanwhile), then ``U = TubeMPC.step(X_meas)``;
 * the QP runs without OSQP's wall-clock limit (``solver.time_limit``): in simulation the
   flight must be deterministic per seed, whatever the machine's load;
 * ``reference()`` and ``nominal()`` give what the flight logs on ``/tbmpc/reference`` and
@@ -24,6 +24,9 @@ from tbmpc_cli.controller.artifact import ControllerArtifact, load_controller
 from tbmpc_cli.controller.runtime import TubeMPC
 
 SIM_AXES = ("x", "y")
+#: a waypoint refused by set_reference is tried again after this many steps (0.25 s at τ = 0.05 s):
+#: each refusal costs a QP solve to OSQP's iteration cap, and the simulator runs it untimed
+RETRY_STEPS = 5
 
 
 class TubePolicy:
@@ -39,6 +42,7 @@ class TubePolicy:
         self.ctl = {a: TubeMPC(art, axis=a) for a in SIM_AXES}
         self._xbar: dict[str, np.ndarray] = {}
         self._ubar: dict[str, float] = {}
+        self._wait: dict[str, int] = {a: 0 for a in SIM_AXES}  # steps until a refused waypoint is tried again
 
     @classmethod
     def from_artifact(cls, path: str | Path) -> "TubePolicy":
@@ -68,11 +72,12 @@ class TubePolicy:
         out: dict[str, float] = {}
         for a, ctl in self.ctl.items():
             r = float(references[a])
-            if r != ctl.reference:
+            if r != ctl.reference and self._wait[a] <= 0:
                 try:
                     ctl.set_reference(r)
-                except ValueError:
-                    pass  # not admissible yet: keep tracking the previous waypoint, retry next step
+                except ValueError:  # not admissible yet: keep tracking the previous waypoint, retry later
+                    self._wait[a] = RETRY_STEPS
+            self._wait[a] -= 1
             self._xbar[a] = ctl.nominal_state
             out[a] = ctl.step(np.asarray(states[a], dtype=float))
             self._ubar[a] = ctl.nominal_input
