@@ -90,7 +90,7 @@ def python_run(art: ControllerArtifact, steps: int, seed: int = 0):
     return times, cmds, visited, refs, fallbacks
 
 
-def c_run(art: ControllerArtifact, cmds: list[str], cflags: str = "-O3") -> np.ndarray | None:
+def c_run(art: ControllerArtifact, cmds: list[str], cflags: str = "-O3 -march=native") -> np.ndarray | None:
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc is None or shutil.which("make") is None:
         print("C controller: skipped (no C compiler or make)")
@@ -145,9 +145,9 @@ def main() -> None:
     s_py = stats("Python runtime (TubeMPC)", py)
     print(f"{'':<28} fallbacks: {fallbacks}")
     c = c_run(art, cmds)
-    s_c = stats("generated C, -O3 (default)", c) if c is not None else None
-    c3 = c_run(art, cmds, "-O3 -march=native")
-    s_c3 = stats("generated C, -O3 -march=native", c3) if c3 is not None else None
+    s_c = stats("generated C, -O3 -march=native (default)", c) if c is not None else None
+    c3 = c_run(art, cmds, "-O3")
+    s_c3 = stats("generated C, -O3 (portable)", c3) if c3 is not None else None
     pick = np.linspace(0, len(states) - 1, min(args.baseline_steps, len(states))).astype(int)
     base = cvxpy_baseline(art, [states[i] for i in pick], [refs[i] for i in pick])
     s_b = stats("baseline: cvxpy rebuild+solve", base)
@@ -160,9 +160,9 @@ def main() -> None:
         ("Python worst < 4 ms (paper)", s_py["worst"] < 4000),
     ]
     if s_c is not None:
-        checks.append(("C (-O3) median <= 20 µs", s_c["median"] <= 20))
+        checks.append(("C (-O3 -march=native, default) median <= 20 µs", s_c["median"] <= 20))
     if s_c3 is not None:
-        checks.append(("C (-O3 -march=native) median <= 20 µs", s_c3["median"] <= 20))
+        checks.append(("C (-O3, portable) median <= 20 µs", s_c3["median"] <= 20))
     for name, ok in checks:
         print(f"  [{'ok' if ok else 'MISSED'}] {name}")
 

@@ -96,8 +96,8 @@ def data_header(art: ControllerArtifact, qp: NominalQP) -> str:
 
 def _driver(axes: tuple[str, ...]) -> str:
     text = c_sources.DRIVER_C
-    includes = "\n".join(f'#include "tbmpc_{a}_workspace.h"' for a in axes)
-    table = "\n".join(f'    {{"{a}", &tbmpc_{a}_solver}},' for a in axes)
+    includes = "\n".join(f'#include "tbmpc_{a}_workspace.h"\n#include "tbmpc_{a}_probe_workspace.h"' for a in axes)
+    table = "\n".join(f'    {{"{a}", &tbmpc_{a}_solver, &tbmpc_{a}_probe_solver}},' for a in axes)
     return text.replace("/*@INCLUDES@*/", includes).replace("/*@SOLVERS@*/", table)
 
 
@@ -122,6 +122,11 @@ def generate_c_code(art: ControllerArtifact, folder: str | Path) -> list[str]:
                     (tmp / "tbmpc_data.h").write_text(data_header(art, qp), encoding="utf-8")
                 for name in (f"tbmpc_{axis}_workspace.c", f"tbmpc_{axis}_workspace.h"):
                     shutil.copy2(gen / name, tmp / name)
+                # the probe: a second workspace of the same QP for set_reference's trial solves
+                probe = Path(scratch) / f"{axis}_probe"
+                NominalQP(art).codegen(str(probe), prefix=f"tbmpc_{axis}_probe_")
+                for name in (f"tbmpc_{axis}_probe_workspace.c", f"tbmpc_{axis}_probe_workspace.h"):
+                    shutil.copy2(probe / name, tmp / name)
             (tmp / "tbmpc_controller.h").write_text(c_sources.CONTROLLER_H, encoding="utf-8")
             (tmp / "tbmpc_controller.c").write_text(c_sources.CONTROLLER_C, encoding="utf-8")
             (tmp / "tbmpc_driver.c").write_text(_driver(art.axes), encoding="utf-8")

@@ -106,12 +106,10 @@ class NominalQP:
         np.clip(self.u, -inf, inf, out=self.u)
         # the extension object behind osqp.OSQP (osqp >= 1.0): calling it directly saves ~12 µs per step
         # of Python-level bookkeeping (derivative caches, result namespaces); public API otherwise
-        # the warm start of every solve: the last accepted solution (zeros before the first), never
-        # OSQP's internal iterate, so that a trial solve that was refused leaves no trace
-        self.ws_x = np.zeros(self.n)
-        self.ws_y = np.zeros(self.m)
+        #: a solve happened since the last cold start (its solution can warm-start another QP)
+        self.has_solution = False
         self._ext = getattr(self.solver, "_solver", None)
-        if not all(hasattr(self._ext, a) for a in ("update_data_vec", "solve", "info", "solution", "warm_start")):
+        if not all(hasattr(self._ext, a) for a in ("update_data_vec", "solve", "info", "solution")):
             self._ext = None
 
     # ------------------------------------------------------------------ vectors
@@ -137,26 +135,28 @@ class NominalQP:
         self.q, self.u[self.i_term :] = self.reference_vectors(x_r, lam)
         self.solver.update(q=self.q)
 
-    def accept(self) -> None:
-        """Keep the last solution as the warm start of the next solves (it passed the runtime's checks)."""
-        sol = (self._ext or self.solver).solution
-        self.ws_x = np.array(sol.x, dtype=float)
-        self.ws_y = np.array(sol.y, dtype=float)
-
     def cold(self) -> None:
-        """Warm start from zeros (a new control phase: nothing before it carries over)."""
-        self.ws_x = np.zeros(self.n)
-        self.ws_y = np.zeros(self.m)
+        """Start the next solve from the zero iterate (a new control phase: nothing carries over)."""
+        self.solver.warm_start(x=np.zeros(self.n), y=np.zeros(self.m))
+        self.has_solution = False
+
+    def start_from(self, other: "NominalQP") -> None:
+        """Start the next solve from ``other``'s last solution (zeros when it has none): a trial
+        on this QP is then a function of ``other``'s history alone."""
+        if not other.has_solution:
+            self.cold()
+            return
+        sol = (other._ext or other.solver).solution
+        self.solver.warm_start(x=np.asarray(sol.x, dtype=float), y=np.asarray(sol.y, dtype=float))
 
     def solve(self, x0: np.ndarray) -> QPSolution:
-        """Solve QP (10) at X̄_0 = x0, warm-started from the last accepted solution."""
+        """Solve QP (10) at X̄_0 = x0, warm-started from OSQP's last iterate."""
         b = self.A_model @ x0
         self.l[:3] = b
         self.u[:3] = b
         ext = self._ext
         if ext is not None:
             ext.update_data_vec(q=None, l=self.l, u=self.u)
-            ext.warm_start(self.ws_x, self.ws_y)
             t = time.perf_counter()
             ext.solve()
             dt = time.perf_counter() - t
@@ -164,12 +164,12 @@ class NominalQP:
             z = np.array(ext.solution.x)
         else:
             self.solver.update(l=self.l, u=self.u)
-            self.solver.warm_start(x=self.ws_x, y=self.ws_y)
             t = time.perf_counter()
             res = self.solver.solve(raise_error=False)
             dt = time.perf_counter() - t
             info = res.info
             z = np.full(self.n, np.nan) if res.x is None else np.asarray(res.x, dtype=float)
+        self.has_solution = True
         return QPSolution(
             status=str(info.status),
             status_val=int(info.status_val),

@@ -65,6 +65,10 @@ class TubeMPC:
         self.art = art
         self.axis = axis
         self.qp = NominalQP(art)
+        # trial solves of set_reference run on a second copy of QP (10), warm-started from the
+        # main one's last solution, so that a refused waypoint leaves the controller exactly as it
+        # was (and a replayed nominal trajectory, which never sees the refusals, is bit-identical)
+        self.probe = NominalQP(art)
         N = art.N
         # prediction matrices for the exact plan check: X̄_{1..N} = Φ X̄_0 + Γ Ū
         Phi = np.zeros((3 * N, 3))
@@ -136,7 +140,7 @@ class TubeMPC:
         self._x_r = np.full(3, np.nan)
         self.qp.cold()
         try:
-            with self.qp.untimed():  # initialisation: not bounded by the real-time limit
+            with self.probe.untimed():  # initialisation: not bounded by the real-time limit
                 self.set_reference(reference)
         except ValueError:
             self._x = None
@@ -160,19 +164,17 @@ class TubeMPC:
         lam = art.terminal_lambda(x_r)
         if not lam > 1e-9:
             raise ValueError(f"waypoint {r:g} is not admissible: λ(X_r) = {lam:.3g} leaves no terminal set")
-        old = (self._x_r, self._lam)
-        self.qp.set_reference(x_r, lam)
-        sol = self.qp.solve(self._x)
+        self.probe.set_reference(x_r, lam)
+        self.probe.start_from(self.qp)
+        sol = self.probe.solve(self._x)
         u = self._checked(sol, x_r, lam)
         if u is None:
-            if np.all(np.isfinite(old[0])):
-                self.qp.set_reference(*old)
             raise ValueError(
                 f"waypoint {r:g} is not reachable from the current nominal state "
                 f"{np.round(self._x, 4).tolist()} within N = {art.N} steps (QP (10): {sol.status}); "
                 "choose a closer waypoint"
             )
-        self.qp.accept()
+        self.qp.set_reference(x_r, lam)
         self._x_r, self._lam = x_r, lam
         self._plan = _Plan(u, x_r, self.steps)
 
@@ -190,7 +192,6 @@ class TubeMPC:
             u = self._fallback_plan()
             self.fallbacks += 1
         else:
-            self.qp.accept()
             self._plan = _Plan(u, self._x_r, self.steps)
         ubar = float(u[0])
         U = ubar + float(self._K @ (x - xb))
