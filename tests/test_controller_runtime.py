@@ -124,3 +124,27 @@ def test_waypoints_outside_the_admissible_set_are_refused(art):
         TubeMPC(art, axis="z")
     with pytest.raises(ValueError, match="3 finite numbers"):
         ctl.step([0.0, np.inf, 0.0])
+
+
+def test_a_refused_waypoint_leaves_no_trace_and_reset_is_not_a_cold_start(art):
+    """Trial solves run on the probe QP: after a refusal the controller continues exactly as if the
+    waypoint had never been asked for, and the first step after reset starts from the accepted plan."""
+    a, b = TubeMPC(art, axis="x"), TubeMPC(art, axis="x")
+    for ctl in (a, b):
+        ctl.reset([0.0, 0.0, 0.0], reference=0.0)
+    assert a.last is None
+    steps_a, steps_b = [], []
+    for k in range(40):
+        if k == 10:
+            with pytest.raises(ValueError):
+                a.set_reference(float(art.x_hi[0]) + 1.0)  # outside X̄: refused before any solve
+            with pytest.raises(ValueError, match="not reachable|not admissible"):
+                a.set_reference(float(art.x_hi[0]) * 0.999)  # far: the probe's trial fails
+        steps_a.append(a.step(a.nominal_state))
+        steps_b.append(b.step(b.nominal_state))
+        assert a.last.iterations == b.last.iterations
+    assert steps_a == steps_b  # bit for bit
+    c = TubeMPC(art, axis="x")
+    c.reset([0.0, 0.0, 0.0], reference=0.05)
+    c.step(c.nominal_state)
+    assert not c.last.fallback and c.last.iterations <= 25

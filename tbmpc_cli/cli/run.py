@@ -31,4 +31,6 @@ def run_cmd(
     summary = {"build": str(result.build), "report": str(result.report),
                "stages": [{"name": s.name, "status": s.status, "seconds": round(s.seconds, 3), "summary": s.summary}
                           for s in result.stages]}
-    out.result(summary, f"report: {result.report}")
+    ran = [s for s in result.stages if s.status == "ran"]
+    total = sum(s.seconds for s in result.stages)
+    out.result(summary, f"{len(ran)} stage(s) ran, {len(result.stages) - len(ran)} skipped, {total:.1f} s in all")

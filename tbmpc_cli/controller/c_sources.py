@@ -172,6 +172,8 @@ int tbmpc_set_reference(tbmpc_t *c, OSQPFloat r) {
         return TBMPC_UNREACHABLE;
     }
     osqp_update_data_vec(c->solver, c->q, OSQP_NULL, OSQP_NULL);
+    /* the accepted plan warm-starts the next step (not a cold start) */
+    osqp_warm_start(c->solver, c->probe->solution->x, c->probe->solution->y);
     memcpy(c->xr, xr, sizeof(xr));
     c->lam = lam;
     c->have_ref = 1;

@@ -175,6 +175,7 @@ class TubeMPC:
                 "choose a closer waypoint"
             )
         self.qp.set_reference(x_r, lam)
+        self.qp.start_from(self.probe)  # the accepted plan warm-starts the next step (not a cold start)
         self._x_r, self._lam = x_r, lam
         self._plan = _Plan(u, x_r, self.steps)
 
