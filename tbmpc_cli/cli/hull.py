@@ -36,6 +36,9 @@ def hull_cmd(
     Example: tbmpc hull build/dataset.npz --model build/model.json --out build/disturbance.json
     """
     cfg = load_config(config) if config is not None else None
+    if cfg is None and inflate is None and trim_quantile is None:
+        out.warn("no --config: W is the bare hull (the config's identification.inflate and trim_quantile, which "
+                 "the sweep applies, are not); pass --config for the sweep's W")
     d = run_hull(inputs, model, out_path, cfg=cfg, axis=axis, trim_quantile=trim_quantile, inflate=parse_margin(inflate), warn=out.warn)
     np.set_printoptions(precision=4)
     lines = [
