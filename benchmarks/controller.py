@@ -109,22 +109,12 @@ def cvxpy_baseline(art: ControllerArtifact, states: list[np.ndarray], refs: list
     """Re-build QP (10) with cvxpy and solve it (OSQP, same eps) at each state."""
     import cvxpy as cp
 
-    N = art.N
     times = np.empty(len(states))
     for k, (x0, r) in enumerate(zip(states, refs)):
         t0 = time.perf_counter()
-        x_r = np.array([r, 0.0, 0.0])
-        lam = art.terminal_lambda(x_r)
-        X = cp.Variable((N + 1, 3))
-        U = cp.Variable(N)
-        cost = sum(cp.quad_form(X[i] - x_r, art.Q) + art.R[0, 0] * cp.square(U[i]) for i in range(N))
-        cost += cp.quad_form(X[N] - x_r, art.P)
-        cons = [X[0] == x0]
-        cons += [X[i + 1] == art.A @ X[i] + art.B[:, 0] * U[i] for i in range(N)]
-        cons += [X[1:N] <= np.tile(art.x_hi, (N - 1, 1)), X[1:N] >= np.tile(art.x_lo, (N - 1, 1))]
-        cons += [U <= art.u_hi, U >= art.u_lo, art.Xf0.H @ (X[N] - x_r) <= lam * art.Xf0.h]
-        cp.Problem(cp.Minimize(cost), cons).solve(solver=cp.OSQP, eps_abs=art.solver.eps, eps_rel=art.solver.eps)
-        _ = float(U.value[0]) + float(art.K[0] @ (x0 - x0))
+        prob, U = h.qp10_problem(art, x0, r)
+        prob.solve(solver=cp.OSQP, eps_abs=art.solver.eps, eps_rel=art.solver.eps)
+        _ = float(U.value[0])  # the applied input also needs K (X − X̄): negligible beside the solve
         times[k] = time.perf_counter() - t0
     return times
 

@@ -35,3 +35,24 @@ def paper_design() -> SetsDesign:
 def paper_controller() -> ControllerArtifact:
     """A fresh artifact each call (tests may replace fields)."""
     return from_design(paper_design(), paper_config())
+
+
+def qp10_problem(a: ControllerArtifact, x0: np.ndarray, r: float):
+    """QP (10) for waypoint r written from the paper with cvxpy, independently of the runtime's
+    OSQP matrices: (problem, U). The tests solve it with Clarabel as a reference; the benchmark
+    re-builds and solves it every step as the baseline."""
+    import cvxpy as cp
+
+    N = a.N
+    x_r = np.array([r, 0.0, 0.0])
+    lam = a.terminal_lambda(x_r)
+    X = cp.Variable((N + 1, 3))
+    U = cp.Variable(N)
+    cost = sum(cp.quad_form(X[i] - x_r, a.Q) + a.R[0, 0] * cp.square(U[i]) for i in range(N))
+    cost += cp.quad_form(X[N] - x_r, a.P)
+    cons = [X[0] == x0]
+    cons += [X[i + 1] == a.A @ X[i] + a.B[:, 0] * U[i] for i in range(N)]
+    cons += [X[1:N] <= np.tile(a.x_hi, (N - 1, 1)), X[1:N] >= np.tile(a.x_lo, (N - 1, 1))]
+    cons += [U <= a.u_hi, U >= a.u_lo]
+    cons += [a.Xf0.H @ (X[N] - x_r) <= lam * a.Xf0.h]
+    return cp.Problem(cp.Minimize(cost), cons), U

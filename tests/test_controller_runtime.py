@@ -23,19 +23,7 @@ def art() -> ControllerArtifact:
 def qp10_cvxpy(a: ControllerArtifact, x0: np.ndarray, r: float) -> float:
     """QP (10) written from the paper with cvxpy and solved by Clarabel (an interior-point
     method: independent of OSQP) to a tight tolerance; returns Ū_0."""
-    N = a.N
-    x_r = np.array([r, 0.0, 0.0])
-    lam = a.terminal_lambda(x_r)
-    X = cp.Variable((N + 1, 3))
-    U = cp.Variable(N)
-    cost = sum(cp.quad_form(X[i] - x_r, a.Q) + a.R[0, 0] * cp.square(U[i]) for i in range(N))
-    cost += cp.quad_form(X[N] - x_r, a.P)
-    cons = [X[0] == x0]
-    cons += [X[i + 1] == a.A @ X[i] + a.B[:, 0] * U[i] for i in range(N)]
-    cons += [X[1:N] <= np.tile(a.x_hi, (N - 1, 1)), X[1:N] >= np.tile(a.x_lo, (N - 1, 1))]
-    cons += [U <= a.u_hi, U >= a.u_lo]
-    cons += [a.Xf0.H @ (X[N] - x_r) <= lam * a.Xf0.h]
-    prob = cp.Problem(cp.Minimize(cost), cons)
+    prob, U = h.qp10_problem(a, x0, r)
     prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
     assert prob.status == cp.OPTIMAL
     return float(U.value[0])

@@ -141,9 +141,6 @@ class MRPI:
         D = self.directions()
         return Polytope(D, self.support(D), note=f"outer polytope of Z over {len(D)} directions")
 
-    def outer_polytope(self) -> Polytope:
-        return self.outer
-
     @cached_property
     def _inner(self) -> tuple[np.ndarray, np.ndarray] | None:
         """H-rep of the hull of support points (⊆ Z): a quick 'inside' test."""

@@ -178,9 +178,6 @@ class Polytope:
         verts = None if self.vertices is None else self.vertices + x
         return Polytope(self.H.copy(), self.h + self.H @ x, vertices=verts)
 
-    def intersect(self, other: "Polytope") -> "Polytope":
-        return Polytope(np.vstack([self.H, other.H]), np.concatenate([self.h, other.h]))
-
     def chebyshev(self) -> tuple[np.ndarray, float]:
         """Chebyshev centre and radius: max r s.t. H_i x + r ‖H_i‖ <= h_i (one LP).
 
