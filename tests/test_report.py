@@ -155,10 +155,45 @@ def test_missing_or_corrupt_required_artifact_is_exit_2_and_keeps_the_old_report
     assert name in res.output and "Traceback" not in res.output and len(res.output.strip().splitlines()) == 1
     assert (root / "report.md").read_bytes() == good
     (root / name).unlink()
-    res = runner.invoke(app, ["report", str(root)])
-    assert res.exit_code == 2 and f"{name}: required file not found" in res.output
-    assert (root / "report.md").read_bytes() == good
+    if name == "sets.json":  # without replay.json the report is of the design only (next test)
+        res = runner.invoke(app, ["report", str(root)])
+        assert res.exit_code == 2 and f"{name}: required file not found" in res.output
+        assert (root / "report.md").read_bytes() == good
     assert not [p for p in root.iterdir() if p.name.startswith(".report")]
+
+
+def test_report_without_replay_is_a_design_only_report(build, tmp_path):
+    """A design from real logs before any validation flight: sets.json and the stage artifacts,
+    no replay.json and no figures. The report says so at the top and shows the design's numbers."""
+    root = tmp_path / "design"
+    shutil.copytree(build["root"], root)
+    (root / "replay.json").unlink()
+    shutil.rmtree(root / "figures")
+    res = runner.invoke(app, ["report", str(root), "--json"])
+    assert res.exit_code == 0, res.output
+    s = json.loads(res.stdout)
+    assert s["design_only"] is True and s["replay_ok"] is None
+    assert s["missing"]["replay.json"].startswith("not in the build directory: design only")
+    md = (root / "report.md").read_text()
+    first = [line for line in md.splitlines() if line.strip()][1]
+    assert first.startswith("Design only: no validation flight (replay.json is not in the build directory)")
+    assert "PASS" not in md and "FAIL" not in md
+    rows = tables(md)
+    d = ch.paper_design()
+    assert rows["A"][0] == "[1 0.049 0.0524; 0 0.97 0.4294; 0 0 0.9389]"
+    assert rows["s (number of terms)"][0] == str(d.mrpi.s)
+    assert rows["MOAS X̄f(0): irredundant rows"][0] == str(len(d.Xf0.h))
+    assert "check" not in rows and "No validation flight: replay.json is not in the build directory." in md
+    assert "No figures: Figs. 1–4 show a validation flight" in md
+    html = (root / "report.html").read_text()
+    assert "Design only: no validation flight" in html and html.count("data:image/png;base64,") == 1  # the heat-map
+    res = runner.invoke(app, ["report", str(root), "--no-html"])
+    assert res.exit_code == 0 and "validation flight: none (design only" in res.output
+    assert "replay.json" not in res.output.split("not in the report:")[-1]
+    # a replay.json that is there but damaged is still refused: it would misstate the validation
+    (root / "replay.json").write_text("{")
+    res = runner.invoke(app, ["report", str(root)])
+    assert res.exit_code == 2 and "replay.json" in res.output and len(res.output.strip().splitlines()) == 1
 
 
 def test_replay_sections_are_checked(build, tmp_path):

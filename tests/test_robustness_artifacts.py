@@ -428,7 +428,7 @@ def test_controller_flown_at_another_tau_is_refused(tmp_path: Path, reader: str)
 
 def test_missing_required_input_names_it(tmp_path: Path) -> None:
     for reader, art in (("sets", "disturbance.json"), ("export", "sets.json"), ("replay", "controller.json"),
-                        ("report", "replay.json"), ("hull", "model.json")):
+                        ("report", "sets.json"), ("hull", "model.json")):
         consumer = CONSUMERS[reader]
         d = stage(tmp_path / reader, consumer) if (tmp_path / reader).mkdir() is None else None
         assert d is not None

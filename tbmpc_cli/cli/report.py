@@ -13,9 +13,12 @@ from tbmpc_cli.replay.report import ReportError, ReportResult, write_report
 
 def _human(r: ReportResult) -> str:
     lines = [f"wrote {r.markdown}" + (f" and {r.html}" if r.html else "")]
-    lines.append("validation flight: " + ("every check holds" if r.ok else "VIOLATIONS found (see the report)"))
+    if r.design_only:
+        lines.append("validation flight: none (design only: no replay.json in the build directory)")
+    else:
+        lines.append("validation flight: " + ("every check holds" if r.ok else "VIOLATIONS found (see the report)"))
     if r.missing:
-        lines.append("not in the report: " + ", ".join(sorted(r.missing)))
+        lines.append("not in the report: " + ", ".join(sorted(n for n in r.missing if n != "replay.json" or not r.design_only)))
     lines += [f"stale: {s}" for s in r.stale]
     return "\n".join(lines)
 
@@ -23,7 +26,7 @@ def _human(r: ReportResult) -> str:
 @app.command("report")
 @command
 def report_cmd(
-    build_dir: Path = typer.Argument(..., help="Build directory with sets.json and replay.json (and the other artifacts)."),
+    build_dir: Path = typer.Argument(..., help="Build directory with sets.json (and replay.json and the other artifacts)."),
     out_path: Optional[Path] = typer.Option(None, "--out", help="Markdown report (default BUILD_DIR/report.md)."),
     html_path: Optional[Path] = typer.Option(None, "--html", help="Self-contained HTML report (default: --out with .html)."),
     no_html: bool = typer.Option(False, "--no-html", help="Write the Markdown report only."),
@@ -33,8 +36,8 @@ def report_cmd(
     """Write the report: A, B, α, β, W, the tube (s, α, ε), X̄, Ū, the MOAS and the replay's
     containment beside the paper's values, with Figs. 1–4 and the sweep heat-map.
 
-    Missing optional artifacts are stated in the report; a missing or corrupt sets.json or
-    replay.json is exit 2. The exit code does not depend on the replay's verdict (tbmpc replay gates).
+    Missing optional artifacts are stated in the report; a missing or corrupt sets.json (or a
+    corrupt replay.json) is exit 2. Without replay.json the report is of the design only. The exit code does not depend on the replay's verdict (tbmpc replay gates).
 
     Example: tbmpc report build/demo --out build/demo/report.md
     """

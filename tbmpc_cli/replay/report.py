@@ -7,7 +7,7 @@ It reads a build directory with fixed file names (DESIGN.md §1–2):
 file                      content                                     needed
 ========================  ==========================================  =========
 ``sets.json``             A, B, K, W, mRPI (s, α, ε), Z, X̄, Ū, MOAS   required
-``replay.json``           the four containment sections of §2         required
+``replay.json``           the four containment sections of §2         optional*
 ``model.json``            A, B, α, β, samples, residual RMS           optional
 ``sweep.json``            (α, β) grid cells and the chosen cell       optional
 ``heatmap.png``           the sweep's heat-map                        optional
@@ -17,7 +17,10 @@ file                      content                                     needed
 ========================  ==========================================  =========
 
 A missing or unreadable optional file is stated in the report; a missing or
-corrupt required one is an error (exit 2) naming the file. The provenance
+corrupt required one is an error (exit 2) naming the file. (*) Without
+``replay.json`` the report is of the design only (a build from real logs before
+any validation flight), and says so at the top; a ``replay.json`` that is there
+but corrupt is still an error, since it would misstate the validation. The provenance
 recorded in each artifact (``inputs``: path and sha256) is compared with the
 files of the build directory, and a stale artifact (made from another version
 of a file that is now in the directory) is stated too.
@@ -277,7 +280,8 @@ class Build:
     folder: Path
     sets: SetsDesign
     sets_doc: Artifact
-    replay: ReplaySummary
+    #: None: no replay.json, a design-only report
+    replay: ReplaySummary | None
     optional: dict[str, Artifact | None] = field(default_factory=dict)
     missing: dict[str, str] = field(default_factory=dict)
     images: dict[str, Path] = field(default_factory=dict)
@@ -364,8 +368,12 @@ def read_build(folder: str | Path, figures: str | Path | None = None) -> Build:
         raise ReportError(f"{root}: not a directory; give the build directory (with sets.json and replay.json)")
     sets = _required(root / "sets.json", load_sets, "tbmpc sets")
     sets_doc = load_json_artifact(root / "sets.json", "tbmpc.sets/1")
-    replay = _required(root / "replay.json", load_replay_summary, "tbmpc replay")
+    replay_path = root / "replay.json"
+    replay = (_required(replay_path, load_replay_summary, "tbmpc replay")
+              if replay_path.exists() or replay_path.is_symlink() else None)
     b = Build(folder=root, sets=sets, sets_doc=sets_doc, replay=replay)
+    if replay is None:
+        b.missing["replay.json"] = "not in the build directory: design only, no validation flight (run tbmpc replay)"
     for name, schema in OPTIONAL_JSON.items():
         p = root / name
         if not p.is_file():
@@ -397,7 +405,8 @@ def read_build(folder: str | Path, figures: str | Path | None = None) -> Build:
         else:
             b.images[stem] = p
     b.stale = _stale(root, "sets.json", sets_doc)
-    b.stale += _stale(root, "replay.json", load_json_artifact(root / "replay.json", REPLAY_SCHEMA))
+    if replay is not None:
+        b.stale += _stale(root, "replay.json", load_json_artifact(replay_path, REPLAY_SCHEMA))
     for name, doc in b.optional.items():
         b.stale += _stale(root, name, doc)
     return b
@@ -568,6 +577,11 @@ def controller_blocks(b: Build) -> list[Block]:
 
 def replay_blocks(b: Build) -> list[Block]:
     r = b.replay
+    if r is None:
+        return [Heading(2, "Validation flight: containment (paper §5.2)"),
+                Para("No validation flight: replay.json is not in the build directory. Fly the controller (or "
+                     "tbmpc simulate --scenario validation), then tbmpc replay LOG --controller controller.json "
+                     "--out replay.json, and run tbmpc report again.")]
     rows = []
     for key in SECTIONS:
         s = r.sections[key]
@@ -598,6 +612,9 @@ def replay_blocks(b: Build) -> list[Block]:
 
 def figure_blocks(b: Build) -> list[Block]:
     out: list[Block] = [Heading(2, "Figures (paper Figs. 1–4)")]
+    if b.replay is None and not any(stem in b.images for stem in FIGURE_CAPTIONS):
+        out.append(Para("No figures: Figs. 1–4 show a validation flight (tbmpc replay --figures)."))
+        return out
     for stem, caption in FIGURE_CAPTIONS.items():
         if stem in b.images:
             out.append(Image(b.images[stem], caption))
@@ -612,11 +629,16 @@ def figure_blocks(b: Build) -> list[Block]:
 
 def compose(b: Build) -> list[Block]:
     """The report as blocks, in the paper's order."""
+    if b.replay is None:
+        verdict = ("Design only: no validation flight (replay.json is not in the build directory); the model, W, "
+                   "the tube and the tightened sets below are not checked against a flight.")
+    else:
+        verdict = (f"Validation: {'PASS' if b.replay.ok else 'FAIL'} — "
+                   + "; ".join(f"{k.replace('_', ' ')} {s.inside}/{s.total}" for k, s in b.replay.sections.items())
+                   + ".")
     blocks: list[Block] = [
         Heading(1, f"TBMPC build report: {b.folder.resolve().name}"),
-        Para(f"Validation: {'PASS' if b.replay.ok else 'FAIL'} — "
-             + "; ".join(f"{k.replace('_', ' ')} {s.inside}/{s.total}" for k, s in b.replay.sections.items())
-             + ". Paper: AR.Drone 2.0 horizontal dynamics, tube-based MPC (values from §4–5)."),
+        Para(verdict + " Paper: AR.Drone 2.0 horizontal dynamics, tube-based MPC (values from §4–5)."),
     ]
     for part in (model_blocks, sweep_blocks, disturbance_blocks, tube_blocks, tightening_blocks, controller_blocks,
                  replay_blocks, figure_blocks):
@@ -691,13 +713,18 @@ def render_html(blocks: Sequence[Block]) -> str:
 class ReportResult:
     markdown: Path
     html: Path | None
-    ok: bool
+    #: the replay's verdict; None for a design-only report (no replay.json)
+    ok: bool | None
     missing: dict[str, str]
     stale: list[str]
 
+    @property
+    def design_only(self) -> bool:
+        return self.ok is None
+
     def summary(self) -> dict[str, Any]:
         return {"markdown": str(self.markdown), "html": None if self.html is None else str(self.html),
-                "replay_ok": self.ok, "missing": self.missing, "stale": self.stale}
+                "replay_ok": self.ok, "design_only": self.design_only, "missing": self.missing, "stale": self.stale}
 
 
 def write_report(build_dir: str | Path, out: str | Path | None = None, html_out: str | Path | None = None,
@@ -726,4 +753,5 @@ def write_report(build_dir: str | Path, out: str | Path | None = None, html_out:
                 tmp.write_text(text, encoding="utf-8")
         except OSError as err:
             raise ReportError(f"{path}: cannot write the report ({err.strerror or err})") from err
-    return ReportResult(markdown=md_path, html=html_path, ok=b.replay.ok, missing=b.missing, stale=b.stale)
+    return ReportResult(markdown=md_path, html=html_path, ok=None if b.replay is None else b.replay.ok,
+                        missing=b.missing, stale=b.stale)
