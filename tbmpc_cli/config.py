@@ -40,15 +40,51 @@ class PoseTopic:
     up_axis: Literal["x", "y", "z"] = "z"
     #: sign of each world axis after the up-axis permutation (x, y, z), e.g. [1, -1, 1]
     signs: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    #: a jump implying a speed above this (m/s) is a mocap glitch
+    #: a position step longer than max_speed · max(Δt, glitch_window) (m/s) is a mocap glitch
     max_speed: float = 5.0
+    #: the shortest time (s) over which a position step is judged (bursts of stamps µs apart are not jumps)
+    glitch_window: float = 0.02
     #: this many identical consecutive poses count as a frozen mocap
     frozen_samples: int = 12
+    #: added to this topic's times (s): corrects a clock offset between header stamps and receive times
+    clock_offset: float = 0.0
 
     def _check(self, where: str) -> None:
         _require(all(s in (-1.0, 1.0) for s in self.signs), f"{where}.signs", "each sign must be 1 or -1")
         _require(self.max_speed > 0, f"{where}.max_speed", "must be > 0")
+        _require(0 < self.glitch_window <= 1.0, f"{where}.glitch_window", "must be > 0 and <= 1 s")
         _require(self.frozen_samples >= 2, f"{where}.frozen_samples", "must be >= 2")
+
+
+@dataclass(frozen=True)
+class PositionTopic:
+    """Split topics: the position alone (x, y, z field paths, any message type; ULog vehicle_local_position)."""
+
+    topic: str
+    x: str = "x"
+    y: str = "y"
+    z: str = "z"
+    #: a position step longer than max_speed · max(Δt, glitch_window) (m/s) is a glitch
+    max_speed: float = 5.0
+    glitch_window: float = 0.02
+    #: this many identical consecutive positions count as a frozen stream
+    frozen_samples: int = 12
+    clock_offset: float = 0.0
+
+    def _check(self, where: str) -> None:
+        _require(self.max_speed > 0, f"{where}.max_speed", "must be > 0")
+        _require(0 < self.glitch_window <= 1.0, f"{where}.glitch_window", "must be > 0 and <= 1 s")
+        _require(self.frozen_samples >= 2, f"{where}.frozen_samples", "must be >= 2")
+
+
+@dataclass(frozen=True)
+class AttitudeTopic:
+    """Split topics: the attitude; ``q`` names a 4-array w, x, y, z (ULog q[0..3], px4_msgs q) or a
+    geometry_msgs/Quaternion field (x, y, z, w), e.g. ``pose.orientation``."""
+
+    topic: str
+    q: str = "q"
+    clock_offset: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -59,23 +95,66 @@ class CommandTopic:
     x: str = "linear.x"
     y: str = "linear.y"
     scale: float = 1.0
+    #: input delay (s): the command sent at t acts from t + delay (tbmpc ingest --estimate-delay)
+    delay: float = 0.0
+    clock_offset: float = 0.0
 
     def _check(self, where: str) -> None:
         _require(self.scale != 0, f"{where}.scale", "must be non-zero")
+        _require(0 <= self.delay <= 1.0, f"{where}.delay", "must be >= 0 and <= 1 s")
 
 
 @dataclass(frozen=True)
 class VelocityTopic:
-    """Optional world-frame velocity (geometry_msgs/TwistStamped) used instead of differentiating pose."""
+    """Optional world-frame velocity used instead of differentiating the position: geometry_msgs/TwistStamped,
+    or any type by field paths x, y, z (e.g. vx, vy, vz of vehicle_local_position)."""
 
     topic: str
+    x: Optional[str] = None
+    y: Optional[str] = None
+    z: Optional[str] = None
+    clock_offset: float = 0.0
+
+    def _check(self, where: str) -> None:
+        given = [f is not None for f in (self.x, self.y, self.z)]
+        _require(all(given) or not any(given), f"{where}.x", "give all of x, y, z or none (TwistStamped)")
+
+
+@dataclass(frozen=True)
+class AirborneConfig:
+    """Airborne detection: grid samples less than ``min_height`` above the ground level are ``ground``;
+    within ``margin`` s of ground, or climbing/sinking faster than ``max_climb``, ``takeoff_landing``."""
+
+    enabled: bool = True
+    #: ground level (m, world z up); default: the lower of the median heights of the first and last second
+    ground: Optional[float] = None
+    min_height: float = 0.15
+    margin: float = 1.0
+    max_climb: float = 0.3
+
+    def _check(self, where: str) -> None:
+        _require(self.min_height > 0, f"{where}.min_height", "must be > 0 (m)")
+        _require(self.margin >= 0, f"{where}.margin", "must be >= 0 (s)")
+        _require(self.max_climb > 0, f"{where}.max_climb", "must be > 0 (m/s)")
 
 
 @dataclass(frozen=True)
 class LogConfig:
-    pose: PoseTopic
     command: CommandTopic
+    #: one message with position and orientation; or the split topics position + attitude
+    pose: Optional[PoseTopic] = None
+    position: Optional[PositionTopic] = None
+    attitude: Optional[AttitudeTopic] = None
     velocity: Optional[VelocityTopic] = None
+    #: "enu" (ROS REP 103, FLU body) or "ned" (PX4, FRD body): converted to ENU / FLU on ingest
+    frame: Literal["enu", "ned"] = "enu"
+    #: [start, end] (s from the first message of the topics read): only this part is identified from
+    window: Optional[tuple[float, float]] = None
+    airborne: AirborneConfig = field(default_factory=AirborneConfig)
+    #: a heading rate above this (rad/s) is flagged ``yaw_rate``
+    max_yaw_rate: float = 0.5
+    #: half-width (s) of the local quadratic fit of the yaw that gives each sample's heading and yaw rate
+    heading_smoothing: float = 0.5
     #: "header": header stamps where a message has one, else log time; "log": log time always
     time: Literal["header", "log"] = "header"
     #: a gap in any required stream longer than this (s) starts a new segment
@@ -88,6 +167,27 @@ class LogConfig:
     def _check(self, where: str) -> None:
         _require(self.gap > 0, f"{where}.gap", "must be > 0")
         _require(0 < self.smoothing < self.gap, f"{where}.smoothing", "must be > 0 and below log.gap")
+        split = self.position is not None or self.attitude is not None
+        _require(self.pose is not None or split, f"{where}.pose",
+                 "give log.pose (one message with position and orientation) or log.position and log.attitude")
+        _require(not (self.pose is not None and split), f"{where}.position",
+                 "give either log.pose or log.position + log.attitude, not both")
+        _require(self.pose is not None or self.position is not None, f"{where}.position",
+                 "log.attitude needs log.position (or use log.pose)")
+        _require(self.pose is not None or self.attitude is not None, f"{where}.attitude",
+                 "log.position needs log.attitude (the heading and tilt)")
+        if self.pose is not None and self.frame == "ned":
+            _require(self.pose.up_axis == "z" and self.pose.signs == (1.0, 1.0, 1.0), f"{where}.pose.up_axis",
+                     "up_axis and signs apply to frame: enu only (frame: ned fixes the axes)")
+        if self.window is not None:
+            _require(0 <= self.window[0] < self.window[1], f"{where}.window", "must be [start, end] with 0 <= start < end (s)")
+        _require(self.max_yaw_rate > 0, f"{where}.max_yaw_rate", "must be > 0 (rad/s)")
+        _require(self.heading_smoothing >= self.smoothing, f"{where}.heading_smoothing", "must be >= log.smoothing")
+
+    @property
+    def split(self) -> bool:
+        """Position and attitude come from separate topics."""
+        return self.pose is None
 
 
 @dataclass(frozen=True)
@@ -96,11 +196,19 @@ class ControllerConfig:
     N: int
     Q: tuple[float, float, float]
     R: float
-    #: OSQP tolerance (eps_abs = eps_rel) of the online QP (10) (tbmpc_cli.controller.qp)
+    #: online law: "tracking" (Limon et al. 2010: an artificial steady state with offset cost T (θ − r)²
+    #: and the terminal set Ω_t; any admissible waypoint) or "paper" (QP (10) with λ X̄f(0) ⊕ {X_r})
+    law: Literal["tracking", "paper"] = "tracking"
+    #: offset weight T of the tracking law's V_O = T (θ − r)² [1/m²]
+    T: float = 1000.0
+    #: QP solver of the online law: "daqp" (dual active set, exact) or "osqp" (ADMM)
+    solver: Literal["daqp", "osqp"] = "daqp"
+    #: OSQP tolerance (eps_abs = eps_rel) of the online QP (tbmpc_cli.controller.solvers; osqp only)
     qp_eps: float = 1.0e-6
-    #: OSQP iteration budget per step; when exceeded the controller falls back to the previous plan's tail
+    #: iteration budget per solve; when exceeded the controller falls back to the previous plan's tail
     qp_max_iter: int = 4000
-    #: wall-clock budget per solve [s] (Python runtime only; the generated C code has no clock); 0 disables
+    #: wall-clock budget per step's solve [s] (Python runtime, step() only: reset and set_reference are
+    #: never timed; the generated C code has no clock); 0 disables
     qp_time_limit: float = 0.004
     #: X̄, Ū and the terminal set are tightened by this much inside the QP so that OSQP's
     #: tolerance-level constraint residuals never leave the true sets
@@ -110,6 +218,7 @@ class ControllerConfig:
         _require(self.N >= 1, f"{where}.N", "the horizon must be >= 1")
         _require(all(q > 0 for q in self.Q), f"{where}.Q", "diagonal weights must be > 0")
         _require(self.R > 0, f"{where}.R", "must be > 0")
+        _require(self.T > 0, f"{where}.T", "the offset weight must be > 0")
         _require(0 < self.qp_eps < 1e-2, f"{where}.qp_eps", "must be in (0, 0.01)")
         _require(self.qp_max_iter >= 1, f"{where}.qp_max_iter", "must be >= 1")
         _require(self.qp_time_limit >= 0, f"{where}.qp_time_limit", "must be >= 0 (0 disables it)")
@@ -161,12 +270,19 @@ class IdentificationConfig:
     trim_quantile: float = 0.0
     #: W from residuals: add this margin per state [position, velocity, tilt] (W ⊕ box; 0: off)
     inflate: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    #: W from residuals: the smallest scaled-box margin whose cross-validated coverage (leave one
+    #: log / segment out) reaches this fraction (tbmpc_cli.ident.coverage); None: off
+    coverage: Optional[float] = None
 
     def _check(self, where: str) -> None:
         for key in ("alpha", "beta"):
             _require(0 <= getattr(self, key) <= 1, f"{where}.{key}", "must be in [0, 1]")
         _require(0 <= self.trim_quantile < 0.5, f"{where}.trim_quantile", "must be in [0, 0.5) (a fraction dropped)")
         _require(all(m >= 0 for m in self.inflate), f"{where}.inflate", "margins must be >= 0")
+        if self.coverage is not None:
+            _require(0 < self.coverage <= 1, f"{where}.coverage", "must be in (0, 1] (the fraction of held-out residuals in W)")
+            _require(not any(m > 0 for m in self.inflate), f"{where}.coverage",
+                     "set either coverage (a calibrated margin) or inflate (an explicit one), not both")
 
 
 @dataclass(frozen=True)
@@ -179,8 +295,10 @@ class SetsConfig:
     margin: float = 1.0e-6
     #: cap on s in Algorithm 1
     max_s: int = 5000
-    #: cap on the MOAS determination index
+    #: cap on the MOAS determination index (X̄f(0) and Ω_t)
     moas_max_iter: int = 500
+    #: λ_t of the tracking set Ω_t: artificial steady states stay in λ_t (X̄ × Ū), λ_t ∈ (0, 1)
+    lambda_t: float = 0.99
 
     def _check(self, where: str) -> None:
         _require(0 < self.epsilon < 1, f"{where}.epsilon", "must be in (0, 1)")
@@ -188,6 +306,7 @@ class SetsConfig:
         _require(self.margin >= 0, f"{where}.margin", "must be >= 0")
         _require(self.max_s >= 1, f"{where}.max_s", "must be >= 1")
         _require(self.moas_max_iter >= 1, f"{where}.moas_max_iter", "must be >= 1")
+        _require(0 < self.lambda_t < 1, f"{where}.lambda_t", "must be in (0, 1) (Ω_t is finitely determined only then)")
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""``controller.json`` (schema ``tbmpc.controller/1``): everything the online law needs.
+"""``controller.json`` (schema ``tbmpc.controller/2``): everything the online law needs.
 
 DESIGN.md §2: the model (A, B, τ), the feedback K and A_K = A + B K, the QP
 (10) weights Q, R, P and horizon N, the constraint sets X, U, the disturbance
@@ -6,13 +6,19 @@ set W, the tube Z (outer polytope plus the ε-outer mRPI parameters
 ``{epsilon, s, alpha}`` of Raković et al. 2005), the tightened sets
 X̄ = X ⊖ Z (H = [I; −I]) and Ū = U ⊖ K Z (H = [[1], [−1]]), the terminal set
 X̄f(0) (MOAS of Gilbert & Tan 1991) and its support values on the rows of X̄
-and Ū, from which λ(X_r) has a closed form (DESIGN.md §3), and the OSQP
-settings of the online QP — plus provenance (the sets and config files).
+and Ū, from which λ(X_r) has a closed form, the tracking set Ω_t with the
+steady-state map M_θ and the admissible waypoint range (Limon et al. 2008/2010,
+:mod:`tbmpc_cli.sets.tracking`), the online law (``tracking`` or ``paper``)
+with its offset weight T, and the solver settings of the online QP — plus
+provenance (the sets and config files).
 
 Loading refuses, naming the file and key: a wrong or unknown schema, a
 truncated file, NaN/Inf, wrong shapes, a missing or mismatching checksum,
 and content that is inconsistent (A_K ≠ A + B K, P not the Lyapunov solution
-of §3, A_K not Schur, X̄/Ū not in the [I; −I] form the runtime relies on).
+of §3, A_K not Schur, X̄/Ū not in the [I; −I] form the runtime relies on) —
+and the math of the design is re-verified (:mod:`tbmpc_cli.sets.verify`: X̄ ⊆
+X ⊖ Z, Ū ⊆ U ⊖ K Z, both terminal sets inside the constraints and invariant),
+since a checksum is no protection against a deliberate edit.
 """
 
 from __future__ import annotations
@@ -27,11 +33,18 @@ from tbmpc_cli.artifacts import Artifact, load_json_artifact, write_json_artifac
 from tbmpc_cli.config import Config
 from tbmpc_cli.controller import ControllerError
 from tbmpc_cli.errors import DesignError, TbmpcError
+from tbmpc_cli.controller.condensed import LAWS, CondensedQP, condense
+from tbmpc_cli.controller.solvers import SOLVERS
 from tbmpc_cli.sets.design import terminal_lambda
+from tbmpc_cli.sets.errors import SetsError
 from tbmpc_cli.sets.mrpi import MRPI
 from tbmpc_cli.sets.polytope import Polytope
+from tbmpc_cli.sets.tracking import TrackingSet, tracking_from_payload, tracking_payload
+from tbmpc_cli.sets.verify import verify_terminal, verify_tightening, verify_tracking
 
-SCHEMA = "tbmpc.controller/1"
+SCHEMA = "tbmpc.controller/2"
+#: earlier schemas, refused with a message naming what changed
+OLD_SCHEMAS = {"tbmpc.controller/1": "before the tracking law (Ω_t, M_θ, T) and the DAQP solver"}
 
 #: polytopes stored in controller.json, with their dimension
 POLYTOPES: dict[str, int] = {"X": 3, "U": 1, "W": 3, "Z": 3, "Xbar": 3, "Ubar": 1, "Xf0": 3}
@@ -39,13 +52,16 @@ POLYTOPES: dict[str, int] = {"X": 3, "U": 1, "W": 3, "Z": 3, "Xbar": 3, "Ubar": 
 
 @dataclass(frozen=True)
 class SolverSettings:
-    """OSQP settings of QP (10) (Stellato et al. 2020). ``adaptive_rho`` and ``polish``
-    are off so that the Python runtime runs exactly the iterations of the generated
-    C code (OSQP's embedded mode 1 has neither)."""
+    """The online QP's solver (:mod:`.solvers`): ``name`` is ``daqp`` (exact dual active set, the
+    default) or ``osqp``; ``eps``, ``rho``, ``sigma``, ``alpha``, ``scaling`` and ``check_termination``
+    are OSQP's (Stellato et al. 2020; fixed ρ, no polishing), ``max_iter``, ``time_limit`` and
+    ``margin`` apply to both."""
 
+    name: str = "daqp"
     eps: float = 1.0e-6
     max_iter: int = 4000
-    #: seconds; 0 disables (the C code has no clock)
+    #: seconds per step's solve (step() only: reset and set_reference are never timed); 0 disables;
+    #: the C code has no clock
     time_limit: float = 0.004
     #: tightening of X̄, Ū and X̄f inside the QP (absolute, same units as the constraints)
     margin: float = 1.0e-5
@@ -98,7 +114,12 @@ class ControllerArtifact:
     xf0_support_xbar: np.ndarray  # h_{X̄f(0)}(rows of X̄), (6,)
     xf0_support_ubar: np.ndarray  # h_{K X̄f(0)}(rows of Ū), (2,)
     mrpi: dict[str, Any]  # {"epsilon", "s", "alpha", "M", "scale" (3,), "n_directions"} of Raković 2005 Alg. 1
+    tracking: TrackingSet
     moas_index: int = 0
+    #: the online law: "tracking" (Limon et al. 2010) or "paper" (QP (10) with λ X̄f(0) ⊕ {X_r})
+    law: str = "tracking"
+    #: offset weight of the tracking law, V_O = T (θ − r)²
+    T: float = 1000.0
     solver: SolverSettings = field(default_factory=SolverSettings)
 
     # ------------------------------------------------------------------ derived
@@ -124,6 +145,20 @@ class ControllerArtifact:
         """λ(X_r) of DESIGN.md §3 in closed form from the stored support values
         (:func:`tbmpc_cli.sets.design.terminal_lambda`; U_r = 0); negative when X_r ∉ X̄."""
         return terminal_lambda(self, x_r)  # type: ignore[arg-type]  # same attributes as SetsDesign
+
+    @property
+    def waypoint_range(self) -> tuple[float, float]:
+        """The admissible waypoints [θ_lo, θ_hi] of the tracking law (steady states in λ_t (X̄ × Ū))."""
+        return self.tracking.theta_lo, self.tracking.theta_hi
+
+    def condensed(self) -> CondensedQP:
+        """The nominal QP of this artifact's law in condensed form (:mod:`.condensed`)."""
+        return condense(
+            self.law, A=self.A, B=self.B, K=self.K, Q=self.Q, R=float(self.R[0, 0]), P=self.P, N=self.N,
+            x_lo=self.x_lo, x_hi=self.x_hi, u_lo=self.u_lo, u_hi=self.u_hi, margin=self.solver.margin,
+            Hf=self.Xf0.H, hf=self.Xf0.h, Homega=self.tracking.omega.H, homega=self.tracking.omega.h,
+            Mtheta=self.tracking.Mtheta, T=self.T,
+        )
 
     def without_time_limit(self) -> "ControllerArtifact":
         """The same law with OSQP's wall-clock limit off, for simulated time (a simulated flight
@@ -152,6 +187,9 @@ class ControllerArtifact:
             "xf0_support_ubar": self.xf0_support_ubar,
             "mrpi": dict(self.mrpi),
             "moas_index": self.moas_index,
+            "tracking": tracking_payload(self.tracking),
+            "law": self.law,
+            "T": self.T,
             "solver": asdict(self.solver),
         }
         return doc
@@ -206,7 +244,19 @@ class ControllerArtifact:
         scale = np.asarray(self.mrpi.get("scale"), dtype=float)
         if scale.shape != (3,) or not np.all(np.isfinite(scale)) or np.any(scale <= 0):
             raise fail("mrpi", "needs 'scale': 3 positive numbers")
+        if self.law not in LAWS:
+            raise fail("law", f"expected one of {', '.join(LAWS)}, got {self.law!r}")
+        if not (self.T > 0 and np.isfinite(self.T)):
+            raise fail("T", "the offset weight must be a finite number > 0")
+        try:  # the math of the design, not its checksum (tbmpc_cli.sets.verify)
+            verify_tightening(self.tube(), self.K, self.X, self.U, self.Xbar, self.Ubar, where)
+            verify_terminal(self.AK, self.K, self.Xbar, self.Ubar, self.Xf0, where)
+            verify_tracking(self.A, self.B, self.K, self.Xbar, self.Ubar, self.tracking, where)
+        except SetsError as err:
+            raise ControllerError(str(err)) from err
         s = self.solver
+        if s.name not in SOLVERS:
+            raise fail("solver", f"'name' must be one of {', '.join(SOLVERS)}, got {s.name!r}")
         if not (0 < s.eps < 1e-2 and s.max_iter >= 1 and s.time_limit >= 0 and 0 <= s.margin < 1e-2):
             raise fail("solver", "eps in (0, 0.01), max_iter >= 1, time_limit >= 0, margin in [0, 0.01) are required")
         if not (s.rho > 0 and s.sigma > 0 and 0 < s.alpha < 2 and s.scaling >= 0 and s.check_termination >= 1):
@@ -276,7 +326,11 @@ def from_design(design: Any, cfg: Config, where: str = "sets.json") -> Controlle
             "scale": np.asarray(mrpi.scale, dtype=float).ravel().tolist(), "n_directions": int(mrpi.n_directions),
         },
         moas_index=int(getattr(design, "moas_index", 0)),
-        solver=SolverSettings(eps=c.qp_eps, max_iter=c.qp_max_iter, time_limit=c.qp_time_limit, margin=c.qp_margin),
+        tracking=design.tracking,
+        law=c.law,
+        T=float(c.T),
+        solver=SolverSettings(name=c.solver, eps=c.qp_eps, max_iter=c.qp_max_iter, time_limit=c.qp_time_limit,
+                              margin=c.qp_margin),
     )
     art.validate(where)
     return art
@@ -302,6 +356,11 @@ def _solver(doc: Artifact) -> SolverSettings:
         if name not in raw:
             raise doc.error("solver", f"missing setting '{name}'")
         v = raw[name]
+        if f.type in ("str", str):
+            if not isinstance(v, str):
+                raise doc.error("solver", f"setting '{name}' must be a string")
+            kwargs[name] = v
+            continue
         typ = int if f.type in ("int", int) else float
         if isinstance(v, bool) or not isinstance(v, (int, float)) or (typ is int and not isinstance(v, int)):
             raise doc.error("solver", f"setting '{name}' must be {'an integer' if typ is int else 'a number'}")
@@ -314,7 +373,11 @@ def _solver(doc: Artifact) -> SolverSettings:
 def load_controller(path: str | Path) -> ControllerArtifact:
     """Load and check ``controller.json``; every problem is a :class:`ControllerError` naming file and key."""
     try:
-        doc = load_json_artifact(path, SCHEMA)
+        doc = load_json_artifact(path, [SCHEMA, *OLD_SCHEMAS])
+        if doc.schema in OLD_SCHEMAS:
+            raise ControllerError(f"{path}: schema '{doc.schema}' was written by an earlier tbmpc "
+                                  f"({OLD_SCHEMAS[doc.schema]}); this version reads '{SCHEMA}': "
+                                  "export the controller again from a sets.json of this version")
         if "checksum" not in doc:
             raise ControllerError(f"{path}: missing key 'checksum'; a controller must be written by tbmpc export")
         polys = {}
@@ -339,6 +402,9 @@ def load_controller(path: str | Path) -> ControllerArtifact:
             xf0_support_ubar=doc.array("xf0_support_ubar", (2,)),
             mrpi={k: mrpi.get(k) for k in ("epsilon", "s", "alpha", "M", "scale", "n_directions")},
             moas_index=doc.integer("moas_index", minimum=0),
+            tracking=tracking_from_payload(doc.mapping("tracking"), f"{path}: key 'tracking'"),
+            law=doc["law"] if isinstance(doc["law"], str) else "",
+            T=doc.number("T", positive=True),
             solver=_solver(doc),
             **polys,
         )

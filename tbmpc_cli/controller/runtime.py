@@ -1,20 +1,34 @@
-"""The online Tube-Based MPC law (DESIGN.md §2–3; Mayne, Seron & Raković 2005, law (6)).
+"""The online Tube-Based MPC law of one axis (Mayne, Seron & Raković 2005, law (6)).
 
-Per step k, with the measured state X_k:
+Per step k, with the measured state X_k and the nominal state X̄_k:
 
-1. QP (10) is solved at the nominal state X̄_k for the waypoint X_r = [r, 0, 0]
-   with the terminal set λ X̄f(0) ⊕ {X_r}, λ in closed form
-   (:meth:`ControllerArtifact.terminal_lambda`); its first move is Ū_k.
-2. The applied input is U_k = Ū_k + K (X_k − X̄_k).
-3. The nominal state evolves on its own: X̄_{k+1} = A X̄_k + B Ū_k.
+1. the nominal QP of the artifact's law (:mod:`.condensed`) is solved at X̄_k:
+   ``tracking`` (the default; Limon et al. 2010) with an artificial steady
+   state θ and the terminal set Ω_t, or ``paper`` — QP (10) of the paper with
+   the terminal set λ X̄f(0) ⊕ {X_r}, λ in closed form
+   (:meth:`ControllerArtifact.terminal_lambda`); its first move is Ū_k;
+2. the applied input is U_k = Ū_k + K (X_k − X̄_k), clipped to U (it lies in U
+   whenever X_k − X̄_k ∈ Z, since Ū ⊕ K Z ⊆ U; ``last.clipped`` says when it
+   did not, and ``last.tube_excess`` how far X_k − X̄_k lies outside Z's outer
+   polytope — 0 inside);
+3. the nominal state evolves on its own: X̄_{k+1} = A X̄_k + B Ū_k.
 
-Never NaN, never unchecked: a solve counts only when OSQP reports "solved"
-and the whole plan, propagated exactly through the model from X̄_k, stays in
-X̄ (i = 1..N−1), Ū (i = 0..N−1) and the terminal set. Otherwise the step falls
-back to the tail of the previous (checked) plan extended by the terminal law
-Ū = K (X̄_N − X_r) — feasible by construction, since λ X̄f(0) ⊕ {X_r} is
-invariant under A_K about the equilibrium X_r and inside X̄, with K λ X̄f(0)
-⊆ Ū — flags it in :attr:`TubeMPC.last` and counts it in :attr:`TubeMPC.fallbacks`.
+Never NaN, never unchecked: a solve counts only when the solver reports an
+optimum and the whole plan, propagated exactly from X̄_k, lies in the
+untightened sets (:meth:`CondensedQP.check`). Otherwise the step falls back to
+the tail of the previous checked plan extended by the terminal law —
+K (X̄_N − x̄_s) + ū_s with the plan's θ (tracking), K (X̄_N − X_r) (paper) —
+feasible by invariance of the terminal set; it is flagged in
+:attr:`TubeMPC.last` and counted in :attr:`TubeMPC.fallbacks`.
+
+Waypoints. With the tracking law every waypoint r in the admissible range
+[θ_lo, θ_hi] (steady states in λ_t (X̄ × Ū)) is accepted by a closed-form test
+— no solve, so acceptance never depends on time or load — because the QP's
+constraints do not depend on r: the nominal state then converges to r
+(Limon et al. 2008, Theorem 1). ``reset(x0, r)`` solves once, untimed, and
+refuses an x0 outside the N-step domain of attraction of Ω_t. With the paper
+law ``set_reference`` runs an untimed trial solve on a probe copy of the QP,
+so a refused waypoint leaves the controller exactly as it was.
 """
 
 from __future__ import annotations
@@ -26,7 +40,8 @@ from pathlib import Path
 import numpy as np
 
 from tbmpc_cli.controller.artifact import ControllerArtifact, load_controller
-from tbmpc_cli.controller.qp import NominalQP, QPSolution
+from tbmpc_cli.controller.condensed import INF, CondensedQP
+from tbmpc_cli.controller.solvers import DaqpSolver, OsqpSolver, QPSolver, Solution
 
 #: tolerance of the plan check (the QP is tightened by ``solver.margin`` ≫ this)
 CHECK_TOL = 1e-12
@@ -34,65 +49,64 @@ CHECK_TOL = 1e-12
 
 @dataclass(frozen=True)
 class StepInfo:
-    """Diagnostics of the last solve (``TubeMPC.last``)."""
+    """Diagnostics of the last step (``TubeMPC.last``)."""
 
     status: str
     iterations: int
-    solve_time: float  # seconds in OSQP's solve
-    step_time: float  # seconds for the whole step (QP + λ + checks + feedback)
+    solve_time: float  # seconds in the solver call
+    step_time: float  # seconds for the whole step (QP + checks + feedback)
     fallback: bool
+    #: λ of the paper law's terminal set (NaN for the tracking law)
     lam: float
+    #: the artificial steady-state position θ of the plan (tracking; NaN for the paper law)
+    theta: float
+    #: U_k was outside U and clipped to it
+    clipped: bool
+    #: max_i (H_Z,i (X_k − X̄_k) − h_Z,i)⁺ over the rows (unit normals) of Z's outer polytope [state units]
+    tube_excess: float
 
 
-class _Plan:
-    """A checked nominal plan: inputs Ū_0..Ū_{N−1} for the reference ``x_r``, made at the
-    nominal state of step ``k`` (before that step's move)."""
-
-    __slots__ = ("u", "x_r", "k")
-
-    def __init__(self, u: np.ndarray, x_r: np.ndarray, k: int):
-        self.u = u
-        self.x_r = x_r
-        self.k = k
+def make_solver(art: ControllerArtifact, qp: CondensedQP) -> QPSolver:
+    """The solver named by ``art.solver.name`` for ``qp``."""
+    s = art.solver
+    if s.name == "osqp":
+        return OsqpSolver(qp, eps=s.eps, max_iter=s.max_iter, rho=s.rho, sigma=s.sigma, alpha=s.alpha,
+                          scaling=s.scaling, check_termination=s.check_termination)
+    return DaqpSolver(qp, max_iter=s.max_iter)
 
 
 class TubeMPC:
-    """The runtime controller of one axis (DESIGN.md §2)."""
+    """The runtime controller of one axis (module docstring)."""
 
     def __init__(self, art: ControllerArtifact, axis: str = "x"):
         if axis not in art.axes:
             raise ValueError(f"axis '{axis}' is not controlled by this artifact (axes: {', '.join(art.axes)})")
         self.art = art
         self.axis = axis
-        self.qp = NominalQP(art)
-        # trial solves of set_reference run on a second copy of QP (10), warm-started from the
-        # main one's last solution, so that a refused waypoint leaves the controller exactly as it
-        # was (and a replayed nominal trajectory, which never sees the refusals, is bit-identical)
-        self.probe = NominalQP(art)
+        self.law = art.law
+        self.cqp = art.condensed()
+        self.solver = make_solver(art, self.cqp)
+        # the paper law's trial solves run on a second copy, so that a refused waypoint leaves no trace
+        self.probe = make_solver(art, self.cqp) if self.law == "paper" else None
         N = art.N
-        # prediction matrices for the exact plan check: X̄_{1..N} = Φ X̄_0 + Γ Ū
-        Phi = np.zeros((3 * N, 3))
-        Gam = np.zeros((3 * N, N))
-        Ai = np.eye(3)
-        powers = [Ai]
-        for i in range(N):
-            Ai = art.A @ Ai
-            powers.append(Ai)
-            Phi[3 * i : 3 * i + 3] = Ai
-            for j in range(i + 1):
-                Gam[3 * i : 3 * i + 3, j] = (powers[i - j] @ art.B)[:, 0]
-        self._Phi, self._Gam = Phi, Gam
-        # the plan check compares v = [X̄_1..X̄_{N−1}, Ū_0..Ū_{N−1}] with these bounds in one go
-        self._v = np.empty(4 * N - 3)
-        self._v_lo = np.concatenate([np.tile(art.x_lo, N - 1), np.full(N, art.u_lo)]) - CHECK_TOL
-        self._v_hi = np.concatenate([np.tile(art.x_hi, N - 1), np.full(N, art.u_hi)]) + CHECK_TOL
         self._K = art.K[0].copy()
         self._B = art.B[:, 0].copy()
+        self._A = art.A
+        self._u_lo, self._u_hi = float(-art.U.h[1]), float(art.U.h[0])
+        self._ZH, self._Zh = art.Z.H, art.Z.h
+        self._PhiN = self.cqp.Phi[3 * (N - 2) : 3 * (N - 1)] if N > 1 else np.eye(3)
+        self._GamN = self.cqp.Gam[3 * (N - 2) : 3 * (N - 1), : N - 1] if N > 1 else np.zeros((3, 0))
         self._x: np.ndarray | None = None
         self._u: float = float("nan")
-        self._plan: _Plan | None = None
-        self._x_r = np.zeros(3)
+        self._r = float("nan")
         self._lam = float("nan")
+        # the reference-dependent parts of f and the bounds
+        self._fr = np.zeros(self.cqp.nz)
+        self._lo_r = self.cqp.b_lo0.copy()
+        self._hi_r = self.cqp.b_hi0.copy()
+        #: the last checked plan z (inputs, and θ for tracking), made at the nominal state of step ``_plan_k``
+        self._plan: np.ndarray | None = None
+        self._plan_k = -1
         self.fallbacks = 0
         self.steps = 0
         self.last: StepInfo | None = None
@@ -118,135 +132,153 @@ class TubeMPC:
 
     @property
     def reference(self) -> float:
-        return float(self._x_r[0])
+        return self._r
 
     @property
     def lam(self) -> float:
-        """λ of the current terminal set λ X̄f(0) ⊕ {X_r}."""
+        """λ of the paper law's terminal set λ X̄f(0) ⊕ {X_r} (NaN for the tracking law)."""
         return self._lam
+
+    @property
+    def waypoint_range(self) -> tuple[float, float]:
+        """Admissible waypoints: [θ_lo, θ_hi] (tracking) or the position range of X̄ (paper, where a
+        waypoint must also be reachable within N steps)."""
+        if self.law == "tracking":
+            return self.art.waypoint_range
+        return float(self.art.x_lo[0]), float(self.art.x_hi[0])
 
     # ------------------------------------------------------------------ API
 
     def reset(self, x0, reference: float) -> None:
-        """Start from the measured state: X̄_0 := x0. ValueError when QP (10) is infeasible from x0
-        for this waypoint (or the waypoint is not admissible)."""
+        """Start from the measured state: X̄_0 := x0, with the waypoint ``reference``. ValueError when
+        the waypoint is not admissible or x0 lies outside the QP's N-step domain of attraction."""
         x0 = _state(x0)
-        self._x = x0
-        self._u = float("nan")
-        self._plan = None
+        r = self._admissible(reference)
+        self._x, self._u, self._plan, self._plan_k = None, float("nan"), None, -1
         self.fallbacks = 0
         self.steps = 0
         self.last = None
-        self._x_r = np.full(3, np.nan)
-        self.qp.cold()
+        self.solver.reset()
+        if self.law == "tracking":
+            self._set_terms(r, float("nan"))
+            sol = self._solve(self.solver, x0, 0.0)
+            if not self._accept(sol, x0, r, 0.0):
+                raise ValueError(
+                    f"state {np.round(x0, 4).tolist()} is outside the domain of attraction of the tracking law "
+                    f"(no admissible plan of N = {self.art.N} steps into Ω_t; {sol.status})"
+                )
+            self._x = x0
+            self._plan, self._plan_k = sol.z.copy(), 0
+            return
+        self._x = x0
         try:
-            with self.probe.untimed():  # initialisation: not bounded by the real-time limit
-                self.set_reference(reference)
+            self._paper_reference(r)
         except ValueError:
             self._x = None
             raise
 
     def set_reference(self, r: float) -> None:
-        """New waypoint X_r = [r, 0, 0]. ValueError when X_r ∉ X̄, λ(X_r) ≤ 0, or QP (10)
-        is not solvable from the current nominal state (waypoints must be close enough,
-        as in the paper's flights); the previous reference is then kept."""
+        """New waypoint r (position; X_r = [r, 0, 0]). ValueError when it is not admissible (the
+        message names the admissible range); the previous waypoint is then kept."""
         if self._x is None:
             raise RuntimeError("call reset(x0, reference=r) first")
-        if isinstance(r, bool) or not isinstance(r, (int, float, np.floating, np.integer)) or not np.isfinite(r):
-            raise ValueError(f"reference must be a finite number (waypoint position), got {r!r}")
-        x_r = np.array([float(r), 0.0, 0.0])
-        art = self.art
-        if np.any(x_r < art.x_lo) or np.any(x_r > art.x_hi):
-            raise ValueError(
-                f"waypoint {r:g} is outside the tightened position range X̄ "
-                f"[{art.x_lo[0]:g}, {art.x_hi[0]:g}] m; it is not admissible"
-            )
-        lam = art.terminal_lambda(x_r)
-        if not lam > 1e-9:
-            raise ValueError(f"waypoint {r:g} is not admissible: λ(X_r) = {lam:.3g} leaves no terminal set")
-        self.probe.set_reference(x_r, lam)
-        self.probe.start_from(self.qp)
-        sol = self.probe.solve(self._x)
-        u = self._checked(sol, x_r, lam)
-        if u is None:
-            raise ValueError(
-                f"waypoint {r:g} is not reachable from the current nominal state "
-                f"{np.round(self._x, 4).tolist()} within N = {art.N} steps (QP (10): {sol.status}); "
-                "choose a closer waypoint"
-            )
-        self.qp.set_reference(x_r, lam)
-        self.qp.start_from(self.probe)  # the accepted plan warm-starts the next step (not a cold start)
-        self._x_r, self._lam = x_r, lam
-        self._plan = _Plan(u, x_r, self.steps)
+        r = self._admissible(r)
+        if self.law == "tracking":
+            self._set_terms(r, float("nan"))
+        else:
+            self._paper_reference(r)
 
     def step(self, x) -> float:
-        """Measured state X_k (3,) -> applied input U_k = Ū_k + K (X_k − X̄_k); advances X̄."""
+        """Measured state X_k (3,) -> applied input U_k = Ū_k + K (X_k − X̄_k) (clipped to U); advances X̄."""
         t0 = time.perf_counter()
         if self._x is None:
             raise RuntimeError("call reset(x0, reference=r) first")
         x = _state(x)
         xb = self._x
-        sol = self.qp.solve(xb)
-        u = self._checked(sol, self._x_r, self._lam)
-        fallback = u is None
+        sol = self._solve(self.solver, xb, self.art.solver.time_limit)
+        fallback = not self._accept(sol, xb, self._r, self._lam)
         if fallback:
-            u = self._fallback_plan()
+            z = self._fallback_plan()
             self.fallbacks += 1
         else:
-            self._plan = _Plan(u, self._x_r, self.steps)
-        ubar = float(u[0])
-        U = ubar + float(self._K @ (x - xb))
-        self._x = self.art.A @ xb + self._B * ubar
+            z = sol.z
+        self._plan, self._plan_k = z.copy(), self.steps
+        ubar = float(z[0])
+        e = x - xb
+        U = ubar + float(self._K @ e)
+        clipped = not (self._u_lo <= U <= self._u_hi)
+        if clipped:
+            U = min(max(U, self._u_lo), self._u_hi)
+        excess = max(0.0, float(np.max(self._ZH @ e - self._Zh)))
+        self._x = self._A @ xb + self._B * ubar
         self._u = ubar
         self.steps += 1
         self.last = StepInfo(
-            status=sol.status,
-            iterations=sol.iterations,
-            solve_time=sol.solve_time,
-            step_time=time.perf_counter() - t0,
-            fallback=fallback,
-            lam=self._lam,
+            status=sol.status, iterations=sol.iterations, solve_time=sol.solve_time,
+            step_time=time.perf_counter() - t0, fallback=fallback, lam=self._lam,
+            theta=float(z[self.art.N]) if self.law == "tracking" else float("nan"),
+            clipped=clipped, tube_excess=excess,
         )
         return U
 
     # ------------------------------------------------------------------ internals
 
-    def _checked(self, sol: QPSolution, x_r: np.ndarray, lam: float) -> np.ndarray | None:
-        """The plan's inputs if OSQP solved and the plan, propagated exactly from X̄_k, is feasible
-        (X̄_i ∈ X̄ for i = 1..N−1, Ū_i ∈ Ū, X̄_N ∈ λ X̄f(0) ⊕ {X_r}); NaN fails every comparison."""
-        if not sol.solved:
-            return None
-        u = sol.u
-        X = self._Phi @ self._x
-        X += self._Gam @ u
-        n = 3 * (self.art.N - 1)
-        v = self._v
-        v[:n] = X[:n]
-        v[n:] = u
-        if not (np.all(v >= self._v_lo) and np.all(v <= self._v_hi)):
-            return None
-        if not np.all(self.qp.Hf @ (X[n:] - x_r) <= lam * self.qp.hf + CHECK_TOL):
-            return None
-        return u.copy()
+    def _admissible(self, r) -> float:
+        if isinstance(r, bool) or not isinstance(r, (int, float, np.floating, np.integer)) or not np.isfinite(r):
+            raise ValueError(f"reference must be a finite number (waypoint position), got {r!r}")
+        r = float(r)
+        lo, hi = self.waypoint_range
+        if not lo <= r <= hi:
+            what = ("steady states in λ_t (X̄ × Ū)" if self.law == "tracking" else "the tightened position range X̄")
+            raise ValueError(f"waypoint {r:g} m is outside the admissible range [{lo:.4f}, {hi:.4f}] m ({what})")
+        return r
+
+    def _set_terms(self, r: float, lam: float) -> None:
+        self._fr, self._lo_r, self._hi_r = self.cqp.reference_terms(r, 0.0 if np.isnan(lam) else lam)
+        np.clip(self._lo_r, -INF, INF, out=self._lo_r)
+        self._r, self._lam = r, lam
+
+    def _solve(self, solver: QPSolver, x0: np.ndarray, time_limit: float) -> Solution:
+        q = self.cqp
+        off = q.S @ x0
+        return solver.solve(q.F @ x0 + self._fr, self._lo_r + off, self._hi_r + off, time_limit)
+
+    def _accept(self, sol: Solution, x0: np.ndarray, r: float, lam: float) -> bool:
+        return sol.ok and self.cqp.check(sol.z, x0, r, 0.0 if np.isnan(lam) else lam, CHECK_TOL)
+
+    def _paper_reference(self, r: float) -> None:
+        """The paper law's waypoint change: λ(X_r) in closed form, then a trial solve on the probe."""
+        lam = self.art.terminal_lambda(np.array([r, 0.0, 0.0]))
+        if not lam > 1e-9:
+            raise ValueError(f"waypoint {r:g} m is not admissible: λ(X_r) = {lam:.3g} leaves no terminal set")
+        saved = (self._fr, self._lo_r, self._hi_r, self._r, self._lam)
+        self._set_terms(r, lam)
+        assert self.probe is not None and self._x is not None
+        self.probe.reset()
+        sol = self._solve(self.probe, self._x, 0.0)
+        if not self._accept(sol, self._x, r, lam):
+            self._fr, self._lo_r, self._hi_r, self._r, self._lam = saved
+            raise ValueError(
+                f"waypoint {r:g} m is not reachable from the current nominal state "
+                f"{np.round(self._x, 4).tolist()} within N = {self.art.N} steps under the paper law ({sol.status}); "
+                "choose a closer waypoint, or use controller.law: tracking"
+            )
+        self._plan, self._plan_k = sol.z.copy(), self.steps
 
     def _fallback_plan(self) -> np.ndarray:
         """The last checked plan from the current nominal state: as it is when it was made at this
-        state (set_reference), else shifted by one step and extended by the terminal law K (X̄_N − X_r)."""
+        state, else shifted by one step and extended by the terminal law (module docstring)."""
         plan = self._plan
         assert plan is not None  # reset() always leaves a checked plan
-        if plan.k == self.steps:
-            return plan.u
-        tail = plan.u[1:]
-        # X̄_N of the shifted plan from the current nominal state: the state after N−1 tail moves,
-        # then one more move by the terminal law
+        if self._plan_k == self.steps:
+            return plan
         N = self.art.N
-        if N > 1:
-            xN = self._Phi[3 * (N - 2) : 3 * (N - 1)] @ self._x + self._Gam[3 * (N - 2) : 3 * (N - 1), : N - 1] @ tail
-        else:
-            xN = self._x
-        u_new = np.concatenate([tail, [float(self._K @ (xN - plan.x_r))]])
-        self._plan = _Plan(u_new, plan.x_r, self.steps)
-        return u_new
+        tail = plan[1:N]
+        xN = self._PhiN @ self._x + self._GamN @ tail  # X̄ after the N − 1 tail moves
+        z = plan.copy()
+        z[: N - 1] = tail
+        z[N - 1] = self.cqp.terminal_input(plan, xN, self._K, self._r)
+        return z
 
 
 def _state(x) -> np.ndarray:

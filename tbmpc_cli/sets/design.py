@@ -14,7 +14,12 @@ constraints (3):
    the paper's text says Riccati but prints this equation);
 6. the terminal set X̄f(0): the MOAS of x⁺ = A_K x under x ∈ X̄, K x ∈ Ū
    (Gilbert & Tan 1991, :mod:`.moas`), with its support values in the rows of
-   X̄ and Ū stored so that λ(X_r) has a closed form online (:func:`terminal_lambda`).
+   X̄ and Ū stored so that λ(X_r) has a closed form online (:func:`terminal_lambda`);
+7. the terminal set for tracking Ω_t over (x̄, θ) and the admissible waypoint range
+   (Limon et al. 2008/2010, :mod:`.tracking`).
+
+Both terminal sets are computed, so that either online law can be exported from
+one ``sets.json`` (``controller.law``).
 """
 
 from __future__ import annotations
@@ -34,8 +39,12 @@ from tbmpc_cli.sets.errors import InfeasibleDesign, SetsError
 from tbmpc_cli.sets.moas import moas
 from tbmpc_cli.sets.mrpi import MRPI, mrpi_outer, require_schur
 from tbmpc_cli.sets.polytope import Polytope
+from tbmpc_cli.sets.tracking import TrackingSet, tracking_from_payload, tracking_payload, tracking_set
+from tbmpc_cli.sets.verify import verify_terminal, verify_tightening, verify_tracking
 
-SCHEMA = "tbmpc.sets/1"
+SCHEMA = "tbmpc.sets/2"
+#: the schema before the tracking set Ω_t was added: refused with a message naming the change
+OLD_SCHEMAS = {"tbmpc.sets/1": "before the tracking law's terminal set Ω_t"}
 STATE_NAMES = ("position", "velocity", "angle")
 
 
@@ -138,6 +147,7 @@ class SetsDesign:
     xf0_support_ubar: np.ndarray
     moas_index: int
     tightening: Tightening
+    tracking: TrackingSet
     timings: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -158,6 +168,9 @@ class SetsDesign:
             "Xbar": {"lower": (-self.Xbar.h[3:]).tolist(), "upper": self.Xbar.h[:3].tolist()},
             "Ubar": float(min(self.Ubar.h)),
             "moas": {"index": self.moas_index, "rows": int(len(self.Xf0.h))},
+            "Omega_t": {"index": self.tracking.index, "rows": int(len(self.tracking.omega.h)),
+                        "lambda_t": self.tracking.lambda_t,
+                        "waypoints": [self.tracking.theta_lo, self.tracking.theta_hi]},
             "eig_AK": [complex(e).__repr__() for e in np.linalg.eigvals(self.AK)],
             "feasible": self.feasible,
             "timings": self.timings,
@@ -205,6 +218,9 @@ def design_sets(model: LinearModel, W: Polytope, cfg: Config) -> SetsDesign:
     mo = moas(AK, C, c, max_iter=cfg.sets.moas_max_iter)
     timings["moas"] = time.perf_counter() - t
     Xf0 = mo.set
+    t = time.perf_counter()
+    track = tracking_set(A, B, K, tight.Xbar, tight.Ubar, cfg.sets.lambda_t, max_iter=cfg.sets.moas_max_iter)
+    timings["omega_t"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
     return SetsDesign(
         tau=model.tau,
@@ -228,6 +244,7 @@ def design_sets(model: LinearModel, W: Polytope, cfg: Config) -> SetsDesign:
         xf0_support_ubar=Xf0.support(tight.Ubar.H @ K),
         moas_index=mo.index,
         tightening=tight,
+        tracking=track,
         timings=timings,
     )
 
@@ -279,6 +296,7 @@ def save_sets(path: str | Path, d: SetsDesign, inputs: Sequence[str | Path] = ()
         "Xf0": d.Xf0.to_dict(with_vertices=False),
         "Xf0_support": {"Xbar": d.xf0_support_xbar, "Ubar": d.xf0_support_ubar},
         "moas": {"index": d.moas_index, "rows": len(d.Xf0.h)},
+        "tracking": tracking_payload(d.tracking),
         "condition8": d.tightening.rows,
         "feasible": d.feasible,
         "timings": d.timings,
@@ -288,8 +306,12 @@ def save_sets(path: str | Path, d: SetsDesign, inputs: Sequence[str | Path] = ()
 
 def load_sets(path: str | Path) -> SetsDesign:
     """Load ``sets.json`` and rebuild the design; Z's stored faces are re-derived from the
-    generators (A_K, W, s, α) and a mismatch is refused."""
-    art = load_json_artifact(path, SCHEMA)
+    generators (A_K, W, s, α) and a mismatch is refused; the tightening and both terminal sets are
+    re-verified (:mod:`.verify`); a file of an older schema is refused naming the change."""
+    art = load_json_artifact(path, [SCHEMA, *OLD_SCHEMAS])
+    if art.schema in OLD_SCHEMAS:
+        raise SetsError(f"{art.path}: schema '{art.schema}' was written by an earlier tbmpc ({OLD_SCHEMAS[art.schema]}); "
+                        f"this version reads '{SCHEMA}': rerun tbmpc sets")
     where = f"{art.path}: key"
 
     def poly(key: str, dim: int) -> Polytope:
@@ -324,11 +346,15 @@ def load_sets(path: str | Path) -> SetsDesign:
     us = art.array("Xf0_support", (len(Ubar.h),), value=sup.get("Ubar"))
     rows = art["condition8"]
     tight = Tightening(Xbar=Xbar, Ubar=Ubar, rows=rows if isinstance(rows, list) else [], margin=0.0)
+    track = tracking_from_payload(art["tracking"], f"{where} 'tracking'")
+    verify_tightening(mr, K, X, U, Xbar, Ubar, str(art.path))
+    verify_terminal(AK, K, Xbar, Ubar, Xf0, str(art.path))
+    verify_tracking(A, B, K, Xbar, Ubar, track, str(art.path))
     return SetsDesign(
         tau=art.number("tau", positive=True), A=A, B=B, K=K, AK=AK, Q=Q, R=R,
         N=art.integer("N", minimum=1), P=P, X=X, U=U, W=W, mrpi=mr, Z=Zo, Xbar=Xbar, Ubar=Ubar, Xf0=Xf0,
         xf0_support_xbar=xs, xf0_support_ubar=us, moas_index=int(art.mapping("moas").get("index", -1)),
-        tightening=tight, timings=dict(art.doc.get("timings", {})),
+        tightening=tight, tracking=track, timings=dict(art.doc.get("timings", {})),
     )
 
 

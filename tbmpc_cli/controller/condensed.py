@@ -1,0 +1,208 @@
+"""The nominal QP of both online laws in condensed form (inputs and θ only).
+
+Per axis, the nominal model X̄_{i+1} = A X̄_i + B Ū_i is eliminated by the
+prediction matrices X̄_i = Φ_i X̄_0 + Γ_i U (i = 1..N, U = [Ū_0..Ū_{N−1}]),
+so that the QP has N (paper law) or N + 1 (tracking law: U and θ) decision
+variables z and reads, in the form of DAQP and OSQP,
+
+    minimise   ½ zᵀ H z + fᵀ z,            f  = F X̄_0 + F_r r
+    subject to b_lo ≤ z_j ≤ b_hi,  j < m_s   (the inputs: Ū)
+               b_lo ≤ G z ≤ b_hi            (the states X̄_1..X̄_{N−1} ∈ X̄ and the terminal set)
+    with       b_hi = b_hi,0 + S X̄_0 + S_r r + L_λ λ,   b_lo = b_lo,0 + S X̄_0 + S_r r,
+
+where r is the waypoint (position) and λ the terminal scaling of the paper
+law (0 for tracking). Only f and the bounds change online; H and G are
+constant, so a dual active-set solver factorises H once (Arnström, Bemporad
+& Axehill, "A dual active-set solver for embedded quadratic programming
+using recursive LDLᵀ updates", IEEE TAC 67(8), 2022).
+
+Laws (paper symbols; X_r = [r, 0, 0], U_r = 0):
+
+* ``paper`` — QP (10) of the paper: Σ_{i=1}^{N−1} ‖X̄_i − X_r‖²_Q + Σ_{i=0}^{N−1} ‖Ū_i‖²_R
+  + ‖X̄_N − X_r‖²_P with X̄_N ∈ λ X̄f(0) ⊕ {X_r}.
+* ``tracking`` — Limon et al. 2010, problem (13) (from Limon et al. 2008, eq. (7)):
+  an artificial steady state (x̄_s, ū_s) = M_θ θ is a decision variable,
+  Σ_{i=0}^{N−1} ‖X̄_i − x̄_s‖²_Q + ‖Ū_i − ū_s‖²_R + ‖X̄_N − x̄_s‖²_P + T (θ − r)²,
+  with (X̄_N, θ) ∈ Ω_t (:mod:`tbmpc_cli.sets.tracking`). The constraints do
+  not depend on r, so every admissible r keeps the QP feasible.
+
+Every set is tightened by ``margin`` inside the QP; :meth:`CondensedQP.check`
+tests a solution against the untightened sets (with ``tol``), by the same
+exact propagation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: what stands for ±∞ in the bound vectors (DAQP's and OSQP's own "infinity" are both 1e30)
+INF = 1.0e30
+
+LAWS = ("tracking", "paper")
+
+
+@dataclass
+class CondensedQP:
+    """The QP of one law for one axis (module docstring); all arrays float64, row-major."""
+
+    law: str
+    N: int
+    nz: int  # N (paper) or N + 1 (tracking)
+    ms: int  # simple bounds on z[:ms] (= N: the inputs)
+    H: np.ndarray  # (nz, nz), symmetric positive definite
+    F: np.ndarray  # (nz, 3)
+    Fr: np.ndarray  # (nz,)
+    G: np.ndarray  # (m − ms, nz)
+    S: np.ndarray  # (m, 3)
+    Sr: np.ndarray  # (m,)
+    Llam: np.ndarray  # (m,)
+    b_lo0: np.ndarray  # (m,) with −INF for one-sided rows
+    b_hi0: np.ndarray  # (m,)
+    margin: float
+    #: prediction matrices X̄_{1..N} = Φ X̄_0 + Γ U: (3N, 3), (3N, N)
+    Phi: np.ndarray
+    Gam: np.ndarray
+    #: tracking: (x̄_s, ū_s) = M_θ θ, (4,); paper: zeros
+    Mtheta: np.ndarray
+    #: rows of the terminal constraint in the bound vectors: m − n_term .. m
+    n_term: int
+
+    @property
+    def m(self) -> int:
+        return self.ms + self.G.shape[0]
+
+    # ------------------------------------------------------------------ online vectors
+
+    def reference_terms(self, r: float, lam: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The parts of f, b_lo, b_hi that change with the reference: (F_r r, b_lo,0 + S_r r, b_hi,0 + S_r r + L_λ λ)."""
+        return self.Fr * r, self.b_lo0 + self.Sr * r, self.b_hi0 + self.Sr * r + self.Llam * lam
+
+    def check(self, z: np.ndarray, x0: np.ndarray, r: float, lam: float = 0.0, tol: float = 1e-12) -> bool:
+        """z is feasible for the untightened sets from X̄_0 = x0 (NaN fails every comparison)."""
+        _, lo, hi = self.reference_terms(r, lam)
+        off = self.S @ x0
+        lo, hi = lo + off, hi + off
+        finite_lo = lo > -INF / 2
+        lo = np.where(finite_lo, lo - self.margin - tol, -np.inf)
+        hi = hi + self.margin + tol
+        v = np.concatenate([z[: self.ms], self.G @ z])
+        return bool(np.all(v >= lo) and np.all(v <= hi))
+
+    def terminal_input(self, z: np.ndarray, xN: np.ndarray, K: np.ndarray, r: float) -> float:
+        """The terminal law at X̄_N: K (X̄_N − x̄_s) + ū_s (tracking, θ = z[N]) or K (X̄_N − X_r) (paper)."""
+        if self.law == "tracking":
+            th = float(z[self.N])
+            return float(K @ (xN - self.Mtheta[:3] * th)) + float(self.Mtheta[3]) * th
+        return float(K @ (xN - np.array([r, 0.0, 0.0])))
+
+
+def prediction(A: np.ndarray, B: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray]:
+    """Φ (3N, 3) and Γ (3N, N) with X̄_i = Φ_i X̄_0 + Γ_i U, i = 1..N (block row i − 1)."""
+    n = A.shape[0]
+    Phi = np.zeros((n * N, n))
+    Gam = np.zeros((n * N, N))
+    powers = [np.eye(n)]
+    for i in range(N):
+        powers.append(A @ powers[-1])
+        Phi[n * i : n * i + n] = powers[i + 1]
+        for j in range(i + 1):
+            Gam[n * i : n * i + n, j] = (powers[i - j] @ B).ravel()
+    return Phi, Gam
+
+
+def condense(
+    law: str, *, A: np.ndarray, B: np.ndarray, K: np.ndarray, Q: np.ndarray, R: float, P: np.ndarray, N: int,
+    x_lo: np.ndarray, x_hi: np.ndarray, u_lo: float, u_hi: float, margin: float,
+    Hf: np.ndarray | None = None, hf: np.ndarray | None = None,
+    Homega: np.ndarray | None = None, homega: np.ndarray | None = None,
+    Mtheta: np.ndarray | None = None, T: float = 0.0,
+) -> CondensedQP:
+    """Build the :class:`CondensedQP` of ``law`` (module docstring). The paper law needs the terminal
+    set X̄f(0) = {H_f x ≤ h_f}; the tracking law needs Ω_t = {H_ω (x, θ) ≤ h_ω}, M_θ and T > 0."""
+    if law not in LAWS:
+        raise ValueError(f"unknown law {law!r} (expected one of {', '.join(LAWS)})")
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float).reshape(3, 1)
+    K = np.asarray(K, dtype=float).reshape(1, 3)
+    Phi, Gam = prediction(A, B, N)
+    track = law == "tracking"
+    nz = N + 1 if track else N
+    Mt = np.asarray(Mtheta, dtype=float).ravel() if track else np.zeros(4)
+
+    # ---- cost as ‖E‖²_W with E = L z + M0 X̄_0 + Mr r
+    if track:
+        # E = [X̄_0 − x̄_s; …; X̄_N − x̄_s; Ū − ū_s 1; θ − r]
+        Phi0 = np.vstack([np.eye(3), Phi])
+        Gam0 = np.vstack([np.zeros((3, N)), Gam])
+        ones_x = np.tile(Mt[:3], N + 1).reshape(-1, 1)
+        L = np.block([
+            [Gam0, -ones_x],
+            [np.eye(N), -np.full((N, 1), Mt[3])],
+            [np.zeros((1, N)), np.ones((1, 1))],
+        ])
+        M0 = np.vstack([Phi0, np.zeros((N + 1, 3))])
+        Mr = np.r_[np.zeros(3 * (N + 1) + N), -1.0]
+        w = np.r_[np.tile(np.diag(Q), N), np.diag(P), np.full(N, R), T]
+        Wm = np.zeros((len(w), len(w)))
+        Wm[np.diag_indices(len(w))] = w
+        # Q and P enter as full blocks (P is not diagonal)
+        Wm[3 * N : 3 * N + 3, 3 * N : 3 * N + 3] = P
+        for i in range(N):
+            Wm[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = Q
+    else:
+        # E = [X̄_1 − X_r; …; X̄_N − X_r; Ū]
+        L = np.vstack([Gam, np.eye(N)])
+        M0 = np.vstack([Phi, np.zeros((N, 3))])
+        Mr = np.r_[-np.tile([1.0, 0.0, 0.0], N), np.zeros(N)]
+        Wm = np.zeros((4 * N, 4 * N))
+        for i in range(N - 1):
+            Wm[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] = Q
+        Wm[3 * (N - 1) : 3 * N, 3 * (N - 1) : 3 * N] = P
+        Wm[3 * N :, 3 * N :] = R * np.eye(N)
+    H = 2.0 * L.T @ Wm @ L
+    H = 0.5 * (H + H.T)
+    F = 2.0 * L.T @ Wm @ M0
+    Fr = 2.0 * L.T @ Wm @ Mr
+
+    # ---- constraints: simple bounds on Ū, then X̄_1..X̄_{N−1} (two-sided box rows), then the terminal set
+    rows_G, rows_S, rows_Sr, rows_L, lo0, hi0 = [], [], [], [], [], []
+    pad = np.zeros((3 * (N - 1), nz - N))
+    if N > 1:
+        rows_G.append(np.hstack([Gam[: 3 * (N - 1)], pad]))
+        rows_S.append(-Phi[: 3 * (N - 1)])
+        rows_Sr.append(np.zeros(3 * (N - 1)))
+        rows_L.append(np.zeros(3 * (N - 1)))
+        lo0.append(np.tile(x_lo + margin, N - 1))
+        hi0.append(np.tile(x_hi - margin, N - 1))
+    GN, PhiN = Gam[3 * (N - 1) :], Phi[3 * (N - 1) :]
+    if track:
+        Hw = np.asarray(Homega, dtype=float)
+        hw = np.asarray(homega, dtype=float)
+        Hx, Ht = Hw[:, :3], Hw[:, 3:]
+        rows_G.append(np.hstack([Hx @ GN, Ht]))
+        rows_S.append(-Hx @ PhiN)
+        rows_Sr.append(np.zeros(len(hw)))
+        rows_L.append(np.zeros(len(hw)))
+        hi0.append(hw - margin)
+        n_term = len(hw)
+    else:
+        Hf_, hf_ = np.asarray(Hf, dtype=float), np.asarray(hf, dtype=float)
+        rows_G.append(Hf_ @ GN)
+        rows_S.append(-Hf_ @ PhiN)
+        rows_Sr.append(Hf_[:, 0].copy())  # + H_f X_r
+        rows_L.append(hf_.copy())  # + λ h_f
+        hi0.append(np.full(len(hf_), -margin))
+        n_term = len(hf_)
+    lo0.append(np.full(n_term, -INF))
+    G = np.vstack(rows_G)
+    S = np.vstack([np.zeros((N, 3)), *rows_S])
+    Sr = np.concatenate([np.zeros(N), *rows_Sr])
+    Llam = np.concatenate([np.zeros(N), *rows_L])
+    b_lo0 = np.concatenate([np.full(N, u_lo + margin), *lo0])
+    b_hi0 = np.concatenate([np.full(N, u_hi - margin), *hi0])
+    return CondensedQP(
+        law=law, N=N, nz=nz, ms=N, H=H, F=F, Fr=Fr, G=G, S=S, Sr=Sr, Llam=Llam, b_lo0=b_lo0, b_hi0=b_hi0,
+        margin=float(margin), Phi=Phi, Gam=Gam, Mtheta=Mt, n_term=n_term,
+    )

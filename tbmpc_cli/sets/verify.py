@@ -1,0 +1,87 @@
+"""Re-verification of a stored tube design: the math, not the checksum.
+
+A design file's checksum guards against accidents (a truncated copy, a flipped
+bit); anyone can recompute it after a deliberate edit. So the loaders of
+``sets.json`` and ``controller.json`` re-check every claim the online law
+relies on, from the stored generators (A_K, W, s, α of Z) and sets:
+
+1. X̄ ⊆ X ⊖ Z and Ū ⊆ U ⊖ K Z: h_X̄(H_i) ≤ h_X,i − h_Z(H_i) row by row, with h_Z
+   the exact support of the ε-outer mRPI set (Raković et al. 2005) — 8 support
+   values, microseconds;
+2. the paper law's terminal set X̄f(0): inside X̄ with K X̄f(0) ⊆ Ū, and
+   invariant under A_K — at its vertices (Qhull half-space intersection, a few
+   ms): v ∈ X̄, K v ∈ Ū and H_f A_K v ≤ h_f for every vertex v;
+3. the tracking set Ω_t (:mod:`.tracking`): M_θ is the steady-state map of
+   (A, B), the admissible range is the one its rows give, and at every vertex
+   w of Ω_t the constraints hold and H_ω A_w w ≤ h_ω (invariance) — ~20 ms for
+   the ~190 rows of a typical design.
+
+Vertices make the invariance check exact for a polytope (a linear function
+attains its maximum at a vertex). Each check raises :class:`SetsError`
+naming the key and the excess; tolerances are relative to the bound.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tbmpc_cli.sets.errors import SetsError
+from tbmpc_cli.sets.mrpi import MRPI
+from tbmpc_cli.sets.polytope import Polytope
+from tbmpc_cli.sets.tracking import TrackingSet, augmented, steady_state_map, theta_range
+
+#: relative tolerance of the checks (stored values are round-tripped through JSON exactly)
+TOL = 1e-7
+
+
+def _excess(values: np.ndarray, bounds: np.ndarray) -> float:
+    return float(np.max(values - bounds - TOL * (1.0 + np.abs(bounds)), initial=-np.inf))
+
+
+def verify_tightening(Z: MRPI, K: np.ndarray, X: Polytope, U: Polytope, Xbar: Polytope, Ubar: Polytope,
+                      where: str) -> None:
+    """X̄ ⊆ X ⊖ Z and Ū ⊆ U ⊖ K Z by support values (check 1)."""
+    e = _excess(Xbar.support(X.H), X.h - Z.support(X.H))
+    if e > 0:
+        raise SetsError(f"{where}: key 'Xbar': X̄ is not inside X ⊖ Z (by {e:.3g}); the file was edited, regenerate it")
+    e = _excess(Ubar.support(U.H), U.h - Z.support(U.H @ K))
+    if e > 0:
+        raise SetsError(f"{where}: key 'Ubar': Ū is not inside U ⊖ K Z (by {e:.3g}); the file was edited, regenerate it")
+
+
+def verify_terminal(AK: np.ndarray, K: np.ndarray, Xbar: Polytope, Ubar: Polytope, Xf0: Polytope, where: str) -> None:
+    """X̄f(0) ⊆ X̄, K X̄f(0) ⊆ Ū and A_K X̄f(0) ⊆ X̄f(0), at the vertices (check 2)."""
+    V = _vertices(Xf0, where, "Xf0")
+    bad = [
+        ("inside X̄", _excess(V @ Xbar.H.T, Xbar.h)),
+        ("K X̄f(0) inside Ū", _excess(V @ (Ubar.H @ K).T, Ubar.h)),
+        ("invariant under A_K", _excess(V @ (Xf0.H @ AK).T, Xf0.h)),
+    ]
+    for what, e in bad:
+        if e > 0:
+            raise SetsError(f"{where}: key 'Xf0': the terminal set is not {what} (by {e:.3g}); regenerate the file")
+
+
+def verify_tracking(A: np.ndarray, B: np.ndarray, K: np.ndarray, Xbar: Polytope, Ubar: Polytope,
+                    ts: TrackingSet, where: str, key: str = "tracking") -> None:
+    """Check 3 of the module docstring."""
+    Mt = steady_state_map(A, B)
+    if not np.allclose(Mt, ts.Mtheta, rtol=1e-7, atol=1e-9):
+        raise SetsError(f"{where}: key '{key}': M_θ is not the steady-state map of the model's A, B; regenerate the file")
+    lo, hi = theta_range(Mt, Xbar, Ubar, ts.lambda_t)
+    if not (np.isclose(lo, ts.theta_lo, rtol=1e-9, atol=1e-12) and np.isclose(hi, ts.theta_hi, rtol=1e-9, atol=1e-12)):
+        raise SetsError(f"{where}: key '{key}': the admissible waypoint range [{ts.theta_lo:g}, {ts.theta_hi:g}] is not "
+                        f"the one of λ_t (X̄ × Ū), [{lo:g}, {hi:g}]; regenerate the file")
+    Aw, C, c = augmented(A, B, K, Xbar, Ubar, ts.lambda_t)
+    V = _vertices(ts.omega, where, key)
+    for what, e in (("inside the constraints", _excess(V @ C.T, c)),
+                    ("invariant under the terminal law", _excess(V @ (ts.omega.H @ Aw).T, ts.omega.h))):
+        if e > 0:
+            raise SetsError(f"{where}: key '{key}': Ω_t is not {what} (by {e:.3g}); regenerate the file")
+
+
+def _vertices(P: Polytope, where: str, key: str) -> np.ndarray:
+    try:
+        return P.vertex_enumeration()
+    except SetsError as err:
+        raise SetsError(f"{where}: key '{key}': {err}") from err
