@@ -50,12 +50,16 @@ def simulate_to_log(
     yaw: Optional[float] = None,
     progress: Optional[Callable[[float], None]] = None,
 ) -> dict[str, Any]:
-    """Fly, write the log atomically (tbmpc_cli.logs.writer) and return :func:`flight_summary` plus the path."""
+    """Fly, write the log atomically (tbmpc_cli.logs.writer) with the config's topics, message types,
+    frame and command signs (:mod:`tbmpc_cli.sim.topics`) and return :func:`flight_summary` plus the
+    path and the topics written."""
     from tbmpc_cli.logs.writer import write_flight  # the file formats live in tbmpc_cli.logs
+    from tbmpc_cli.sim.topics import config_layout
 
     record = simulate_flight(cfg, scenario, seed, duration, policy=policy, yaw=yaw, progress=progress)
-    write_flight(record, out, fmt=fmt, storage=storage)  # type: ignore[arg-type]
-    summary = {"log": str(out), "format": fmt, "scenario": scenario, "seed": seed}
+    layout = config_layout(record, cfg, ros_version=1 if fmt in ("bag", "mcap-ros1") else 2)
+    write_flight(layout.record, out, fmt=fmt, storage=storage, extra=layout.extra, skip=layout.skip)  # type: ignore[arg-type]
+    summary = {"log": str(out), "format": fmt, "scenario": scenario, "seed": seed, "topics": layout.topics}
     if fmt == "rosbag2":
         summary["storage"] = storage
     summary.update(flight_summary(record, cfg.constraints))

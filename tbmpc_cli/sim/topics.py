@@ -1,0 +1,401 @@
+"""A simulated flight laid out as the config's ``log:`` section reads it: its topics, message
+types, field paths, frames and command signs, so that ``tbmpc ingest`` and ``tbmpc replay``
+with the same config read back the flight the simulator flew.
+
+The simulator's :class:`~tbmpc_cli.logs.record.FlightRecord` is in the z-up ENU world with an
+FLU body (REP 103) and carries the command U per heading axis as a Twist. Ingest maps what it
+reads to that world by ``p_world = M p_raw`` and ``R_world = M R_raw B`` (:func:`ingest_frame`):
+
+* ``log.frame: ned`` (PX4): ``M = T`` with ``T = [[0, 1, 0], [1, 0, 0], [0, 0, −1]]`` (north,
+  east, down -> east, north, up) and ``B = diag(1, −1, −1)`` (FRD -> FLU body), as
+  px4_ros_com's ``frame_transforms`` does;
+* ``log.frame: enu`` with ``log.pose``: ``M = diag(signs) · Π(up_axis)``, ``B = Mᵀ``
+  (:func:`tbmpc_cli.logs.states.frame_matrix`).
+
+So the simulator writes the inverse, ``p_raw = Mᵀ p_world``, ``R_raw = Mᵀ R_world Bᵀ``
+(M and B are orthogonal), each field divided by its sign (a leading ``-`` in the path), and
+each command field ``U / (sign · scale)`` (ingest reads ``U = sign · scale · field``).
+
+Message type of a topic (:func:`choose_type`), first match wins: the px4_msgs type of a PX4
+topic name (``vehicle_local_position``, ``/fmu/out/vehicle_attitude``, ... ; definitions in
+:mod:`.px4_msgs`), then the standard ROS types the readers know (PoseStamped for ``log.pose``,
+Twist for ``linear.x``, TwistStamped, PointStamped, Vector3Stamped, Odometry,
+Float64MultiArray for ``data[i]``), else a type made for the paths (``tbmpc_sim/msg/...``,
+float64 leaves, a header), whose definition is embedded in the log like any custom type.
+Every configured path must resolve to a number (a 4-array for ``log.attitude.q``); a topic's
+message carries all the roles configured on it (position and velocity of
+``vehicle_local_position`` share one message). Velocities are the simulator's true
+velocity at each mocap frame (PX4's estimator outputs a smooth velocity).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+import numpy as np
+
+from tbmpc_cli.config import Config
+from tbmpc_cli.logs.messages import typestore
+from tbmpc_cli.logs.record import FlightRecord
+from tbmpc_cli.logs.states import frame_matrix, quat_to_matrix
+from tbmpc_cli.logs.writer import ExtraTopic, POSE_TYPES
+from tbmpc_cli.sim.errors import SimError
+from tbmpc_cli.sim.px4_msgs import px4_type
+
+#: NED <-> ENU (symmetric and its own inverse) and FRD <-> FLU
+NED_TO_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+FRD_TO_FLU = np.diag([1.0, -1.0, -1.0])
+#: the boot time of the simulated PX4 (its ``timestamp`` fields count µs from boot)
+BOOT_OFFSET_S = 10.0
+_PATH = re.compile(r"^-?[A-Za-z_][A-Za-z0-9_]*(\[\d+\])?(\.[A-Za-z_][A-Za-z0-9_]*(\[\d+\])?)*$")
+_NUMERIC = {"bool", "byte", "char", "int8", "uint8", "int16", "uint16", "int32", "uint32", "int64", "uint64",
+            "float32", "float64"}
+#: standard types tried in this order for a topic that is not a PX4 one
+STANDARD_TYPES = ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped", "geometry_msgs/msg/PoseStamped",
+                  "geometry_msgs/msg/PointStamped", "geometry_msgs/msg/Vector3Stamped", "nav_msgs/msg/Odometry",
+                  "std_msgs/msg/Float64MultiArray")
+
+
+# --------------------------------------------------------------------------- field paths
+
+
+@dataclass(frozen=True)
+class FieldPath:
+    """A configured field path: ``parts`` ((name, index or None), ...) and the ``sign`` of a leading ``-``."""
+
+    text: str
+    parts: tuple[tuple[str, Optional[int]], ...]
+    sign: float
+
+    @classmethod
+    def parse(cls, spec: str, key: str) -> "FieldPath":
+        if not isinstance(spec, str) or not _PATH.match(spec):
+            raise SimError(f"key '{key}' = {spec!r} is not a field path (write e.g. linear.x, -roll_body or data[1])")
+        parts = []
+        for part in spec.lstrip("-").split("."):
+            m = re.match(r"^(\w+)(?:\[(\d+)\])?$", part)
+            assert m is not None
+            parts.append((m.group(1), None if m.group(2) is None else int(m.group(2))))
+        return cls(spec, tuple(parts), -1.0 if spec.startswith("-") else 1.0)
+
+
+@dataclass
+class _Field:
+    path: FieldPath
+    #: (n,) for a number, (n, k) for a whole array (log.attitude.q)
+    values: np.ndarray
+    key: str
+
+
+@dataclass
+class _Topic:
+    topic: str
+    role: str
+    stamp: np.ndarray
+    log_time: np.ndarray
+    fields: list[_Field] = field(default_factory=list)
+    #: a type that must be used (log.pose: a pose type the readers know)
+    only: tuple[str, ...] = ()
+
+
+def _resolve(ts: Any, msgtype: str, path: FieldPath, width: int) -> bool:
+    """Does ``path`` name a number (``width`` 0) or a numeric array of ``width`` entries in ``msgtype``?"""
+    from rosbags.interfaces import Nodetype
+
+    current = msgtype
+    for i, (name, idx) in enumerate(path.parts):
+        try:
+            fields = dict(ts.get_msgdef(current).fields)
+        except Exception:  # rosbags: unknown type
+            return False
+        if name not in fields:
+            return False
+        node, spec = fields[name]
+        last = i == len(path.parts) - 1
+        if node in (Nodetype.ARRAY, Nodetype.SEQUENCE):
+            (inner_node, inner_spec), count = spec
+            if idx is None:
+                return (last and width > 0 and inner_node == Nodetype.BASE and inner_spec[0] in _NUMERIC
+                        and (node == Nodetype.SEQUENCE or count == width))
+            if node == Nodetype.ARRAY and idx >= count:
+                return False
+            if inner_node == Nodetype.BASE:
+                return last and width == 0 and inner_spec[0] in _NUMERIC
+            current = inner_spec
+            continue
+        if idx is not None:
+            return False
+        if node == Nodetype.BASE:
+            return last and width == 0 and spec[0] in _NUMERIC
+        current = spec
+    return False
+
+
+def _width(f: _Field) -> int:
+    return 0 if f.values.ndim == 1 else int(f.values.shape[1])
+
+
+def choose_type(ts: Any, t: _Topic, ros_version: int) -> tuple[str, Optional[str]]:
+    """(message type, its definition or None for a standard one) for topic ``t`` (module docstring)."""
+    candidates: list[tuple[str, Optional[str]]] = []
+    px4 = px4_type(t.topic)
+    if px4 is not None and not t.only:
+        candidates.append(px4)
+    candidates += [(name, None) for name in (t.only or STANDARD_TYPES)]
+    for name, text in candidates:
+        store = typestore(ros_version, {name: text}) if text else ts
+        if all(_resolve(store, name, f.path, _width(f)) for f in t.fields):
+            return name, text
+    if t.only:
+        raise SimError(f"key '{t.fields[0].key}': no pose type ({', '.join(t.only)}) has these fields")
+    return _made_type(t)
+
+
+def _camel(text: str) -> str:
+    words = re.findall(r"[A-Za-z0-9]+", text)
+    name = "".join(w[:1].upper() + w[1:] for w in words) or "Topic"
+    return name if name[0].isalpha() else "T" + name
+
+
+def _made_type(t: _Topic) -> tuple[str, str]:
+    """A ``tbmpc_sim/msg/<Topic>`` type with a header and the configured paths as float64 fields
+    (nested messages for dotted paths, arrays for indexed ones)."""
+    root = _camel(t.topic)
+    tree: dict[str, Any] = {}
+    for f in t.fields:
+        node = tree
+        for i, (name, idx) in enumerate(f.path.parts):
+            last = i == len(f.path.parts) - 1
+            if last:
+                size = _width(f) if idx is None else idx + 1
+                prev = node.get(name)
+                if isinstance(prev, dict):
+                    raise SimError(f"key '{f.key}' = '{f.path.text}': '{name}' is used both as a number and a message")
+                node[name] = max(int(prev or 0), size)
+            else:
+                if idx is not None:
+                    raise SimError(f"key '{f.key}' = '{f.path.text}': an index inside a path needs a message array; "
+                                   "the simulator writes plain fields (use e.g. data[1] or a.b)")
+                child = node.setdefault(name, {})
+                if not isinstance(child, dict):
+                    raise SimError(f"key '{f.key}' = '{f.path.text}': '{name}' is used both as a number and a message")
+                node = child
+    sections: list[tuple[str, str]] = []
+
+    def emit(name: str, node: dict[str, Any]) -> None:
+        lines = ["std_msgs/Header header"] if name == root else []
+        for fname, sub in node.items():
+            if isinstance(sub, dict):
+                child = name + _camel(fname)
+                lines.append(f"tbmpc_sim/{child} {fname}")
+                emit(child, sub)
+            else:
+                lines.append(f"float64 {fname}" if sub == 0 else f"float64[{sub}] {fname}")
+        sections.append((name, "\n".join(lines) + "\n"))
+
+    emit(root, tree)
+    main = next(text for n, text in sections if n == root)
+    deps = "".join("=" * 80 + f"\nMSG: tbmpc_sim/{n}\n{text}" for n, text in sections if n != root)
+    return f"tbmpc_sim/msg/{root}", main + deps
+
+
+def _set(doc: dict[str, Any], path: FieldPath, value: Any) -> None:
+    node = doc
+    for i, (name, idx) in enumerate(path.parts):
+        last = i == len(path.parts) - 1
+        if idx is not None:
+            arr = node.setdefault(name, [])
+            while len(arr) <= idx:
+                arr.append(0.0 if last else {})
+            if last:
+                arr[idx] = value
+            else:
+                node = arr[idx]
+        elif last:
+            node[name] = value
+        else:
+            node = node.setdefault(name, {})
+
+
+# --------------------------------------------------------------------------- frames
+
+
+def ingest_frame(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
+    """(M, B) of the config: ingest reads ``p_world = M p_raw``, ``R_world = M R_raw B`` (module docstring)."""
+    lc = cfg.log
+    if getattr(lc, "frame", "enu") == "ned":
+        return NED_TO_ENU.copy(), FRD_TO_FLU.copy()
+    pose = getattr(lc, "pose", None)
+    if pose is not None:
+        M = frame_matrix(pose.up_axis, pose.signs)
+        return M, M.T.copy()
+    return np.eye(3), np.eye(3)
+
+
+def matrix_to_quat_wxyz(R: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) rotation matrices -> (n, 4) unit quaternions (w, x, y, z), w ≥ 0 (Shepperd 1978:
+    the largest of 1 + tr R, 1 + 2R_ii − tr R picks the well-conditioned formula)."""
+    R = np.asarray(R, dtype=float).reshape(-1, 3, 3)
+    tr = np.trace(R, axis1=1, axis2=2)
+    cand = np.stack([1 + tr, 1 + 2 * R[:, 0, 0] - tr, 1 + 2 * R[:, 1, 1] - tr, 1 + 2 * R[:, 2, 2] - tr], axis=1)
+    k = np.argmax(cand, axis=1)
+    q = np.empty((len(R), 4))
+    for i in range(4):
+        m = k == i
+        if not m.any():
+            continue
+        Rm, s = R[m], 2.0 * np.sqrt(cand[m, i])
+        a01, a02, a12 = Rm[:, 0, 1], Rm[:, 0, 2], Rm[:, 1, 2]
+        b10, b20, b21 = Rm[:, 1, 0], Rm[:, 2, 0], Rm[:, 2, 1]
+        if i == 0:
+            q[m] = np.stack([s / 4, (b21 - a12) / s, (a02 - b20) / s, (b10 - a01) / s], axis=1)
+        elif i == 1:
+            q[m] = np.stack([(b21 - a12) / s, s / 4, (a01 + b10) / s, (a02 + b20) / s], axis=1)
+        elif i == 2:
+            q[m] = np.stack([(a02 - b20) / s, (a01 + b10) / s, s / 4, (a12 + b21) / s], axis=1)
+        else:
+            q[m] = np.stack([(b10 - a01) / s, (a02 + b20) / s, (a12 + b21) / s, s / 4], axis=1)
+    q *= np.where(q[:, :1] < 0, -1.0, 1.0)
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+# --------------------------------------------------------------------------- the layout
+
+
+@dataclass
+class Layout:
+    """What to write: the record (topics renamed, data in the config's frame), streams of the
+    record to leave out, extra topics, and per role the topic and message type (for the summary)."""
+
+    record: FlightRecord
+    skip: tuple[str, ...]
+    extra: list[ExtraTopic]
+    topics: dict[str, dict[str, str]]
+
+
+def _world_velocity(rec: FlightRecord) -> np.ndarray:
+    """The true world velocity at each pose (heading-frame truth rotated by the flight's yaw)."""
+    j = np.searchsorted(rec.truth.stamp, rec.pose.stamp)
+    j = np.clip(j, 0, len(rec.truth.stamp) - 1)
+    T = rec.truth.data[j]
+    c, s = np.cos(rec.yaw), np.sin(rec.yaw)
+    return np.stack([c * T[:, 1] - s * T[:, 4], s * T[:, 1] + c * T[:, 4], np.zeros(len(j))], axis=1)
+
+
+def _px4_time(t: np.ndarray, start: float) -> np.ndarray:
+    return np.round((np.asarray(t) - start + BOOT_OFFSET_S) * 1e6).astype(np.uint64)
+
+
+def config_layout(record: FlightRecord, cfg: Config, ros_version: int = 2) -> Layout:
+    """Lay ``record`` out as ``cfg.log`` reads it (module docstring)."""
+    lc = cfg.log
+    rec = dataclasses.replace(record, topics=dict(record.topics))
+    M, B = ingest_frame(cfg)
+    identity = np.array_equal(M, np.eye(3)) and np.array_equal(B, np.eye(3))
+    world_p = record.pose.data[:, :3]
+    xyzw = record.pose.data[:, 3:7]
+    R_raw = M.T @ quat_to_matrix(xyzw) @ B.T
+    q_raw = matrix_to_quat_wxyz(R_raw)  # (w, x, y, z)
+    p_raw = world_p @ M  # rows: Mᵀ p
+    v_raw = _world_velocity(record) @ M
+    pose_t, pose_log = record.pose.stamp, record.pose.log_time
+    planned: dict[str, _Topic] = {}
+    skip: list[str] = []
+    roles: dict[str, dict[str, str]] = {}
+
+    def plan(topic: str, role: str, stamp: np.ndarray, log_time: np.ndarray, key: str) -> _Topic:
+        t = planned.get(topic)
+        if t is None:
+            t = planned[topic] = _Topic(topic, role, stamp, log_time)
+        elif t.stamp is not stamp:
+            raise SimError(f"key '{key}': topic '{topic}' also carries the {t.role}, which the simulator writes at "
+                           "other times; give the command its own topic")
+        return t
+
+    pose = getattr(lc, "pose", None)
+    if pose is not None:
+        rec.topics["pose"] = pose.topic
+        roles["pose"] = {"topic": pose.topic, "type": POSE_TYPES["PoseStamped"]}
+        if not identity:
+            data = np.column_stack([p_raw, q_raw[:, 1:], q_raw[:, :1]])
+            rec.pose = dataclasses.replace(record.pose, data=data)
+    else:
+        position, attitude = lc.position, lc.attitude
+        for axis, col in (("x", 0), ("y", 1), ("z", 2)):
+            key = f"log.position.{axis}"
+            fp = FieldPath.parse(getattr(position, axis), key)
+            plan(position.topic, "position", pose_t, pose_log, key).fields.append(_Field(fp, p_raw[:, col] * fp.sign, key))
+        fq = FieldPath.parse(attitude.q, "log.attitude.q")
+        if fq.sign < 0:
+            raise SimError("key 'log.attitude.q': a quaternion field cannot be negated")
+        plan(attitude.topic, "attitude", pose_t, pose_log, "log.attitude.q").fields.append(_Field(fq, q_raw, "log.attitude.q"))
+        skip.append("pose")
+    vel = getattr(lc, "velocity", None)
+    if vel is not None:
+        for axis, col in (("x", 0), ("y", 1), ("z", 2)):
+            key = f"log.velocity.{axis}"
+            spec = getattr(vel, axis, None) or f"twist.linear.{axis}"
+            fp = FieldPath.parse(spec, key)
+            plan(vel.topic, "velocity", pose_t, pose_log, key).fields.append(_Field(fp, v_raw[:, col] * fp.sign, key))
+    cmd = lc.command
+    if pose is not None:
+        planned_roles = {pose.topic: "pose", **{t.topic: t.role for t in planned.values()}}
+    else:
+        planned_roles = {t.topic: t.role for t in planned.values()}
+    if cmd.topic in planned_roles:
+        raise SimError(f"key 'log.command.topic': '{cmd.topic}' is also the {planned_roles[cmd.topic]} topic; "
+                       "the simulator writes commands on a topic of their own")
+    U = record.cmd.data[:, :2]
+    twist_fields = {"x": "linear.x", "y": "linear.y"}
+    paths = {a: FieldPath.parse(getattr(cmd, a), f"log.command.{a}") for a in ("x", "y")}
+    if all(paths[a].text == twist_fields[a] for a in paths) and cmd.scale == 1.0:
+        rec.topics["cmd"] = cmd.topic  # the simulator's own Twist: bit for bit (auto-hover kept)
+        roles["command"] = {"topic": cmd.topic, "type": "geometry_msgs/msg/Twist"}
+    else:
+        skip.append("cmd")
+        t = plan(cmd.topic, "command", record.cmd.stamp, record.cmd.log_time, "log.command.x")
+        for k, a in enumerate(("x", "y")):
+            t.fields.append(_Field(paths[a], U[:, k] / (paths[a].sign * cmd.scale), f"log.command.{a}"))
+    ts = typestore(ros_version)
+    extra = []
+    start = float(record.pose.stamp[0]) if len(record.pose.stamp) else 0.0
+    for t in planned.values():
+        msgtype, text = choose_type(ts, t, ros_version)
+        for r in {f.key.split(".")[1] for f in t.fields}:
+            roles[r] = {"topic": t.topic, "type": msgtype}
+        extra.append(ExtraTopic(t.topic, msgtype, t.log_time, _messages(t, msgtype, start), text))
+    return Layout(rec, tuple(skip), extra, roles)
+
+
+def _messages(t: _Topic, msgtype: str, start: float):
+    """One nested mapping per message (lazily) for :func:`tbmpc_cli.logs.messages.build_message`."""
+    px4 = msgtype.startswith("px4_msgs/")
+    stamps = _px4_time(t.stamp, start) if px4 else None
+    for i in range(len(t.stamp)):
+        doc: dict[str, Any] = {}
+        if px4:
+            doc["timestamp"] = int(stamps[i])
+            if msgtype.endswith(("LocalPosition", "Attitude", "Odometry")):
+                doc["timestamp_sample"] = int(stamps[i])
+        elif msgtype not in ("geometry_msgs/msg/Twist", "std_msgs/msg/Float64MultiArray"):
+            doc["header"] = {"stamp": float(t.stamp[i]), "frame_id": "world"}
+        for f in t.fields:
+            v = f.values[i]
+            _set(doc, f.path, [float(x) for x in v] if np.ndim(v) else float(v))
+        if msgtype == "px4_msgs/msg/VehicleLocalPosition":
+            doc.update(xy_valid=True, z_valid=True, v_xy_valid=True, v_z_valid=True, heading_good_for_control=True)
+        yield _arrays(doc)
+
+
+def _arrays(doc: Any) -> Any:
+    """Lists of numbers become numpy arrays (what build_message expects for numeric arrays)."""
+    if isinstance(doc, dict):
+        return {k: _arrays(v) for k, v in doc.items()}
+    if isinstance(doc, list):
+        if all(isinstance(v, (int, float)) for v in doc):
+            return np.asarray(doc, dtype=float)
+        return [_arrays(v) for v in doc]
+    return doc
