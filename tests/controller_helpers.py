@@ -39,7 +39,7 @@ def paper_controller() -> ControllerArtifact:
 
 def qp10_problem(a: ControllerArtifact, x0: np.ndarray, r: float):
     """QP (10) for waypoint r written from the paper with cvxpy, independently of the runtime's
-    OSQP matrices: (problem, U). The tests solve it with Clarabel as a reference; the benchmark
+    matrices, with the runtime's tightening margin: (problem, U). The tests solve it with Clarabel as a reference; the benchmark
     re-builds and solves it every step as the baseline."""
     import cvxpy as cp
 
@@ -52,7 +52,30 @@ def qp10_problem(a: ControllerArtifact, x0: np.ndarray, r: float):
     cost += cp.quad_form(X[N] - x_r, a.P)
     cons = [X[0] == x0]
     cons += [X[i + 1] == a.A @ X[i] + a.B[:, 0] * U[i] for i in range(N)]
-    cons += [X[1:N] <= np.tile(a.x_hi, (N - 1, 1)), X[1:N] >= np.tile(a.x_lo, (N - 1, 1))]
-    cons += [U <= a.u_hi, U >= a.u_lo]
-    cons += [a.Xf0.H @ (X[N] - x_r) <= lam * a.Xf0.h]
+    m = a.solver.margin  # the runtime tightens every set by this margin
+    cons += [X[1:N] <= np.tile(a.x_hi - m, (N - 1, 1)), X[1:N] >= np.tile(a.x_lo + m, (N - 1, 1))]
+    cons += [U <= a.u_hi - m, U >= a.u_lo + m]
+    cons += [a.Xf0.H @ (X[N] - x_r) <= lam * a.Xf0.h - m]
     return cp.Problem(cp.Minimize(cost), cons), U
+
+
+def tracking_problem(a: ControllerArtifact, x0: np.ndarray, r: float):
+    """The tracking law's QP (Limon et al. 2010) written from the paper with cvxpy, independently of
+    the runtime's condensed matrices: (problem, U, θ). Artificial steady state (x_s, u_s) = M_θ θ,
+    offset cost T (θ − r)², terminal constraint (X_N, θ) ∈ Ω_t."""
+    import cvxpy as cp
+
+    N, ts = a.N, a.tracking
+    X = cp.Variable((N + 1, 3))
+    U = cp.Variable(N)
+    th = cp.Variable()
+    xs, us = ts.Mtheta[:3] * th, ts.Mtheta[3] * th
+    cost = sum(cp.quad_form(X[i] - xs, a.Q) + a.R[0, 0] * cp.square(U[i] - us) for i in range(N))
+    cost += cp.quad_form(X[N] - xs, a.P) + a.T * cp.square(th - r)
+    cons = [X[0] == x0]
+    cons += [X[i + 1] == a.A @ X[i] + a.B[:, 0] * U[i] for i in range(N)]
+    m = a.solver.margin  # the runtime tightens every set by this margin
+    cons += [X[1:N] <= np.tile(a.x_hi - m, (N - 1, 1)), X[1:N] >= np.tile(a.x_lo + m, (N - 1, 1))]
+    cons += [U <= a.u_hi - m, U >= a.u_lo + m]
+    cons += [ts.omega.H[:, :3] @ X[N] + ts.omega.H[:, 3] * th <= ts.omega.h - m]
+    return cp.Problem(cp.Minimize(cost), cons), U, th

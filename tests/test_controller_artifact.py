@@ -109,8 +109,18 @@ def test_cli_export_refuses_config_that_does_not_match_the_sets(files, tmp_path)
 @pytest.mark.parametrize(
     "case, edit, message",
     [
-        ("wrong schema", lambda d: d.update(schema="tbmpc.sets/1"), "expected tbmpc.controller/1"),
-        ("future schema", lambda d: d.update(schema="tbmpc.controller/2"), "is not supported"),
+        ("wrong schema", lambda d: d.update(schema="tbmpc.sets/2"), "expected tbmpc.controller/2"),
+        ("future schema", lambda d: d.update(schema="tbmpc.controller/3"), "is not supported"),
+        ("previous release", lambda d: d.update(schema="tbmpc.controller/1"), "written by an earlier tbmpc"),
+        # re-signed edits: the checksum matches, the math does not (tbmpc_cli.sets.verify)
+        ("X̄ = X", lambda d: d["Xbar"].update(h=d["X"]["h"]), "X̄ is not inside X ⊖ Z"),
+        ("Ū = U", lambda d: d["Ubar"].update(h=d["U"]["h"]), "Ū is not inside U ⊖ K Z"),
+        ("X̄f(0) inflated", lambda d: d["Xf0"].update(h=[2 * v for v in d["Xf0"]["h"]]), "key 'Xf0'"),
+        ("Ω_t inflated", lambda d: d["tracking"]["Omega_t"].update(h=[1.5 * v for v in d["tracking"]["Omega_t"]["h"]]),
+         "Ω_t is not"),
+        ("waypoints widened", lambda d: d["tracking"].update(waypoints=[-0.5, 1.9]), "admissible waypoint range"),
+        ("unknown law", lambda d: d.update(law="lqr"), "key 'law'"),
+        ("unknown solver", lambda d: d["solver"].update(name="gurobi"), "'name' must be one of daqp, osqp"),
         ("wrong shape", lambda d: d.update(A=[[1, 0], [0, 1]]), "key 'A': expected shape 3×3"),
         ("bad polytope", lambda d: d["Xf0"].update(h=[1.0, 2.0]), "key 'Xf0'"),
         ("AK inconsistent", lambda d: d["AK"][0].__setitem__(0, 0.5), "key 'AK'"),

@@ -1,6 +1,8 @@
-"""The tube guarantee (Mayne, Seron & Raković 2005, Prop. 2): on the identified linear model
-X⁺ = A X + B U + W with W_k ∈ W, the runtime keeps X ∈ X, U ∈ U and X − X̄ ∈ Z for every
-disturbance sequence, from every initial state where QP (10) is feasible.
+"""The tube guarantee (Mayne, Seron & Raković 2005, Prop. 2; for the tracking law Limon et al.
+2010, Theorem 1): on the identified linear model X⁺ = A X + B U + W with W_k ∈ W, the runtime
+keeps X ∈ X, U ∈ U and X − X̄ ∈ Z for every disturbance sequence, from every initial state where
+the nominal QP is feasible — for both laws; the tracking law with far waypoint jumps anywhere in
+the admissible range.
 
 Disturbances: W's vertices, interior points (random convex combinations), and an adversary
 that at each step picks the vertex pushing the next state hardest toward its closest
@@ -14,6 +16,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pytest
 
 import controller_helpers as h
 from tbmpc_cli import TubeMPC
@@ -29,13 +32,15 @@ def run_episodes(art: ControllerArtifact, episodes: int, steps: int, seed: int, 
     u_max = float(art.U.h[0])
     Z = art.tube()
     ctl = TubeMPC(art, axis="x")
-    counts = {"episodes": 0, "steps": 0, "x_violations": 0, "u_violations": 0, "tube_violations": 0, "refused": 0}
+    counts = {"episodes": 0, "steps": 0, "x_violations": 0, "u_violations": 0, "tube_violations": 0, "refused": 0,
+              "clipped": 0, "jumps": 0}
+    lo, hi = ctl.waypoint_range
     usage = 0.0
     Zo = art.Z
     while counts["episodes"] < episodes:
         x0 = rng.uniform([-0.2, -0.3, -0.12], [1.4, 0.3, 0.12])
         try:
-            ctl.reset(x0, reference=float(rng.uniform(-0.2, 1.4)))
+            ctl.reset(x0, reference=float(rng.uniform(lo, hi)))
         except ValueError:
             continue  # not in the feasible region: not an initial state of the guarantee
         counts["episodes"] += 1
@@ -44,13 +49,17 @@ def run_episodes(art: ControllerArtifact, episodes: int, steps: int, seed: int, 
         errors = np.empty((steps, 3))
         for k in range(steps):
             if k % 150 == 149:
+                # tracking: a far jump anywhere in the admissible range; paper: a step of up to 0.4 m
+                r = rng.uniform(lo, hi) if art.law == "tracking" else np.clip(ctl.reference + rng.uniform(-0.4, 0.4), lo, hi)
                 try:
-                    ctl.set_reference(float(np.clip(ctl.reference + rng.uniform(-0.4, 0.4), -0.2, 1.4)))
+                    ctl.set_reference(float(r))
+                    counts["jumps"] += 1
                 except ValueError:
                     counts["refused"] += 1
             errors[k] = x - ctl.nominal_state
             u = ctl.step(x)
             counts["u_violations"] += abs(u) > u_max + 1e-12
+            counts["clipped"] += ctl.last.clipped
             x_next = art.A @ x + art.B[:, 0] * u
             if mode == 0:
                 w = V[rng.integers(len(V))]
@@ -71,16 +80,20 @@ def run_episodes(art: ControllerArtifact, episodes: int, steps: int, seed: int, 
     return counts
 
 
-def test_tube_guarantee_100_episodes_600_steps():
+@pytest.mark.parametrize("law", ["tracking", "paper"])
+def test_tube_guarantee_100_episodes_600_steps(law):
     art = h.paper_controller()
+    art.law = law
     art.solver = dataclasses.replace(art.solver, time_limit=0.0)
     counts = run_episodes(art, episodes=100, steps=600, seed=5)
     print(counts)
     assert counts["steps"] == 60_000
     assert counts["x_violations"] == 0
-    assert counts["u_violations"] == 0
+    assert counts["u_violations"] == 0 and counts["clipped"] == 0
     assert counts["tube_violations"] == 0
     assert counts["tube_usage"] > 0.6  # the adversary does push the error toward the edge of Z
+    if law == "tracking":
+        assert counts["refused"] == 0 and counts["jumps"] == 400  # 4 per episode (steps 149, 299, 449, 599)
 
 
 def test_the_check_has_teeth_disturbances_outside_W_leave_the_tube():
