@@ -5,8 +5,15 @@ nav_msgs/Odometry (``pose.pose``); velocity: geometry_msgs/TwistStamped (``twist
 Commands: any type, by dotted field path (``linear.x``, ``attitude.roll``,
 ``data[1]``), a leading ``-`` negating the field.
 
+Split topics (:func:`extract_fields`): any type, each column by field path; a field
+path may name a fixed array (``q`` of px4_msgs and ULog: a quaternion w, x, y, z) or a
+geometry_msgs/Quaternion (x, y, z, w; returned as w, x, y, z too). ULog topics carry
+columns instead of payloads (``q[0]`` ... ``q[3]``); the same field paths apply.
+
 Time of a message: its ``header.stamp`` when ``log.time`` is ``"header"`` and the
-type has a header (and the stamps are set), else the log (receive) time.
+type has a header (and the stamps are set); for px4_msgs types (no header) the
+``timestamp`` field (µs since PX4 boot, the one clock of every PX4 topic); for ULog
+the ``timestamp`` field always; else the log (receive) time.
 """
 
 from __future__ import annotations
@@ -59,6 +66,14 @@ def _decode_all(path: Path, tm: TopicMessages, role: str) -> list[Any]:
 
 
 def _stamps(path: Path, tm: TopicMessages, msgs: list[Any], time_mode: str) -> tuple[np.ndarray, str]:
+    if tm.encoding == "ulog":
+        return tm.log_ns.copy(), "ulog timestamp"
+    if time_mode == "header" and msgs and tm.msgtype.startswith("px4_msgs/") and hasattr(msgs[0], "timestamp") \
+            and not hasattr(msgs[0], "header"):
+        us = np.array([int(m.timestamp) for m in msgs], dtype=np.int64)
+        if np.all(us == 0):
+            return tm.log_ns.copy(), "log (px4 timestamps are all zero)"
+        return us * 1000, "px4 timestamp"
     if time_mode == "log" or not msgs or not hasattr(msgs[0], "header"):
         return tm.log_ns.copy(), "log"
     st = np.array([(m.header.stamp.sec, m.header.stamp.nanosec) for m in msgs], dtype=np.int64).reshape(-1, 2)
@@ -130,9 +145,85 @@ def field_getter(path: Path, topic: str, msgtype: str, spec: str, key: str) -> t
     return get, sign
 
 
+def _top_fields(tm: TopicMessages, msgs: list[Any]) -> str:
+    if tm.columns is not None:
+        names = []
+        for n in tm.columns:
+            base = re.sub(r"\[\d+\]$", "", n)
+            if base not in names:
+                names.append(base)
+        return ", ".join(names)
+    fields_here = getattr(msgs[0], "__dataclass_fields__", {}) if msgs else {}
+    return ", ".join(n for n in fields_here if not n.startswith("__"))
+
+
+def _column(path: Path, tm: TopicMessages, spec: str, key: str) -> np.ndarray:
+    """A ULog field path: ``x``, ``q`` (an array: all of ``q[0]``, ``q[1]``, ...), ``q[2]``, ``a.b``."""
+    cols = tm.columns or {}
+    name = spec.lstrip("-")
+    if name in cols:
+        return np.asarray(cols[name], dtype=float)
+    parts = [cols[f"{name}[{i}]"] for i in range(len(cols)) if f"{name}[{i}]" in cols]
+    if parts:
+        return np.stack([np.asarray(c, dtype=float) for c in parts], axis=1)
+    raise LogError(f"{path}: topic '{tm.topic}' (ULog {tm.msgtype}): {key} = '{spec}' is not a field; "
+                   f"fields: {_top_fields(tm, [])}")
+
+
+def field_values(path: Path, tm: TopicMessages, msgs: list[Any], spec: str, key: str) -> np.ndarray:
+    """(n,) numbers or (n, k) arrays of the field path ``spec`` (sign applied); a
+    geometry_msgs/Quaternion-like value (x, y, z, w attributes) comes back as (n, 4) w, x, y, z."""
+    if not _PATH.match(spec):
+        raise LogError(f"{path}: {key} = '{spec}' is not a field path (write e.g. linear.x, -roll or data[1])")
+    sign = -1.0 if spec.startswith("-") else 1.0
+    if tm.columns is not None:
+        return sign * _column(path, tm, spec, key)
+    get, _ = field_getter(path, tm.topic, tm.msgtype, spec, key)
+    try:
+        first = get(msgs[0]) if msgs else 0.0
+        if all(hasattr(first, a) for a in "xyzw") and not isinstance(first, np.ndarray):
+            vals = np.array([(v.w, v.x, v.y, v.z) for v in map(get, msgs)], dtype=float).reshape(-1, 4)
+        elif isinstance(first, (np.ndarray, list, tuple)):
+            vals = np.array([np.asarray(get(m), dtype=float) for m in msgs], dtype=float)
+            if vals.ndim != 2:
+                raise TypeError("is a ragged sequence")
+        elif isinstance(first, (bool, str, bytes)) or not isinstance(first, (int, float, np.number)):
+            raise TypeError(f"is {type(first).__name__}, not a number")
+        else:
+            vals = np.array([float(get(m)) for m in msgs], dtype=float)
+    except (AttributeError, IndexError, TypeError, ValueError) as err:
+        raise LogError(f"{path}: topic '{tm.topic}' ({tm.msgtype}): {key} = '{spec}' does not name a "
+                       f"numeric field ({err}); top-level fields: {_top_fields(tm, msgs)}") from None
+    return sign * vals
+
+
+def extract_fields(path: Path, tm: TopicMessages, time_mode: str, specs: dict[str, str], key: str,
+                   widths: dict[str, int]) -> Stream:
+    """Split topics: the columns of ``specs`` (name -> field path) side by side, each of the width in
+    ``widths`` (1 for a number, 4 for a quaternion); errors name ``key.name``."""
+    msgs = [] if tm.columns is not None else _decode_all(path, tm, key)
+    cols = []
+    for name, spec in specs.items():
+        v = field_values(path, tm, msgs, spec, f"{key}.{name}")
+        v = v[:, None] if v.ndim == 1 else v
+        if v.shape[1] != widths[name]:
+            what = "a number" if widths[name] == 1 else f"{widths[name]} numbers (w, x, y, z)"
+            raise LogError(f"{path}: topic '{tm.topic}' ({tm.msgtype}): {key}.{name} = '{spec}' has "
+                           f"{v.shape[1]} value(s) per message; it must name {what}")
+        cols.append(v)
+    vals = np.hstack(cols) if cols else np.zeros((tm.count, 0))
+    t_ns, src = _stamps(path, tm, msgs, time_mode)
+    return Stream(tm.topic, tm.msgtype, t_ns, tm.log_ns, vals, src)
+
+
 def extract_command(path: Path, tm: TopicMessages, time_mode: str, fields: dict[str, str], scale: float,
                     key: str) -> Stream:
     """(n, len(fields)): ``scale * sign * field`` per axis; marks ``auto_hover`` for an all-zero Twist."""
+    if tm.columns is not None:
+        s = extract_fields(path, tm, time_mode, fields, key, {a: 1 for a in fields})
+        s.values = scale * s.values
+        s.marks["auto_hover"] = np.zeros(tm.count, dtype=bool)
+        return s
     if tm.msgtype == TWIST and all(spec.lstrip("-") in TWIST_COLUMNS for spec in fields.values()):
         fast = decode_fixed(tm.msgtype, tm.encoding, tm.data)
         if fast is not None:

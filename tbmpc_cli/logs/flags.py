@@ -1,8 +1,17 @@
-"""Flags: mocap glitches and frozen poses (per raw sample), and the sign check per axis.
+"""Flags: mocap glitches and frozen poses (per raw sample), holes, airborne detection, the sign check.
 
 Raw pose samples marked bad are removed before smoothing; grid samples within the
 smoothing half-width h of a bad sample inherit its flag. Flags are bits
-of the dataset's ``flags`` array and are excluded from ``valid``:
+of the dataset's ``flags`` array (names in :data:`FLAG_NAMES`) and are excluded from ``valid``:
+
+* ``auto_hover`` 1, ``mocap_glitch`` 2, ``mocap_frozen`` 4, ``near_gap`` 8, ``sparse_pose`` 16;
+* ``outside_window`` 32: outside ``log.window``;
+* ``ground`` 64: less than ``log.airborne.min_height`` above the ground level (:func:`airborne`);
+* ``takeoff_landing`` 128: within ``log.airborne.margin`` s of a ground sample, or a vertical
+  speed above ``log.airborne.max_climb``;
+* ``yaw_rate`` 256: heading rate above ``log.max_yaw_rate`` (the heading frame turns by ψ̇τ
+  within a pair: a position p is then off by up to |p| ψ̇ τ);
+* ``one_sided`` 512: the smoothing window [t − h, t + h] overlaps a hole of the pose stream (:func:`holes`).
 """
 
 from __future__ import annotations
@@ -10,19 +19,39 @@ from __future__ import annotations
 import numpy as np
 
 AUTO_HOVER, MOCAP_GLITCH, MOCAP_FROZEN, NEAR_GAP, SPARSE_POSE = 1, 2, 4, 8, 16
+OUTSIDE_WINDOW, GROUND, TAKEOFF_LANDING, YAW_RATE, ONE_SIDED = 32, 64, 128, 256, 512
 FLAG_NAMES = {AUTO_HOVER: "auto_hover", MOCAP_GLITCH: "mocap_glitch", MOCAP_FROZEN: "mocap_frozen",
-              NEAR_GAP: "near_gap", SPARSE_POSE: "sparse_pose"}
+              NEAR_GAP: "near_gap", SPARSE_POSE: "sparse_pose", OUTSIDE_WINDOW: "outside_window",
+              GROUND: "ground", TAKEOFF_LANDING: "takeoff_landing", YAW_RATE: "yaw_rate", ONE_SIDED: "one_sided"}
+#: what to do when a flag removed most samples (ingest's refusal of a dataset without a usable pair)
+FLAG_HINTS = {
+    "auto_hover": "the commands are all-zero Twists (AR.Drone auto-hover); set log.exclude_auto_hover: false if not",
+    "mocap_glitch": "raise log.pose.max_speed or log.pose.glitch_window (log.position.* for split topics)",
+    "mocap_frozen": "raise log.pose.frozen_samples, or check the mocap stream",
+    "near_gap": "the streams have gaps longer than log.gap; raise log.gap or check the recording",
+    "sparse_pose": "fewer than 5 pose samples per smoothing window: raise log.smoothing, or give log.velocity",
+    "outside_window": "log.window excludes the flight; check its [start, end] (s from the first message)",
+    "ground": "set log.airborne.ground (the ground height) or log.airborne.enabled: false",
+    "takeoff_landing": "lower log.airborne.margin or raise log.airborne.max_climb",
+    "yaw_rate": "raise log.max_yaw_rate (rad/s)",
+    "one_sided": "the pose stream has holes; raise log.smoothing",
+}
+#: a hole: consecutive pose samples further apart than max(h, HOLE_FACTOR × the mean interval)
+HOLE_FACTOR = 10.0
 
 
-def glitches(t: np.ndarray, p: np.ndarray, max_speed: float, gap: float) -> np.ndarray:
-    """(n,) bool: sample j is a glitch when reaching it from the last good sample needs a speed
-    above ``max_speed`` (a spike and every sample until the track returns); after ``gap``
-    seconds without a good sample the next sample is accepted as a new anchor."""
+def glitches(t: np.ndarray, p: np.ndarray, max_speed: float, gap: float, window: float = 0.0) -> np.ndarray:
+    """(n,) bool: sample j is a glitch when the position step from the last good sample r is longer
+    than ``max_speed · max(t_j − t_r, window)``: no motion at the admissible speed explains it over
+    the time elapsed, nor over ``window`` (so a burst of stamps microseconds apart, carrying frames
+    captured milliseconds apart, is not a jump). A spike is flagged with every sample until the
+    track returns; after ``gap`` seconds without a good sample the next sample is a new anchor."""
     n = len(t)
     bad = np.zeros(n, dtype=bool)
     if n < 2:
         return bad
-    speed = np.linalg.norm(np.diff(p, axis=0), axis=1) / np.maximum(np.diff(t), 1e-9)
+    floor = max(window, 1e-9)
+    speed = np.linalg.norm(np.diff(p, axis=0), axis=1) / np.maximum(np.diff(t), floor)
     if not np.any(speed > max_speed):
         return bad
     tl, pl = t.tolist(), p.tolist()
@@ -30,7 +59,7 @@ def glitches(t: np.ndarray, p: np.ndarray, max_speed: float, gap: float) -> np.n
     for j in range(1, n):
         dt = tl[j] - tl[ref]
         dx = ((pl[j][0] - pl[ref][0]) ** 2 + (pl[j][1] - pl[ref][1]) ** 2 + (pl[j][2] - pl[ref][2]) ** 2) ** 0.5
-        if dx > max_speed * max(dt, 1e-9) and dt <= gap:
+        if dx > max_speed * max(dt, floor) and dt <= gap:
             bad[j] = True
         else:
             ref = j
@@ -57,6 +86,61 @@ def frozen(values: np.ndarray, min_run: int) -> np.ndarray:
         else:
             j += 1
     return out
+
+
+def holes(t: np.ndarray, tg: np.ndarray, h: float, gap: float) -> tuple[np.ndarray, float]:
+    """(grid flags, hole threshold): grid times whose window [t − h, t + h] overlaps a hole, an interval
+    between consecutive samples longer than ``max(h, HOLE_FACTOR · mean interval)`` and at most
+    ``gap`` (longer ones are gaps: dropped). The local fit there extrapolates from one side."""
+    if len(t) < 3:
+        return np.zeros(len(tg), dtype=bool), h
+    d = np.diff(t)
+    limit = max(h, HOLE_FACTOR * float((t[-1] - t[0]) / (len(t) - 1)))
+    k = np.flatnonzero((d > limit) & (d <= gap))
+    out = np.zeros(len(tg), dtype=bool)
+    for i in k:  # holes are rare: a loop over them
+        out |= (tg + h > t[i]) & (tg - h < t[i + 1])
+    return out, limit
+
+
+def airborne(tg: np.ndarray, height: np.ndarray, vz: np.ndarray, t_pos: np.ndarray, z_pos: np.ndarray, *,
+             ground: float | None, min_height: float, margin: float, max_climb: float,
+             rest: float = 1.0) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Airborne detection on the grid: (ground (m,) bool, takeoff_landing (m,) bool, description).
+
+    Ground level g: ``ground`` when given, else the lower of the median heights of the position
+    samples in the first and the last ``rest`` seconds (real logs start and end on the ground).
+    A grid sample is on the ``ground`` when its height is less than ``min_height`` above g; when
+    no sample at all rises that far (the log shows no takeoff: it starts and ends in flight)
+    nothing is ground. ``takeoff_landing``: not ground but within ``margin`` s of a ground
+    sample, or |vertical speed| > ``max_climb``.
+    """
+    desc: dict = {"min_height_m": min_height, "margin_s": margin, "max_climb_m_s": max_climb}
+    if ground is not None:
+        g, source = float(ground), "log.airborne.ground"
+    else:
+        first = z_pos[t_pos <= t_pos[0] + rest]
+        last = z_pos[t_pos >= t_pos[-1] - rest]
+        g0, g1 = float(np.median(first)), float(np.median(last))
+        g, source = (g0, "median height of the first second") if g0 <= g1 else (g1, "median height of the last second")
+    above = height - g >= min_height
+    if ground is None and not above.any():
+        on_ground = np.zeros(len(tg), dtype=bool)
+        source += " (no sample rises log.airborne.min_height above it: airborne throughout)"
+    else:
+        on_ground = ~above
+    near = np.zeros(len(tg), dtype=bool)
+    if on_ground.any() and margin > 0:
+        tgr = tg[on_ground]
+        j = np.searchsorted(tgr, tg)
+        before = np.abs(tg - tgr[np.clip(j - 1, 0, len(tgr) - 1)])
+        after = np.abs(tgr[np.clip(j, 0, len(tgr) - 1)] - tg)
+        near = np.minimum(before, after) <= margin
+    climb = np.abs(vz) > max_climb
+    tl = (near | climb) & ~on_ground
+    desc.update({"ground_level_m": g, "ground_from": source, "ground_samples": int(on_ground.sum()),
+                 "takeoff_landing_samples": int(tl.sum()), "climb_samples": int((climb & ~on_ground).sum())})
+    return on_ground, tl, desc
 
 
 def near_bad(t_raw: np.ndarray, bad: np.ndarray, t: np.ndarray, h: float) -> np.ndarray:

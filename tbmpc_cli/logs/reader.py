@@ -1,7 +1,8 @@
 """Open a flight log of any supported format and return the raw messages of the wanted topics.
 
 Formats, told apart by content, not by name: a bare MCAP file (magic bytes; ROS 2
-CDR or ROS 1 encoding, read by :mod:`tbmpc_cli.logs.mcapfile`), a ROS 1 bag
+CDR or ROS 1 encoding, read by :mod:`tbmpc_cli.logs.mcapfile`), a PX4 ULog
+(``ULog`` magic; :mod:`tbmpc_cli.logs.ulog`, numeric columns, no payloads), a ROS 1 bag
 (``#ROSBAG V2.0``; rosbags' AnyReader, which uses the bag's index), a ROS 2 bag
 directory (``metadata.yaml``; mcap storage through :mod:`~tbmpc_cli.logs.mcapfile`,
 sqlite3 storage through rosbags' AnyReader).
@@ -13,7 +14,10 @@ definitions embedded in the log (rosbags typestores), so custom types decode.
 The number of messages read per topic is always compared with the count the log
 declares (MCAP statistics or message indexes, the bag index, ``metadata.yaml``):
 a mismatch is an error (a warning with ``recover``), never a silently short
-dataset (DESIGN.md §5: rosbags yields 0 messages for some files).
+dataset (rosbags yields 0 messages for some files).
+
+Only regular files (and directories of regular files) are read: a FIFO, a device or a
+socket given as a log is refused before a byte is read (it could block forever or never end).
 """
 
 from __future__ import annotations
@@ -21,6 +25,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Optional
+
+import stat
 
 import numpy as np
 import yaml
@@ -30,6 +36,7 @@ from rosbags.typesys.msg import normalize_msgtype
 from tbmpc_cli.logs.errors import LogError
 from tbmpc_cli.logs.mcapfile import MAGIC, McapContent, read_mcap
 from tbmpc_cli.logs.messages import embedded_typestore
+from tbmpc_cli.logs.ulog import MAGIC as ULOG_MAGIC, read_ulog
 
 BAG1_MAGIC = b"#ROSBAG V2.0\n"
 MAX_METADATA_BYTES = 4 << 20
@@ -46,8 +53,14 @@ class TopicMessages:
     data: list[bytes]
     decode: Callable[[bytes], object]
     declared: Optional[int] = None
-    #: "cdr" (ROS 2) or "ros1": the serialisation of ``data``
+    #: "cdr" (ROS 2), "ros1": the serialisation of ``data``; "ulog": no payloads, ``columns`` instead
     encoding: str = "cdr"
+    #: ULog: field name -> (n,) array (array fields as ``q[0]`` ...); ``data`` is empty then
+    columns: Optional[dict[str, np.ndarray]] = None
+
+    @property
+    def count(self) -> int:
+        return len(self.log_ns)
 
 
 @dataclass
@@ -65,24 +78,51 @@ class RawLog:
 def read_log(path: str | Path, wanted: set[str], *, recover: bool = False, progress: Progress = None) -> RawLog:
     """Read the ``wanted`` topics of the log at ``path`` (see the module docstring)."""
     p = Path(path)
+    require_regular(p)
     if p.is_dir():
         log = _read_bag2(p, wanted, recover, progress)
-    elif not p.exists():
-        raise LogError(f"{p}: log not found; pass a .mcap or .bag file or a ROS 2 bag directory")
     else:
         with open(p, "rb") as fh:
             head = fh.read(len(BAG1_MAGIC))
         if head.startswith(MAGIC):
             log = _from_mcap([read_mcap(p, wanted, recover=recover, progress=progress)], p, "MCAP")
+        elif head.startswith(ULOG_MAGIC):
+            log = _read_ulog(p, wanted, recover)
         elif head == BAG1_MAGIC:
             log = _read_anyreader(p, [p], "ROS 1 bag", wanted, None)
         elif not head:
             raise LogError(f"{p}: empty file (0 bytes); the recording failed or the copy is incomplete")
         else:
-            raise LogError(f"{p}: not a flight log (neither MCAP nor ROS 1 bag magic bytes); "
-                           "pass a .mcap or .bag file or a ROS 2 bag directory")
+            raise LogError(f"{p}: not a flight log (neither MCAP, ULog nor ROS 1 bag magic bytes); "
+                           "pass a .mcap, .ulg or .bag file or a ROS 2 bag directory")
     _check_counts(log, recover)
     return log
+
+
+def require_regular(p: Path) -> None:
+    """Refuse (LogError) a path that is missing, or neither a regular file nor a directory (FIFO, device,
+    socket): reading one could block forever or never end. Checked before anything is opened."""
+    try:
+        mode = p.stat().st_mode
+    except FileNotFoundError:
+        raise LogError(f"{p}: log not found; pass a .mcap, .ulg or .bag file or a ROS 2 bag directory") from None
+    except OSError as err:
+        raise LogError(f"{p}: cannot read the log ({err.strerror})") from err
+    if not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)):
+        kind = ("a FIFO (named pipe)" if stat.S_ISFIFO(mode) else "a character device" if stat.S_ISCHR(mode)
+                else "a block device" if stat.S_ISBLK(mode) else "a socket" if stat.S_ISSOCK(mode) else "not a regular file")
+        raise LogError(f"{p}: is {kind}, not a log file; copy the recording to a regular file and pass that")
+
+
+def _read_ulog(p: Path, wanted: set[str], recover: bool) -> RawLog:
+    topics, data, info, warnings = read_ulog(p, wanted, recover)
+    messages = {name: TopicMessages(name, topics[name], ns, [], _no_decoder, None, "ulog", cols)
+                for name, (ns, cols) in data.items()}
+    return RawLog(p, "PX4 ULog", topics, messages, "none", info, warnings)
+
+
+def _no_decoder(raw: bytes) -> object:  # pragma: no cover - ULog topics carry columns, not payloads
+    raise LogError("a ULog topic has no message payloads to decode")
 
 
 def _check_counts(log: RawLog, recover: bool) -> None:

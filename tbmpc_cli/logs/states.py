@@ -1,14 +1,26 @@
 """States per axis from the pose: frames, tilt from the quaternion, smoothed position and velocity.
 
-Frames (DESIGN.md §5, :mod:`tbmpc_cli.logs.record`). Mocap coordinates ``p_raw``
+Frames (:mod:`tbmpc_cli.logs.record`). Mocap coordinates ``p_raw``
 map to the z-up world by ``p = M p_raw`` with ``M = diag(signs) · Π(up_axis)``,
 ``Π`` the cyclic permutation that brings the up axis to z (up z: identity,
 up y: (x, y, z) <- (z, x, y), up x: (x, y, z) <- (y, z, x)); attitudes map by
-``R = M R_raw Mᵀ`` (a proper rotation even when ``M`` reflects). The heading
-frame is the world turned by the mean yaw ψ̄ (circular mean of the ZYX yaw of
-every pose): ``p_h = Rz(−ψ̄) p``, ``R_h = Rz(−ψ̄) R``. Tilt: the ZYX pitch θ and
-roll φ of ``R_h``; per axis ``tilt_x = θ``, ``tilt_y = −φ``, so a positive tilt
-accelerates along the positive heading axis (body z = (sin θ cos φ, −sin φ, cos θ cos φ)).
+``R = M R_raw Mᵀ`` (a proper rotation even when ``M`` reflects). PX4's NED world
+with an FRD body (``log.frame: ned``) maps by ``p = N p_ned`` and ``R = N R_ned F``
+with ``N`` swapping x and y and negating z (north, east, down -> east, north, up)
+and ``F = diag(1, −1, −1)`` (forward, right, down -> forward, left, up); the yaw
+becomes ψ = π/2 − ψ_ned, pitch and roll keep their magnitude with the FLU signs
+(an FRD nose-up pitch is a negative FLU pitch; a right-down roll is a positive roll
+in both).
+
+Heading: every grid sample has its own heading ψ_k, the ZYX yaw of the attitude
+smoothed by a local quadratic fit (below) of half-width ``log.heading_smoothing``
+over the unwrapped yaw of the attitude samples; the same fit gives the yaw rate.
+States of sample k are in the heading frame of ψ_k: ``p_h = Rz(−ψ_k) p``,
+``v_h = Rz(−ψ_k) v``. Tilt: the ZYX pitch θ and roll φ of ``Rz(−ψ_k) R`` (the
+bottom row of R, so independent of ψ_k); per axis ``tilt_x = θ``, ``tilt_y = −φ``,
+so a positive tilt accelerates along the positive heading axis (body z =
+(sin θ cos φ, −sin φ, cos θ cos φ)). Commands (attitude set-points) are body
+referenced, i.e. in each sample's heading frame already.
 
 Velocity (and the smoothed position): local quadratic least squares — the
 Savitzky–Golay filter (Savitzky & Golay 1964) generalised to irregular sample
@@ -55,9 +67,42 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     return R
 
 
-def world_attitude(q_raw: np.ndarray, M: np.ndarray) -> np.ndarray:
-    """(n, 3, 3) attitudes in the z-up world: ``M R_raw Mᵀ``."""
-    return M @ quat_to_matrix(q_raw) @ M.T
+#: PX4 NED (north, east, down) -> ENU (east, north, up); a proper rotation
+NED_TO_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+#: body FRD (forward, right, down) -> FLU (forward, left, up)
+FRD_TO_FLU = np.diag([1.0, -1.0, -1.0])
+
+
+def world_attitude(q_raw: np.ndarray, M: np.ndarray, body: np.ndarray | None = None) -> np.ndarray:
+    """(n, 3, 3) attitudes in the z-up world: ``M R_raw B`` with ``B = Mᵀ`` (mocap: the body axes are
+    the mocap's) or ``B = F`` (NED/FRD, see the module docstring)."""
+    return M @ quat_to_matrix(q_raw) @ (M.T if body is None else body)
+
+
+def wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
+    """(n, 4) quaternions w, x, y, z (PX4, ULog) -> x, y, z, w (ROS, used here)."""
+    return np.column_stack([q[:, 1], q[:, 2], q[:, 3], q[:, 0]])
+
+
+def sample_heading(t_att: np.ndarray, yaw: np.ndarray, tg: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """(ψ_k, ψ̇_k) at the grid times ``tg`` from the yaw of the attitude samples at ``t_att``: the local
+    quadratic fit of half-width ``h`` over the unwrapped yaw (linear interpolation where the window
+    holds fewer than 3 samples); ψ_k wrapped to (−π, π]."""
+    yu = np.unwrap(yaw)
+    val, rate, used = local_quadratic(t_att, yu[:, None], tg, h)
+    psi, dpsi = val[:, 0], rate[:, 0]
+    thin = used < 3
+    if thin.any():
+        psi[thin] = np.interp(tg[thin], t_att, yu)
+        j = np.clip(np.searchsorted(t_att, tg[thin], side="right") - 1, 0, len(t_att) - 2)
+        dpsi[thin] = (yu[j + 1] - yu[j]) / np.maximum(t_att[j + 1] - t_att[j], 1e-9)
+    return np.angle(np.exp(1j * psi)), dpsi
+
+
+def rotate_to_heading(v: np.ndarray, psi: np.ndarray) -> np.ndarray:
+    """(n, 3) world vectors in the heading frame of each sample: ``Rz(−ψ_k) v_k``."""
+    c, s = np.cos(psi), np.sin(psi)
+    return np.column_stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1], v[:, 2]])
 
 
 def yaw_of(R: np.ndarray) -> np.ndarray:
@@ -77,8 +122,8 @@ def rot_z(psi: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def heading_tilts(R_world: np.ndarray, psi: float) -> np.ndarray:
-    """(n, 2) = [tilt_x, tilt_y] = [θ, −φ], the ZYX pitch and roll of ``Rz(−ψ̄) R``."""
+def heading_tilts(R_world: np.ndarray, psi: float = 0.0) -> np.ndarray:
+    """(n, 2) = [tilt_x, tilt_y] = [θ, −φ], the ZYX pitch and roll of ``Rz(−ψ) R`` (the same for every ψ)."""
     Rh = rot_z(-psi) @ R_world
     pitch = np.arcsin(np.clip(-Rh[:, 2, 0], -1.0, 1.0))
     roll = np.arctan2(Rh[:, 2, 1], Rh[:, 2, 2])
