@@ -89,9 +89,9 @@ WRITERS: dict[str, tuple[tuple[str, ...], Callable[[Path], list[Any]], str, str 
              "w.json", "tbmpc.disturbance/1"),
     "sets": (("model.json", "disturbance.json"),
              lambda d: ["sets", "--model", d / "model.json", "--disturbance", d / "disturbance.json", "--config", CONFIG,
-                        "--out", d / "z.json"], "z.json", "tbmpc.sets/1"),
+                        "--out", d / "z.json"], "z.json", "tbmpc.sets/2"),
     "export": (("sets.json",), lambda d: ["export", "--sets", d / "sets.json", "--config", CONFIG, "--out", d / "c.json"],
-               "c.json", "tbmpc.controller/1"),
+               "c.json", "tbmpc.controller/2"),
     "replay": (("validation.mcap", "controller.json"),
                lambda d: ["replay", d / "validation.mcap", "--controller", d / "controller.json", "--config", CONFIG,
                           "--out", d / "r.json"], "r.json", "tbmpc.replay/1"),
@@ -127,7 +127,7 @@ def test_json_summary_is_the_whole_stdout(json_runs: dict[str, tuple[Any, Path]]
 def test_json_summary_numbers_match_the_artifact(json_runs: dict[str, tuple[Any, Path]]) -> None:
     """The summary is the artifact's numbers, not a paraphrase: sets and identify as examples."""
     r, d = json_runs["sets"]
-    s, doc = json.loads(r.stdout), load_json_artifact(d / "z.json", "tbmpc.sets/1")
+    s, doc = json.loads(r.stdout), load_json_artifact(d / "z.json", "tbmpc.sets/2")
     assert s["mrpi"]["s"] == doc["mrpi"]["s"] and s["mrpi"]["alpha"] == doc["mrpi"]["alpha"]
     r, d = json_runs["identify"]
     s, doc = json.loads(r.stdout), load_json_artifact(d / "m.json", "tbmpc.model/1")
@@ -152,7 +152,7 @@ def test_quiet_prints_nothing_on_success(tmp_path: Path) -> None:
     r = invoke("--quiet", *_sets_argv(tmp_path))
     assert r.exit_code == 0, r.stderr
     assert r.stdout == "" and r.stderr == ""
-    load_json_artifact(tmp_path / "z.json", "tbmpc.sets/1")
+    load_json_artifact(tmp_path / "z.json", "tbmpc.sets/2")
 
 
 def test_quiet_still_prints_the_error(tmp_path: Path) -> None:

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import typer
 
+from tbmpc_cli.artifacts import guard_outputs, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.config import load_config
 from tbmpc_cli.sets.design import SetsDesign, build_sets
@@ -26,10 +27,13 @@ def _human(d: SetsDesign, path: Path) -> str:
             f"{lo:.4f} <= {n} <= {hi:.4f}" for n, lo, hi in zip(("pos", "vel", "ang"), -d.Xbar.h[3:], d.Xbar.h[:3])
         ),
         f"Ū: {-d.Ubar.h[1]:.4f} <= u <= {d.Ubar.h[0]:.4f}",
-        f"terminal set X̄f(0) (MOAS): {len(d.Xf0.h)} irredundant rows, determination index {d.moas_index}",
+        f"terminal set X̄f(0) (MOAS, paper law): {len(d.Xf0.h)} irredundant rows, determination index {d.moas_index}",
+        f"tracking set Ω_t over (x̄, θ): {len(d.tracking.omega.h)} irredundant rows, determination index "
+        f"{d.tracking.index}; admissible waypoints [{d.tracking.theta_lo:.4f}, {d.tracking.theta_hi:.4f}] m "
+        f"(λ_t = {d.tracking.lambda_t:g})",
         f"condition (8) holds; tightest row '{d.tightening.worst()['name']}' with slack {d.tightening.worst()['slack']:.4f}",
         f"time: mRPI {t.get('mrpi', 0):.3f} s, tightening {t.get('tightening', 0):.3f} s, "
-        f"MOAS {t.get('moas', 0):.3f} s, total {t.get('total', 0):.3f} s",
+        f"MOAS {t.get('moas', 0):.3f} s, Ω_t {t.get('omega_t', 0):.3f} s, total {t.get('total', 0):.3f} s",
     ]
     return "\n".join(lines)
 
@@ -50,5 +54,6 @@ def sets_cmd(
     Example: tbmpc sets --model build/model.json --disturbance build/disturbance.json
     --config pipelines/ardrone2.yaml --out build/sets.json
     """
+    guard_outputs([out_file(out_path, "--out", ".json", "sets.json")], [model, disturbance, config])
     design = build_sets(model, disturbance, load_config(config), out_path)
     out.result({"out": str(out_path), **design.summary()}, _human(design, out_path))

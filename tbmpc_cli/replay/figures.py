@@ -268,6 +268,42 @@ def fig_time(trace: AxisTrace, art: ControllerArtifact, axis: str = "x") -> Figu
     return fig
 
 
+def _projection(V: np.ndarray, dims: tuple[int, int]) -> np.ndarray:
+    """The vertices of the projection of conv(V) on two coordinates, in hull order."""
+    P = V[:, list(dims)]
+    try:
+        return P[ConvexHull(P).vertices]
+    except QhullError:
+        return P
+
+
+def fig_terminal_sets(Xbar: Polytope, Xf0: Polytope, omega: Polytope, waypoints: tuple[float, float]) -> Figure:
+    """The terminal sets of the two laws on (position, speed) and (position, angle): the projection of
+    the tracking set Ω_t on x̄ (over every admissible θ) beside the paper law's X̄f(0), inside X̄, with the
+    admissible waypoint range of the tracking law on the position axis."""
+    fig = _new_figure((10.0, 4.2))
+    Vo = omega.vertex_enumeration()[:, :3]
+    Vf = Xf0.vertex_enumeration()
+    lo, hi = _bounds(Xbar)
+    for i, dim in enumerate((1, 2)):
+        ax = fig.add_subplot(1, 2, i + 1)
+        ax.add_patch(Rectangle((lo[0], lo[dim]), hi[0] - lo[0], hi[dim] - lo[dim], fill=False, ls="--",
+                               color="grey", label="X̄", gid="Xbar"))
+        po = _projection(Vo, (0, dim))
+        ax.fill(po[:, 0], po[:, 1], color="tab:green", alpha=0.35, label="Ω_t projected on x̄ (tracking)", gid="omega_t")
+        pf = _projection(Vf, (0, dim))
+        ax.fill(pf[:, 0], pf[:, 1], color="tab:blue", alpha=0.55, label="X̄f(0) (paper law, λ = 1)", gid="xf0")
+        ax.plot(list(waypoints), [0.0, 0.0], color="black", lw=3, label="admissible waypoints", gid="waypoints")
+        ax.set_xlabel(STATE_LABELS[0])
+        ax.set_ylabel(STATE_LABELS[dim])
+        ax.grid(True, alpha=0.3)
+        if i == 0:
+            fig.legend(loc="lower center", ncol=4, fontsize=8, frameon=False)
+    fig.suptitle("Terminal sets of the two laws")
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    return fig
+
+
 def save_figure(fig: Figure, path: str | Path, fmt: str = "png") -> Path:
     """Write ``fig`` atomically (temp name in the folder, then rename) as PNG or SVG."""
     if fmt not in FORMATS:

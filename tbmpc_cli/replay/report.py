@@ -46,7 +46,8 @@ import numpy as np
 from tbmpc_cli.artifacts import Artifact, atomic_path, load_json_artifact, sha256_file
 from tbmpc_cli.errors import TbmpcError
 from tbmpc_cli.replay.data import SECTIONS, AxisTrace, Section
-from tbmpc_cli.sets.design import SetsDesign, load_sets
+from tbmpc_cli.controller.artifact import SCHEMA as CONTROLLER_SCHEMA
+from tbmpc_cli.sets.design import SCHEMA as SETS_SCHEMA, SetsDesign, load_sets
 
 REPLAY_SCHEMA = "tbmpc.replay/1"
 #: the per-axis arrays of ``series`` in replay.json (tbmpc_cli.replay.stage)
@@ -162,6 +163,8 @@ class ReplaySummary:
     #: where X̄ came from ("logged" / "rebuilt" ...) and the logged-vs-rebuilt difference, when recorded
     nominal_source: str = ""
     rebuild_max_diff: float | None = None
+    #: observed vs predicted fraction of residuals outside W (replay.json ``coverage``), when recorded
+    coverage: dict[str, Any] | None = None
 
     @property
     def ok(self) -> bool:
@@ -207,7 +210,9 @@ def load_replay_summary(path: str | Path) -> ReplaySummary:
     inputs = art.get("inputs")
     nom = art.get("nominal") if isinstance(art.get("nominal"), dict) else {}
     diff = nom.get("rebuild_max_diff")
+    cov = art.get("coverage")
     return ReplaySummary(
+        coverage=cov if isinstance(cov, dict) else None,
         nominal_source=str(nom.get("source", "")),
         rebuild_max_diff=float(diff) if isinstance(diff, (int, float)) and not isinstance(diff, bool) else None,
         sections=sections,
@@ -292,7 +297,7 @@ OPTIONAL_JSON = {
     "model.json": "tbmpc.model/1",
     "sweep.json": "tbmpc.sweep/1",
     "disturbance.json": "tbmpc.disturbance/1",
-    "controller.json": "tbmpc.controller/1",
+    "controller.json": CONTROLLER_SCHEMA,
 }
 
 
@@ -367,7 +372,7 @@ def read_build(folder: str | Path, figures: str | Path | None = None) -> Build:
     if not root.is_dir():
         raise ReportError(f"{root}: not a directory; give the build directory (with sets.json and replay.json)")
     sets = _required(root / "sets.json", load_sets, "tbmpc sets")
-    sets_doc = load_json_artifact(root / "sets.json", "tbmpc.sets/1")
+    sets_doc = load_json_artifact(root / "sets.json", SETS_SCHEMA)
     replay_path = root / "replay.json"
     replay = (_required(replay_path, load_replay_summary, "tbmpc replay")
               if replay_path.exists() or replay_path.is_symlink() else None)
@@ -504,12 +509,52 @@ def disturbance_blocks(b: Build) -> list[Block]:
     ]
     if dist is not None:
         rows.insert(1, ["residuals W_k it was made from", fnum(dist.get("n_points")), "—"])
+        rows += coverage_rows(dist.get("coverage"))
     out: list[Block] = [Heading(2, "Disturbance set W = conv{W_k} (paper §4)"), Table(["quantity", "this build", "paper"], rows)]
     if W.note:
         out.append(Para(f"Note on W: {W.note}."))
     if dist is None:
         out.append(Para(f"W is read from sets.json; disturbance.json {b.missing.get('disturbance.json', '')}."))
     return out
+
+
+def _pct(x: Any) -> str:
+    return f"{100 * x:.3f} %" if _isnum(x) else "—"
+
+
+def _count(part: Any, key: str) -> str:
+    """"k of n (f %)" of a {n, KEY, KEY_fraction} mapping of disturbance.json's coverage."""
+    if not isinstance(part, dict) or not isinstance(part.get(key), int) or not isinstance(part.get("n"), int):
+        return "—"
+    return f"{part[key]} of {part['n']} ({_pct(part.get(f'{key}_fraction'))})"
+
+
+def coverage_rows(cov: Any) -> list[list[str]]:
+    """Rows of the W table from disturbance.json ``coverage`` (tbmpc_cli.ident.coverage): W, then the plain hull."""
+    if not isinstance(cov, dict):
+        return []
+    rows = [["outside the hull of the others, leave one out (= vertices / n, Efron 1965)",
+             f"{_pct(cov.get('loo_outside'))} plain hull; {_pct(cov.get('loo_outside_W'))} W", "—"]]
+    block = cov.get("block")
+    if isinstance(block, dict):
+        rows.append([f"outside, leave one {block.get('by', '?')} out ({block.get('folds', '?')} folds)",
+                     f"{_count(block, 'outside')} W; {_count(block, 'plain_outside')} plain hull", "—"])
+    held = cov.get("holdout")
+    if isinstance(held, dict):
+        rows.append(["outside, holdout (never used for W)",
+                     f"{_count(held, 'outside')} W; {_count(held, 'plain_outside')} plain hull", "—"])
+    inf = cov.get("inflation")
+    margin = inf.get("margin") if isinstance(inf, dict) else None
+    if isinstance(margin, list) and len(margin) == 3 and all(_isnum(v) for v in margin):
+        theta, target = inf.get("theta"), cov.get("target")
+        how = f"coverage {fnum(target)}: θ = {fnum(theta)} × σ" if _isnum(theta) and _isnum(target) else "explicit"
+        rows.append([f"margin box of W ({inf.get('method', '?')})", f"{fbox([-v for v in margin], margin)} ({how})",
+                     "W refined by hand with TBMPC flights"])
+    return rows
+
+
+def _isnum(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and bool(np.isfinite(x))
 
 
 def tube_blocks(b: Build) -> list[Block]:
@@ -575,6 +620,45 @@ def controller_blocks(b: Build) -> list[Block]:
     return out
 
 
+def laws_blocks(b: Build) -> list[Block]:
+    """The tracking law beside the paper law: admissible waypoints, terminal sets, jumps accepted."""
+    d = b.sets
+    ts = d.tracking
+    doc = b.optional.get("controller.json")
+    law = doc.get("law") if doc is not None else None
+    rows = [
+        ["admissible waypoints [m]", f"[{fnum(ts.theta_lo)}, {fnum(ts.theta_hi)}]: steady states in λ_t (X̄ × Ū), "
+         f"λ_t = {fnum(ts.lambda_t)}; accepted without a solve",
+         f"[{fnum(-d.Xbar.h[3])}, {fnum(d.Xbar.h[0])}] (X̄) and only if QP (10) is feasible from the nominal state"],
+        ["terminal set", f"Ω_t over (x̄, θ): {len(ts.omega.h)} rows, determination index {ts.index}",
+         f"λ X̄f(0) ⊕ {{X_r}}: {len(d.Xf0.h)} rows, determination index {d.moas_index}"],
+    ]
+    path = b.folder / "controller.json"
+    if doc is not None:
+        from tbmpc_cli.controller.artifact import load_controller
+        from tbmpc_cli.controller.compare import law_acceptance
+
+        try:
+            art = load_controller(path)
+        except TbmpcError as err:
+            rows.append(["jumps accepted from rest", f"not computed ({err})", ""])
+        else:
+            acc = {name: law_acceptance(art, name) for name in ("tracking", "paper")}
+            rows.append([f"jumps accepted from rest (13 × 13 points of the range)",
+                         *(f"{a.accepted}/{a.asked} (longest {fnum(a.longest, 3)} m)" for a in acc.values())])
+    out: list[Block] = [
+        Heading(2, "Online law: tube MPC for tracking beside the paper law"),
+        Para(f"controller.json flies the {law or '(unknown: no controller.json)'} law. Tracking: Limon et al., "
+             "J. Process Control 20 (2010), an artificial steady state θ with offset cost T (θ − r)² and the "
+             "terminal set Ω_t, with the same tube Z and tightened sets X̄, Ū as the paper law."),
+        Table(["", "tracking", "paper law (QP (10))"], rows),
+    ]
+    if "terminal_sets" in b.images:
+        out.append(Image(b.images["terminal_sets"], "Terminal sets: Ω_t projected on x̄ (tracking) beside X̄f(0) "
+                                                   "(paper law at λ = 1), inside X̄, with the admissible waypoints."))
+    return out
+
+
 def replay_blocks(b: Build) -> list[Block]:
     r = b.replay
     if r is None:
@@ -598,6 +682,7 @@ def replay_blocks(b: Build) -> list[Block]:
         Heading(2, "Validation flight: containment (paper §5.2)"),
         Para(f"Log: {r.log or '(not recorded)'}; axes: {', '.join(r.axes) or '(not recorded)'}{tol}. {verdict}"),
         Table(["check", "inside/total", "share", "max excess", "events", "paper"], rows),
+        Para(_coverage_sentence(b)),
     ]
     for key in SECTIONS:
         s = r.sections[key]
@@ -608,6 +693,23 @@ def replay_blocks(b: Build) -> list[Block]:
         out.append(Para(f"Events, {SECTION_TITLES[key]}{more}:"))
         out.append(Table(["axis", "k", "t [s]", "excess"], ev))
     return out
+
+
+def _coverage_sentence(b: Build) -> str:
+    """Observed fraction of the flight's residuals outside W next to the one predicted by tbmpc hull."""
+    s = b.replay.sections["disturbance"]
+    n, out = s.total, s.total - s.inside
+    cov = b.replay.coverage or {}
+    pred, by = cov.get("predicted_outside"), cov.get("predicted_by") or "leave one out"
+    dist = b.optional.get("disturbance.json")
+    stated = dist.get("coverage") if dist is not None else None
+    if pred is None and isinstance(stated, dict):  # a replay.json without it: the build's disturbance.json
+        pred = stated.get("predicted_outside")
+        block = stated.get("block")
+        by = f"leave one {block.get('by')} out" if isinstance(block, dict) else "leave one out"
+    observed = f"{out} of {n} ({_pct(out / n)})" if n else "—"
+    predicted = f"{_pct(pred)} ({by} estimate of tbmpc hull)" if pred is not None else "not stated (no coverage in disturbance.json)"
+    return f"Residuals of this flight outside W: observed {observed}; predicted {predicted}."
 
 
 def figure_blocks(b: Build) -> list[Block]:
@@ -622,7 +724,7 @@ def figure_blocks(b: Build) -> list[Block]:
             why = b.missing.get(f"figures/{stem}.png", "not drawn")
             out.append(Para(f"{caption.split('. ')[0]}: figures/{stem}.png {why} (draw it with tbmpc replay --figures)."))
     for stem, p in b.images.items():
-        if stem not in FIGURE_CAPTIONS and stem != "heatmap":
+        if stem not in FIGURE_CAPTIONS and stem not in ("heatmap", "terminal_sets"):
             out.append(Image(p, f"{stem}"))
     return out
 
@@ -641,7 +743,7 @@ def compose(b: Build) -> list[Block]:
         Para(verdict + " Paper: AR.Drone 2.0 horizontal dynamics, tube-based MPC (values from §4–5)."),
     ]
     for part in (model_blocks, sweep_blocks, disturbance_blocks, tube_blocks, tightening_blocks, controller_blocks,
-                 replay_blocks, figure_blocks):
+                 laws_blocks, replay_blocks, figure_blocks):
         blocks += part(b)
     notes = [f"{name}: {why}" for name, why in b.missing.items()] + b.stale
     blocks.append(Heading(2, "Artifacts not used or stale"))
@@ -727,6 +829,18 @@ class ReportResult:
                 "replay_ok": self.ok, "design_only": self.design_only, "missing": self.missing, "stale": self.stale}
 
 
+def _terminal_sets_figure(b: Build, path: Path) -> Path:
+    """Draw the terminal sets of both laws (:func:`tbmpc_cli.replay.figures.fig_terminal_sets`)."""
+    from tbmpc_cli.replay.figures import FigureError, fig_terminal_sets, save_figure
+
+    d, ts = b.sets, b.sets.tracking
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return save_figure(fig_terminal_sets(d.Xbar, d.Xf0, ts.omega, (ts.theta_lo, ts.theta_hi)), path)
+    except (OSError, FigureError) as err:
+        raise ReportError(f"{path}: cannot draw the terminal sets ({err})") from err
+
+
 def write_report(build_dir: str | Path, out: str | Path | None = None, html_out: str | Path | None = None,
                  *, html_page: bool = True, redraw: bool = False) -> ReportResult:
     """``tbmpc report``: read ``build_dir``, write ``out`` (default ``build_dir/report.md``) and, unless
@@ -739,6 +853,7 @@ def write_report(build_dir: str | Path, out: str | Path | None = None, html_out:
         fig_dir = md_path.parent / "figures"
         redraw_figures(build_dir, fig_dir)
     b = read_build(build_dir, fig_dir)
+    b.images["terminal_sets"] = _terminal_sets_figure(b, md_path.parent / "figures" / "terminal_sets.png")
     html_path = (Path(html_out) if html_out is not None else md_path.with_suffix(".html")) if html_page else None
     if html_path is not None and html_path.resolve() == md_path.resolve():
         raise ReportError(f"{md_path}: the Markdown and HTML reports cannot be the same file; give --html another name")
