@@ -80,11 +80,13 @@ def test_markdown_links_and_html_embeds_the_figures(build, tmp_path):
     root = build["root"]
     md = (root / "report.md").read_text()
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
-    assert links == ["heatmap.png", *[f"figures/{s}.png" for s in rh_figures()]]
+    # the sweep's heat-map, the terminal sets of both laws (drawn by the report), Figs. 1–4
+    links_expected = ["heatmap.png", "figures/terminal_sets.png", *[f"figures/{s}.png" for s in rh_figures()]]
+    assert links == links_expected
     page = (root / "report.html").read_text()
     srcs = re.findall(r'src="([^"]+)"', page)
-    assert len(srcs) == 6 and all(s.startswith("data:image/png;base64,") for s in srcs)
-    files = [root / "heatmap.png", *[root / "figures" / f"{s}.png" for s in rh_figures()]]
+    assert len(srcs) == 7 and all(s.startswith("data:image/png;base64,") for s in srcs)
+    files = [root / link for link in links_expected]
     for src, f in zip(srcs, files):
         assert base64.b64decode(src.split(",", 1)[1]) == f.read_bytes()
     assert "http://" not in page and "https://" not in page and "<link" not in page  # self-contained
@@ -130,7 +132,9 @@ def test_missing_optional_artifacts_are_stated_not_errors(tmp_path):
     assert "No sweep: sweep.json not in the build directory." in md
     assert "A and B are read from sets.json." in md
     assert rows["α (bound on a_v)"][0] == "—"
-    assert "![" not in md and "data:image" not in (tmp_path / "r.html").read_text()
+    # only the terminal sets, which the report draws from sets.json itself
+    assert re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md) == ["figures/terminal_sets.png"]
+    assert (tmp_path / "r.html").read_text().count("data:image") == 1
 
 
 def test_corrupt_optional_artifact_is_reported_and_skipped(build, tmp_path):
@@ -186,7 +190,7 @@ def test_report_without_replay_is_a_design_only_report(build, tmp_path):
     assert "check" not in rows and "No validation flight: replay.json is not in the build directory." in md
     assert "No figures: Figs. 1–4 show a validation flight" in md
     html = (root / "report.html").read_text()
-    assert "Design only: no validation flight" in html and html.count("data:image/png;base64,") == 1  # the heat-map
+    assert "Design only: no validation flight" in html and html.count("data:image/png;base64,") == 2  # heat-map and terminal sets  # the heat-map
     res = runner.invoke(app, ["report", str(root), "--no-html"])
     assert res.exit_code == 0 and "validation flight: none (design only" in res.output
     assert "replay.json" not in res.output.split("not in the report:")[-1]
@@ -252,9 +256,10 @@ def test_redraw_from_replay_series_equals_the_flight(build, tmp_path):
     np.testing.assert_array_equal(line.get_ydata(), np.array(doc["series"]["x"]["X"])[:, 1])
     res = runner.invoke(app, ["report", str(root), "--redraw", "--out", str(tmp_path / "out" / "report.md")])
     assert res.exit_code == 0, res.output
-    assert sorted(p.name for p in (tmp_path / "out" / "figures").iterdir()) == sorted(f"{s}.png" for s in rh_figures())
+    assert sorted(p.name for p in (tmp_path / "out" / "figures").iterdir()) == sorted(
+        f"{s}.png" for s in [*rh_figures(), "terminal_sets"])
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", (tmp_path / "out" / "report.md").read_text())
-    assert links[1:] == [f"figures/{s}.png" for s in rh_figures()] and links[0].endswith("b/heatmap.png")
+    assert links[2:] == [f"figures/{s}.png" for s in rh_figures()] and links[0].endswith("b/heatmap.png")
     # a replay.json without series, or with a wrong shape, cannot be redrawn: exit 2 naming the key
     doc.pop("checksum")
     doc["series"]["x"]["X"] = doc["series"]["x"]["X"][:-1]
@@ -276,8 +281,9 @@ def test_svg_figures_are_linked_and_embedded(build, tmp_path):
     draw_figures(build["traces"], build["art"], root / "figures", fmt="svg")
     write_report(root)
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", (root / "report.md").read_text())
-    assert links[1:] == [f"figures/{s}.svg" for s in rh_figures()]
+    assert links[2:] == [f"figures/{s}.svg" for s in rh_figures()]
     srcs = re.findall(r'src="([^"]+)"', (root / "report.html").read_text())
     assert srcs[0].startswith("data:image/png;base64,")  # the heat-map
-    assert all(s.startswith("data:image/svg+xml;base64,") for s in srcs[1:]) and len(srcs) == 6
-    assert base64.b64decode(srcs[1].split(",", 1)[1]) == (root / "figures" / "fig1_disturbance.svg").read_bytes()
+    assert srcs[1].startswith("data:image/png;base64,")  # the terminal sets
+    assert all(s.startswith("data:image/svg+xml;base64,") for s in srcs[2:]) and len(srcs) == 7
+    assert base64.b64decode(srcs[2].split(",", 1)[1]) == (root / "figures" / "fig1_disturbance.svg").read_bytes()
