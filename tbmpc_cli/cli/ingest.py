@@ -16,10 +16,12 @@ from tbmpc_cli.logs.ingest import ingest_logs
 @app.command("ingest")
 @command
 def ingest_cmd(
-    logs: List[Path] = typer.Argument(..., help="Flight logs: .mcap, ROS 1 .bag, or ROS 2 bag directories."),
+    logs: List[Path] = typer.Argument(..., help="Flight logs: .mcap, PX4 .ulg, ROS 1 .bag, or ROS 2 bag directories."),
     config: Path = typer.Option(..., "--config", "-c", help="Pipeline config (YAML), e.g. pipelines/ardrone2.yaml."),
     out_path: Path = typer.Option(Path("dataset.npz"), "--out", "-o", help="Dataset to write (.npz; .json beside it)."),
-    recover: bool = typer.Option(False, "--recover", help="Salvage truncated/corrupt MCAP logs (with a warning)."),
+    recover: bool = typer.Option(False, "--recover", help="Salvage truncated/corrupt MCAP and ULog logs (with a warning)."),
+    estimate_delay: bool = typer.Option(False, "--estimate-delay",
+                                        help="Estimate the input delay (best fit of the tilt row, 0-0.3 s) and apply it."),
     json_out: bool = JSON_OPTION,
 ) -> None:
     """Resample flight logs onto the uniform τ grid (states per axis, commands, flags).
@@ -28,13 +30,22 @@ def ingest_cmd(
     --out build/dataset.npz
     """
     cfg = load_config(config)
-    ds = ingest_logs(logs, cfg, recover=recover, progress=out.progress, on_warning=out.warn)
+    ds = ingest_logs(logs, cfg, recover=recover, progress=out.progress, on_warning=out.warn,
+                     estimate_delay=estimate_delay)
     save_dataset(out_path, ds, inputs=[config, *logs])
     c = ds.meta["counts"]
     summary = {"dataset": str(out_path), "meta": str(json_path(out_path)), "samples": c["samples"],
                "valid": c["valid"], "usable_pairs": c["usable_pairs"], "segments": len(ds.meta["segments"]),
                "flagged": c["flagged"], "sign_check": {a: r.get("ok") for a, r in ds.meta["sign_check"].items()},
-               "warnings": ds.meta["warnings"]}
+               "input_delay": ds.meta["input_delay"], "warnings": ds.meta["warnings"]}
     flagged = ", ".join(f"{k} {v}" for k, v in c["flagged"].items() if v) or "none"
-    out.result(summary, f"wrote {out_path}: {c['samples']} samples ({c['valid']} valid, {c['usable_pairs']} usable pairs) "
-                        f"in {len(ds.meta['segments'])} segment(s) from {len(logs)} log(s); flagged: {flagged}")
+    text = (f"wrote {out_path}: {c['samples']} samples ({c['valid']} valid, {c['usable_pairs']} usable pairs) "
+            f"in {len(ds.meta['segments'])} segment(s) from {len(logs)} log(s); flagged: {flagged}")
+    est = ds.meta["input_delay"].get("estimate")
+    if est is not None and est.get("delay_s") is not None:
+        conf = est["rms_at_configured"]
+        text = (f"input delay {est['delay_s']:.3f} s (best fit of the tilt row over {est['range_s'][0]:g}-"
+                f"{est['range_s'][1]:g} s: residual RMS {est['rms_at_estimate']:.5f} against "
+                f"{conf:.5f} at log.command.delay = {est['configured_s']:g} s); applied: set "
+                f"log.command.delay: {est['delay_s']:.3f} to keep it\n" + text)
+    out.result(summary, text)

@@ -9,7 +9,12 @@ Why not ``mcap.reader.make_reader(...).iter_messages(topics=...)`` (DESIGN.md §
   it opens, camera frames included; here a record of an unwanted channel is
   skipped by its length, never copied or decoded;
 * a truncated file has no summary; here ``recover=True`` salvages every whole
-  chunk (and unchunked message) by a linear record scan and reports what was lost.
+  chunk (and unchunked message) by a linear record scan, then decompresses the chunk
+  cut by the truncation as far as it goes (zstd and lz4 stream decoders yield the
+  records before the cut; an uncompressed chunk is read as is) and keeps every
+  complete message record of it, counted in the warning (its CRC cannot be checked:
+  it covers the whole chunk). A 60 s mocap log is often one chunk: without this the
+  crash flight would be lost whole.
 
 The file is memory-mapped and scanned linearly through the data section
 (records are ``opcode u8, length u64, body``; MCAP spec). Compressed chunks are
@@ -182,7 +187,16 @@ def _read(p: Path, buf: memoryview, size: int, wanted: set[str], recover: bool, 
         op, length = _REC.unpack_from(buf, pos)
         body_at, end = pos + 9, pos + 9 + length
         if end > data_end:
-            _truncated(p, out, recover, pos, size)
+            salvaged = None
+            if op == OP_CHUNK and recover:
+                try:
+                    res, got, usize = _partial_chunk(buf, body_at, data_end, wanted_ids(), frozenset(out.channels))
+                    before = sum(len(v) for v in out.data.values())
+                    _merge_chunk(out, wanted, res)
+                    salvaged = (sum(len(v) for v in out.data.values()) - before, got, usize)
+                except _ERRORS:
+                    salvaged = None
+            _truncated(p, out, recover, pos, size, salvaged)
             break
         try:
             if op == OP_SCHEMA:
@@ -269,11 +283,18 @@ def _add_channel(out: McapContent, ch: Channel) -> None:
     out.channels[ch.id] = McapChannel(ch.id, ch.topic, ch.message_encoding, ch.schema_id)
 
 
-def _truncated(p: Path, out: McapContent, recover: bool, pos: int, size: int) -> None:
+def _truncated(p: Path, out: McapContent, recover: bool, pos: int, size: int,
+               salvaged: Optional[tuple[int, int, int]] = None) -> None:
     out.truncated = True
     if not recover:
         raise LogError(f"{p}: truncated MCAP (a record at byte {pos} runs past the end of the file); "
-                       "rerun with --recover to salvage the whole chunks")
+                       "rerun with --recover to salvage the whole chunks and what the cut chunk holds")
+    if salvaged is not None:
+        n, got, usize = salvaged
+        out.warnings.append(f"{p}: truncated at byte {pos} of {size}: salvaged the records before it and {n} wanted "
+                            f"message(s) of the chunk cut there (decompressed {got} of its {usize} bytes; its CRC "
+                            "cannot be checked) with --recover; the rest of that chunk and the summary are lost")
+        return
     out.warnings.append(f"{p}: truncated at byte {pos} of {size}: salvaged the records before it with --recover; "
                         f"the last {size - pos} bytes (a partial chunk and the summary) are lost")
 
@@ -319,15 +340,47 @@ def _chunk(buf: memoryview, at: int, end: int, wanted_ids: frozenset[int], known
         raise _Corrupt(f"chunk decompresses to {len(data)} bytes, expected {usize}")
     if crc != 0 and _crc32(data) != crc:
         raise _Corrupt("chunk CRC mismatch")
-    view = memoryview(data)
-    pos, n = 0, len(data)
+    return _records(memoryview(data), wanted_ids, known_ids, partial=False)
+
+
+def _partial_chunk(buf: memoryview, at: int, stop: int, wanted_ids: frozenset[int],
+                   known_ids: frozenset[int]) -> tuple[_ChunkResult, int, int]:
+    """A chunk cut at ``stop`` (the file end): (its complete records, bytes decompressed, uncompressed size).
+    Stream decoders return the output of every complete block before the cut."""
+    _start, _stop, usize, _crc = _CHUNK.unpack_from(buf, at)
+    q = at + _CHUNK.size
+    (clen,) = struct.unpack_from("<I", buf, q)
+    compression = bytes(buf[q + 4: q + 4 + clen]).decode()
+    q += 4 + clen + 8
+    if q > stop or usize > MAX_CHUNK_BYTES:
+        raise _Corrupt("the chunk header is cut")
+    raw = bytes(buf[q:stop])
+    if compression == "zstd":
+        data = zstandard.ZstdDecompressor().decompressobj().decompress(raw)
+    elif compression == "lz4":
+        data = lz4.frame.LZ4FrameDecompressor().decompress(raw)
+    elif compression == "":
+        data = raw
+    else:
+        raise _Corrupt(f"unsupported chunk compression '{compression}'")
+    data = data[:usize]
+    return _records(memoryview(data), wanted_ids, known_ids, partial=True), len(data), usize
+
+
+def _records(view: memoryview, wanted_ids: frozenset[int], known_ids: frozenset[int], partial: bool) -> _ChunkResult:
+    """The records of a decompressed chunk; ``partial``: stop at the first record cut by the end."""
+    pos, n = 0, len(view)
     res = _ChunkResult()
     while pos < n:
         if pos + 9 > n:
+            if partial:
+                break
             raise _Corrupt("record runs past the chunk end")
         op, length = _REC.unpack_from(view, pos)
         b, e = pos + 9, pos + 9 + length
         if e > n:
+            if partial:
+                break
             raise _Corrupt("record runs past the chunk end")
         if op == OP_MESSAGE:
             cid, _seq, log_time, _pub = _MSG.unpack_from(view, b)

@@ -113,7 +113,7 @@ def write_flight(
     for e in extra:
         if e.msgtype not in ts.fielddefs:
             raise LogError(f"{path}: topic '{e.topic}': type {e.msgtype} is not a standard type; give its msgdef")
-        msgs = (build_message(ts, e.msgtype, m) for m in e.messages)
+        msgs = _built(ts, e.msgtype, e.messages)  # bound now: a generator expression would see the last e
         streams.append(_Stream(e.topic, e.msgtype, seconds_to_ns(np.asarray(e.log_time, dtype=float)), msgs))
     for rank, s in enumerate(streams):
         s.rank = rank
@@ -128,6 +128,10 @@ def write_flight(
             _rename_bag2_files(tmp, target.name)
         if tmp.is_file():
             tmp.chmod(0o644)  # a log, not a secret (mkstemp makes 0600)
+
+
+def _built(ts: Typestore, msgtype: str, messages: Iterable[Mapping[str, Any]]) -> Iterator[object]:
+    return (build_message(ts, msgtype, m) for m in messages)
 
 
 # --------------------------------------------------------------------------- streams of the record
