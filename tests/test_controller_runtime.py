@@ -251,3 +251,29 @@ def test_daqp_warm_start_keeps_iterations_small_while_moving(base):
     its = np.array(its)
     print(f"DAQP iterations over a manoeuvre: median {np.median(its)}, p99 {np.percentile(its, 99)}, max {its.max()}")
     assert np.median(its) <= 3 and its.max() <= 60
+
+
+def test_the_tracking_domain_of_attraction_contains_the_paper_laws(base):
+    """For a waypoint anywhere in the admissible range, reset succeeds wherever the paper law's does,
+    and at many more states: the tracking law's domain does not depend on the waypoint."""
+    rng = np.random.default_rng(7)
+    track, paper_ = TubeMPC(variant(base, "tracking"), axis="x"), TubeMPC(variant(base, "paper"), axis="x")
+    lo, hi = base.x_lo, base.x_hi
+    n_track = n_paper = 0
+    for x0 in rng.uniform(lo, hi, size=(300, 3)):
+        r = float(rng.uniform(*base.waypoint_range))
+        ok_p = ok_t = True
+        try:
+            paper_.reset(x0, reference=r)
+        except ValueError:
+            ok_p = False
+        try:
+            track.reset(x0, reference=r)
+        except ValueError as err:
+            assert "domain of attraction" in str(err)
+            ok_t = False
+        assert ok_t or not ok_p, x0  # never refused where the paper law starts
+        n_track += ok_t
+        n_paper += ok_p
+    print(f"reset accepted at {n_track}/300 random states of X̄ (tracking) against {n_paper}/300 (paper law)")
+    assert n_track > 1.2 * n_paper
