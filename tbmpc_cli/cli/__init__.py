@@ -13,6 +13,7 @@ from tbmpc_cli.cli import identify as _identify, sweep as _sweep, hull as _hull 
 from tbmpc_cli.cli import replay as _replay  # noqa: F401,E402
 from tbmpc_cli.cli import run as _run  # noqa: F401,E402
 from tbmpc_cli.cli import report as _report  # noqa: F401,E402
+from tbmpc_cli.cli import inspect as _inspect  # noqa: F401,E402
 
 
 def main() -> None:

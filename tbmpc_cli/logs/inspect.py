@@ -1,0 +1,580 @@
+"""``tbmpc inspect LOG...``: what a flight log holds and the ``log:`` section that ingests it.
+
+Per log (any format the readers take: MCAP, ROS 1 bag, ROS 2 bag directory, PX4 ULog), read
+through :func:`tbmpc_cli.logs.reader.read_log` only:
+
+1. **topics**: type, message count, mean rate and time span (seconds from the log's first
+   message; header stamps where the type has them, else log time; ULog: ``timestamp``).
+   Bulky types (:data:`BULKY_TYPES`: images, point clouds) are listed, not read;
+2. **roles** by type and field names (:func:`roles_of`): *pose* (PoseStamped,
+   TransformStamped, Odometry), *position* (numeric ``x, y, z`` under one prefix that is not a
+   quaternion, a twist or an acceleration, or ``position[0..2]``), *velocity* (``vx, vy, vz``,
+   ``velocity[0..2]``, TwistStamped), *attitude* (a 4-array ``q``, w first), *command*
+   (Twist, TwistStamped, or a topic named like a command or setpoint, :data:`COMMAND_NAME`);
+3. **frame and up axis**, and **command signs**, from the motion (:mod:`.inspect_motion`);
+4. the suggested ``log:`` section (:func:`log_section`, rendered by :func:`render_log_yaml`).
+
+With several logs each is inspected and the first whose frame and command are found gives
+the suggestion; a log that disagrees is noted. The suggestion is checked by ingesting every
+log with the full starter config (:func:`starter_config`: a template config, by default
+``pipelines/ardrone2.yaml``, with its ``log:`` section replaced and ``run.logs`` set to the
+logs); ``--write-config`` writes that config atomically.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Optional, Sequence
+
+import numpy as np
+
+from tbmpc_cli.artifacts import atomic_path
+from tbmpc_cli.errors import ConfigError, TbmpcError
+from tbmpc_cli.logs.errors import LogError
+from tbmpc_cli.logs.extract import POSE_FIELDS
+from tbmpc_cli.logs.inspect_motion import (MIN_COMMAND_CORR, MIN_SUPPORT, FieldCorr, FrameScore, Motion,
+                                           assign_axes, choose_frame, command_correlations, grid_times, on_grid)
+from tbmpc_cli.logs.reader import RawLog, TopicMessages, read_log
+
+#: types listed but never read (their payloads are large and carry no state)
+BULKY_TYPES = frozenset({
+    "sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/PointCloud2",
+    "sensor_msgs/msg/PointCloud", "sensor_msgs/msg/LaserScan", "theora_image_transport/msg/Packet",
+    "ffmpeg_image_transport_msgs/msg/FFMPEGPacket", "foxglove_msgs/msg/CompressedVideo",
+})
+#: a topic whose name matches may carry commands
+COMMAND_NAME = re.compile(r"(cmd|command|setpoint|set_point|control|ctrl|input|manual|rc_|joy)", re.I)
+TWIST_TYPES = ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped")
+#: at most this many messages per topic are decoded for the roles and the motion
+MAX_DECODE = 200_000
+_NOT_POSITION = re.compile(r"(linear|angular|twist|vel|acc|delta|magnet|gyro|force|torque|thrust|rate|wind)", re.I)
+DEFAULT_TEMPLATE = Path(__file__).resolve().parents[2] / "pipelines" / "ardrone2.yaml"
+_SAFE_SCALAR = re.compile(r"^-?[A-Za-z_/][A-Za-z0-9_/.\[\]\-]*$")
+#: a topic named like this is a reference or set-point, not a measured position
+_NOT_MEASURED = re.compile(r"(ref|setpoint|set_point|target|goal|waypoint|nominal|desired|cmd|command)", re.I)
+_COMMAND_PX4 = ("roll_body", "pitch_body")
+
+
+class InspectError(LogError):
+    """``tbmpc inspect`` cannot read or write what it was asked to (exit 2)."""
+
+
+# --------------------------------------------------------------------------- one topic as numbers
+
+
+@dataclass
+class TopicData:
+    """A topic's times (s from the log's first message) and numeric leaf fields by path."""
+
+    topic: str
+    msgtype: str
+    count: int
+    t: np.ndarray
+    #: path -> (n,) values; ``kinds[path]`` is "f" (floating) or "i" (integer / bool)
+    columns: dict[str, np.ndarray] = field(default_factory=dict)
+    kinds: dict[str, str] = field(default_factory=dict)
+    read: bool = True
+    time_source: str = "log"
+    roles: dict[str, dict[str, str]] = field(default_factory=dict)
+
+    @property
+    def span(self) -> tuple[float, float]:
+        return (float(self.t[0]), float(self.t[-1])) if len(self.t) else (math.nan, math.nan)
+
+    @property
+    def rate(self) -> float:
+        lo, hi = self.span
+        return (self.count - 1) / (hi - lo) if self.count > 1 and hi > lo else 0.0
+
+    def summary(self) -> dict[str, Any]:
+        lo, hi = self.span
+        return {"topic": self.topic, "type": self.msgtype, "count": self.count, "rate_hz": self.rate,
+                "start_s": None if math.isnan(lo) else lo, "end_s": None if math.isnan(hi) else hi,
+                "time": self.time_source, "read": self.read, "roles": self.roles}
+
+
+def _leaves(msg: Any, prefix: str, out: list[tuple[str, Any]]) -> None:
+    names = [n for n in getattr(msg, "__dataclass_fields__", {}) if not n.startswith("__")]
+    for name in names:
+        v = getattr(msg, name)
+        path = f"{prefix}{name}"
+        if isinstance(v, (bool, int, float, np.number, np.bool_)):
+            out.append((path, v))
+        elif isinstance(v, np.ndarray):
+            if v.ndim == 1 and v.dtype.kind in "biuf" and len(v) <= 16:
+                out.extend((f"{path}[{i}]", v[i]) for i in range(len(v)))
+        elif hasattr(v, "__dataclass_fields__"):
+            _leaves(v, path + ".", out)
+
+
+def _columns_of_messages(msgs: list[Any]) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+    if not msgs:
+        return {}, {}
+    first: list[tuple[str, Any]] = []
+    _leaves(msgs[0], "", first)
+    paths = [p for p, _ in first]
+    kinds = {p: ("f" if isinstance(v, (float, np.floating)) else "i") for p, v in first}
+    rows = np.full((len(msgs), len(paths)), np.nan)
+    for i, m in enumerate(msgs):
+        leaf: list[tuple[str, Any]] = []
+        _leaves(m, "", leaf)
+        if len(leaf) == len(paths):
+            rows[i] = [float(v) for _, v in leaf]
+        else:
+            got = dict(leaf)
+            rows[i] = [float(got.get(p, np.nan)) for p in paths]
+    return {p: rows[:, k] for k, p in enumerate(paths)}, kinds
+
+
+def topic_data(path: Path, tm: TopicMessages, ref_ns: int) -> TopicData:
+    """Decode (at most :data:`MAX_DECODE` messages of) one topic into numeric columns."""
+    n = int(tm.count) if hasattr(tm, "count") else len(tm.data)
+    if getattr(tm, "columns", None) is not None:  # ULog: columns already
+        cols = {k: np.asarray(v) for k, v in tm.columns.items()}
+        kinds = {k: ("f" if v.dtype.kind == "f" else "i") for k, v in cols.items()}
+        t = (np.asarray(tm.log_ns, dtype=np.int64) - ref_ns) * 1e-9
+        cols = {k: v.astype(float) for k, v in cols.items() if k != "timestamp"}
+        return TopicData(tm.topic, tm.msgtype, n, t, cols, kinds, time_source="timestamp")
+    k = min(len(tm.data), MAX_DECODE)
+    msgs = []
+    for i in range(k):
+        try:
+            msgs.append(tm.decode(tm.data[i]))
+        except Exception as err:  # rosbags SerdeError, struct.error on a damaged payload
+            raise InspectError(f"{path}: topic '{tm.topic}': message {i} cannot be decoded as {tm.msgtype} "
+                               f"({type(err).__name__}); the log is damaged") from err
+    cols, kinds = _columns_of_messages(msgs)
+    log_ns = np.asarray(tm.log_ns[:k], dtype=np.int64)
+    t_ns, src = log_ns, "log"
+    if "header.stamp.sec" in cols and "header.stamp.nanosec" in cols:
+        h = cols["header.stamp.sec"].astype(np.int64) * 1_000_000_000 + cols["header.stamp.nanosec"].astype(np.int64)
+        if np.any(h != 0):
+            t_ns, src = h, "header"
+    cols = {p: v for p, v in cols.items() if not p.startswith("header.")}
+    return TopicData(tm.topic, tm.msgtype, n, (t_ns - ref_ns) * 1e-9, cols, kinds, time_source=src)
+
+
+# --------------------------------------------------------------------------- roles
+
+
+def _xyz_prefixes(cols: dict[str, np.ndarray]) -> list[str]:
+    out = []
+    for p in cols:
+        if p.endswith("x") and (p == "x" or p.endswith(".x")):
+            pre = p[:-1]
+            if f"{pre}y" in cols and f"{pre}z" in cols and f"{pre}w" not in cols:
+                out.append(pre)
+    return out
+
+
+def roles_of(td: TopicData) -> dict[str, dict[str, str]]:
+    """The roles a topic can play, each with its config fields (module docstring)."""
+    cols, roles = td.columns, {}
+    if td.msgtype in POSE_FIELDS and not _NOT_MEASURED.search(td.topic):
+        roles["pose"] = {"topic": td.topic}
+    elif not _NOT_MEASURED.search(td.topic):
+        for pre in _xyz_prefixes(cols):
+            if not _NOT_POSITION.search(pre) and "orientation" not in pre and "rotation" not in pre:
+                roles.setdefault("position", {"topic": td.topic, "x": f"{pre}x", "y": f"{pre}y", "z": f"{pre}z"})
+        if "position" not in roles and all(f"position[{i}]" in cols for i in range(3)):
+            roles["position"] = {"topic": td.topic, "x": "position[0]", "y": "position[1]", "z": "position[2]"}
+        if all(f"q[{i}]" in cols for i in range(4)) and "q[4]" not in cols:
+            roles["attitude"] = {"topic": td.topic, "q": "q"}
+    if all(v in cols for v in ("vx", "vy", "vz")):
+        roles["velocity"] = {"topic": td.topic, "x": "vx", "y": "vy", "z": "vz"}
+    elif all(f"velocity[{i}]" in cols for i in range(3)) and "velocity_frame" not in cols:
+        roles["velocity"] = {"topic": td.topic, "x": "velocity[0]", "y": "velocity[1]", "z": "velocity[2]"}
+    elif td.msgtype == "geometry_msgs/msg/TwistStamped" and not COMMAND_NAME.search(td.topic):
+        roles["velocity"] = {"topic": td.topic, "x": "twist.linear.x", "y": "twist.linear.y", "z": "twist.linear.z"}
+    if td.msgtype in TWIST_TYPES or (COMMAND_NAME.search(td.topic) and "pose" not in roles
+                                     and "position" not in roles and "attitude" not in roles):
+        if command_fields(td):
+            roles["command"] = {"topic": td.topic}
+    return roles
+
+
+def command_fields(td: TopicData) -> dict[str, np.ndarray]:
+    """The floating scalar fields of a topic that could carry a tilt command (not a quaternion's
+    components, not an angular rate of a Twist)."""
+    out = {}
+    for p, v in td.columns.items():
+        if td.kinds.get(p) != "f" or re.search(r"(^|\.)q\w*\[\d\]$", p) or p.startswith("angular.") \
+                or ".angular." in p or p.endswith("timestamp"):
+            continue
+        if np.all(np.isfinite(v)) and np.ptp(v) > 0:
+            out[p] = v
+    return out
+
+
+# --------------------------------------------------------------------------- one log
+
+
+@dataclass
+class LogInspection:
+    path: Path
+    format: str
+    duration: float
+    topics: list[TopicData]
+    frame: Optional[FrameScore] = None
+    frames: list[FrameScore] = field(default_factory=list)
+    command: dict[str, Optional[FieldCorr]] = field(default_factory=dict)
+    section: dict[str, Any] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    def summary(self) -> dict[str, Any]:
+        cmd = {a: (None if f is None else {"topic": f.topic, "field": f.path, "corr": f.corr, "lag_s": f.lag})
+               for a, f in self.command.items()}
+        return {"path": str(self.path), "format": self.format, "duration_s": self.duration,
+                "topics": [t.summary() for t in self.topics],
+                "frame": None if self.frame is None else self.frame.summary(),
+                "frame_candidates": [f.summary() for f in self.frames], "command": cmd,
+                "log": self.section, "notes": self.notes}
+
+
+def _by_role(topics: list[TopicData], role: str) -> list[TopicData]:
+    """Topics that can play ``role``, the most likely first: PX4's own name, then the most messages."""
+    px4 = {"position": "vehicle_local_position", "attitude": "vehicle_attitude", "velocity": "vehicle_local_position",
+           "command": "vehicle_attitude_setpoint"}.get(role, "")
+    cands = [t for t in topics if role in t.roles]
+    return sorted(cands, key=lambda t: (t.topic.rsplit("/", 1)[-1] != px4, -t.count))
+
+
+def _quat_xyzw(td: TopicData, role: dict[str, str]) -> np.ndarray:
+    c = td.columns
+    if "q" in role:
+        q = np.stack([c["q[1]"], c["q[2]"], c["q[3]"], c["q[0]"]], axis=1)
+    else:
+        pre = POSE_FIELDS[td.msgtype][1] + "."
+        q = np.stack([c[pre + k] for k in "xyzw"], axis=1)
+    return q
+
+
+def _motion(pos: TopicData, pos_role: dict[str, str], att: TopicData, att_role: dict[str, str],
+            vel: Optional[TopicData], vel_role: Optional[dict[str, str]]) -> Optional[Motion]:
+    if pos_role.get("x"):
+        p = np.stack([pos.columns[pos_role[k]] for k in "xyz"], axis=1)
+    else:
+        pre = POSE_FIELDS[pos.msgtype][0] + "."
+        p = np.stack([pos.columns[pre + k] for k in "xyz"], axis=1)
+    q = _quat_xyzw(att, att_role)
+    okp = np.all(np.isfinite(p), axis=1)
+    okq = np.all(np.isfinite(q), axis=1) & (np.linalg.norm(np.nan_to_num(q), axis=1) > 1e-6)
+    if okp.sum() < 20 or okq.sum() < 20:
+        return None
+    q = q[okq] / np.linalg.norm(q[okq], axis=1, keepdims=True)
+    tp, tq = _increasing(pos.t[okp]), _increasing(att.t[okq])
+    m = Motion(pos.t[okp][tp], p[okp][tp], att.t[okq][tq], q[tq])
+    if vel is not None and vel_role is not None:
+        v = np.stack([vel.columns[vel_role[k]] for k in "xyz"], axis=1)
+        ok = np.all(np.isfinite(v), axis=1)
+        tv = _increasing(vel.t[ok])
+        if ok.sum() >= 20:
+            m.t_v, m.v = vel.t[ok][tv], v[ok][tv]
+    return m
+
+
+def _increasing(t: np.ndarray) -> np.ndarray:
+    """Indices of a strictly increasing subsequence (stable sort, duplicates dropped)."""
+    order = np.argsort(t, kind="stable")
+    keep = np.concatenate([[True], np.diff(t[order]) > 0]) if len(t) else np.zeros(0, bool)
+    return order[keep]
+
+
+def inspect_log(path: str | Path, *, recover: bool = False) -> LogInspection:
+    """Inspect one log (module docstring, steps 1–3) and suggest its ``log:`` section."""
+    p = Path(path)
+    listing = read_log(p, set(), recover=recover)
+    wanted = {t for t, ty in listing.topics.items() if ty not in BULKY_TYPES}
+    raw: RawLog = read_log(p, wanted, recover=recover) if wanted else listing
+    firsts = [int(tm.log_ns[0]) for tm in raw.messages.values() if len(tm.log_ns)]
+    if not firsts:
+        raise InspectError(f"{p}: no messages in any topic ({len(raw.topics)} topic(s) declared); nothing to inspect")
+    ref = min(firsts)
+    topics = []
+    for name, ty in sorted(raw.topics.items()):
+        tm = raw.messages.get(name)
+        if tm is None:
+            topics.append(TopicData(name, ty, 0, np.zeros(0), read=False))
+            continue
+        td = topic_data(p, tm, ref)
+        td.roles = roles_of(td)
+        topics.append(td)
+    last = max((t.span[1] for t in topics if len(t.t)), default=0.0)
+    ins = LogInspection(p, raw.format, float(last), topics, notes=list(raw.warnings))
+    _suggest(ins)
+    return ins
+
+
+def _suggest(ins: LogInspection) -> None:
+    poses, positions, attitudes = (_by_role(ins.topics, r) for r in ("pose", "position", "attitude"))
+    velocities = _by_role(ins.topics, "velocity")
+    section: dict[str, Any] = {}
+    motion = None
+    if poses:
+        pose = poses[0]
+        motion = _motion(pose, pose.roles["pose"], pose, pose.roles["pose"], None, None)
+        section["pose"] = {"topic": pose.topic}
+        used = {pose.topic}
+        if len(poses) > 1:
+            ins.notes.append(f"several pose topics; {pose.topic} has the most messages ("
+                             + ", ".join(t.topic for t in poses[1:]) + " also look like poses)")
+    elif positions and attitudes:
+        pos, att = positions[0], attitudes[0]
+        vel = next((v for v in velocities if v.topic == pos.topic), velocities[0] if velocities else None)
+        motion = _motion(pos, pos.roles["position"], att, att.roles["attitude"], vel,
+                         vel.roles["velocity"] if vel else None)
+        section["position"] = dict(pos.roles["position"])
+        if vel is not None:
+            section["velocity"] = dict(vel.roles["velocity"])
+        section["attitude"] = dict(att.roles["attitude"])
+        used = {pos.topic, att.topic, *(() if vel is None else (vel.topic,))}
+    else:
+        ins.notes.append("no pose topic, and no position + attitude pair: cannot suggest the state topics "
+                         "(a pose type, or numeric x, y, z and a 4-array q)")
+        ins.section = section
+        return
+    if motion is None:
+        ins.notes.append("the state topics hold fewer than 20 finite samples: no frame or command evidence")
+        ins.section = section
+        return
+    ins.frame, ins.frames = choose_frame(motion)
+    fs = ins.frame
+    if fs is None:
+        ins.notes.append("no frame candidate fits the motion (too short, or every attitude far from level); "
+                         "frame enu, up axis z assumed")
+        frame, up = "enu", "z"
+    else:
+        frame, up = fs.candidate.frame, fs.candidate.up_axis
+        if fs.score < MIN_SUPPORT:
+            ins.notes.append(f"weak frame evidence (tilt/acceleration correlation {fs.corr[0]:+.2f}, "
+                             f"{fs.corr[1]:+.2f}); fly with more horizontal motion, or check log.frame")
+    ordered: dict[str, Any] = {"frame": frame}
+    if "pose" in section and frame == "enu":
+        section["pose"]["up_axis"] = up
+    elif frame == "enu" and up != "z":
+        ins.notes.append(f"the data look like ENU with up axis {up}, which split position/attitude topics cannot "
+                         "state; frame enu (up z) is suggested")
+    ordered.update(section)
+    # commands
+    cands = [t for t in _by_role(ins.topics, "command") if t.topic not in used]
+    fields = {(t.topic, f): (t.t, v) for t in cands for f, v in command_fields(t).items()}
+    pick: dict[str, Optional[FieldCorr]] = {"x": None, "y": None}
+    if fs is not None and fields:
+        grid = on_grid(motion, fs.candidate, grid_times(motion))
+        corrs = command_correlations(grid, fields)
+        pick = _pick_command(cands, corrs)
+    ins.command = pick
+    fx, fy = pick["x"], pick["y"]
+    if fx is None or fy is None or min(abs(fx.corr), abs(fy.corr)) < MIN_COMMAND_CORR:
+        best = cands[0] if cands else None
+        if best is None:
+            ins.notes.append("no command topic found (a Twist, or a topic named like cmd/command/setpoint)")
+        else:
+            ins.notes.append(f"no command field follows the tilts clearly (|corr| < {MIN_COMMAND_CORR}); "
+                             f"{best.topic} suggested with default fields: check log.command")
+            ordered["command"] = _default_command(best)
+    else:
+        scale = _scale(fields[(fx.topic, fx.path)][1], fields[(fy.topic, fy.path)][1])
+        ordered["command"] = {"topic": fx.topic, "x": _signed(fx), "y": _signed(fy), "scale": scale}
+    ins.section = ordered
+
+
+def _command_rank(td: TopicData) -> tuple[int, int]:
+    """Tilt commands first: PX4's attitude set-point, then Twist (the AR.Drone's tilt command), then the rest."""
+    base = td.topic.rsplit("/", 1)[-1]
+    return (0 if base.startswith("vehicle_attitude_setpoint") else 1 if td.msgtype in TWIST_TYPES else 2, -td.count)
+
+
+def _pick_command(cands: list[TopicData], corrs: dict[str, list[FieldCorr]]) -> dict[str, Optional[FieldCorr]]:
+    """The first topic in :func:`_command_rank` order whose two fields both follow the tilts with
+    |corr| ≥ MIN_SUPPORT (an acceleration or rate set-point can correlate as well as a tilt command,
+    but U is a tilt command); else the best pair of any topic."""
+    for td in sorted(cands, key=_command_rank):
+        pick = assign_axes({a: [f for f in fs if f.topic == td.topic] for a, fs in corrs.items()})
+        if pick["x"] is not None and pick["y"] is not None and min(abs(pick["x"].corr), abs(pick["y"].corr)) >= MIN_SUPPORT:
+            return pick
+    return assign_axes(corrs)
+
+
+def _signed(f: FieldCorr) -> str:
+    return f.path if f.corr >= 0 else f"-{f.path}"
+
+
+def _default_command(td: TopicData) -> dict[str, Any]:
+    if td.msgtype == "geometry_msgs/msg/TwistStamped":
+        return {"topic": td.topic, "x": "twist.linear.x", "y": "twist.linear.y", "scale": 1.0}
+    if all(k in td.columns for k in _COMMAND_PX4):
+        return {"topic": td.topic, "x": "-pitch_body", "y": "-roll_body", "scale": 1.0}
+    return {"topic": td.topic, "x": "linear.x", "y": "linear.y", "scale": 1.0}
+
+
+def _scale(ux: np.ndarray, uy: np.ndarray) -> float:
+    """1.0 unless the commands exceed 1 (U is a fraction of the tilt limit): then 1 / the rounded-up
+    99.9th percentile of |field|, so that U stays within [−1, 1]."""
+    m = float(np.percentile(np.abs(np.concatenate([ux, uy])), 99.9))
+    if m <= 1.0:
+        return 1.0
+    return float(1.0 / (10 ** math.ceil(math.log10(m)) if m > 10 else math.ceil(m)))
+
+
+# --------------------------------------------------------------------------- several logs, the config
+
+
+@dataclass
+class InspectResult:
+    logs: list[LogInspection]
+    section: dict[str, Any]
+    yaml: str
+    config_text: str
+    #: the trial ingest with the starter config: samples, valid, usable_pairs (or the error)
+    check: dict[str, Any]
+    written: Optional[Path] = None
+    notes: list[str] = field(default_factory=list)
+
+    def summary(self) -> dict[str, Any]:
+        return {"logs": [i.summary() for i in self.logs], "log": self.section, "yaml": self.yaml,
+                "check": self.check, "config": None if self.written is None else str(self.written),
+                "notes": self.notes}
+
+
+def _scalar(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(float(v)) if isinstance(v, float) else str(v)
+    s = str(v)
+    return s if _SAFE_SCALAR.match(s) and s not in ("true", "false", "null", "yes", "no", "on", "off") else json.dumps(s)
+
+
+def render_log_yaml(section: dict[str, Any], comments: Optional[dict[str, str]] = None) -> str:
+    """The ``log:`` section as YAML text (block style, a comment per key where given)."""
+    comments = comments or {}
+    lines = ["log:"]
+
+    def emit(key: str, value: Any, indent: int, where: str) -> None:
+        pad = " " * indent
+        note = comments.get(where)
+        if isinstance(value, dict):
+            lines.append(f"{pad}{key}:" + (f"  # {note}" if note else ""))
+            for k, v in value.items():
+                emit(k, v, indent + 2, f"{where}.{k}")
+        else:
+            text = f"{pad}{key}: {_scalar(value)}"
+            lines.append(text + (f"{' ' * max(1, 34 - len(text))}# {note}" if note else ""))
+
+    for k, v in section.items():
+        emit(k, v, 2, k)
+    return "\n".join(lines) + "\n"
+
+
+def _comments(ins: LogInspection) -> dict[str, str]:
+    c: dict[str, str] = {}
+    fs = ins.frame
+    if fs is not None:
+        others = ", ".join(f"{s.candidate.name} {min(s.corr):+.2f}" for s in ins.frames if s is not fs and not s.rejected)
+        c["frame"] = (f"tilt/acceleration correlation {fs.corr[0]:+.2f} (x), {fs.corr[1]:+.2f} (y)"
+                      + (f"; {others}" if others else ""))
+        rest = (f"at rest ({fs.rest_samples} samples) the body z axis is {math.degrees(fs.rest_tilt):.1f}° "
+                "from the vertical" if fs.rest_tilt is not None else "never at rest")
+        c["pose.up_axis"] = (f"vertical speed RMS {fs.vertical_rms:.3g} m/s vs {fs.horizontal_rms:.3g} m/s "
+                             f"horizontal; {rest}")
+        c["attitude"] = rest
+    for axis, f in ins.command.items():
+        if f is not None and "command" in ins.section:
+            c[f"command.{axis}"] = f"corr {f.corr:+.2f} with tilt_{axis} at lag {f.lag:.2f} s"
+    if "command" in ins.section:
+        c["command.scale"] = "U = sign * scale * field, a fraction of the tilt limit in [-1, 1]"
+    return c
+
+
+def starter_config(template: str | Path, section_yaml: str, logs: Sequence[str | Path], name: str) -> str:
+    """The template config's text with its ``log:`` section replaced by ``section_yaml``, ``name``
+    set and ``run.logs`` listing ``logs`` (comments elsewhere kept)."""
+    tp = Path(template)
+    try:
+        text = tp.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as err:
+        raise InspectError(f"{tp}: cannot read the template config ({getattr(err, 'strerror', None) or err}); "
+                           "pass --template CONFIG") from err
+    lines = text.splitlines()
+    start = next((i for i, l in enumerate(lines) if re.match(r"^log:\s*(#.*)?$", l)), None)
+    if start is None:
+        raise InspectError(f"{tp}: the template has no top-level 'log:' section to replace; pass --template CONFIG")
+    end = next((i for i in range(start + 1, len(lines)) if re.match(r"^[A-Za-z_]", lines[i])), len(lines))
+    while end > start + 1 and not lines[end - 1].strip():
+        end -= 1
+    out = lines[:start] + section_yaml.rstrip("\n").splitlines() + lines[end:]
+    out = [re.sub(r"^name:\s*\S+", f"name: {_scalar(name)}", l, count=1) if l.startswith("name:") else l for l in out]
+    if any(re.match(r"^run:", l) for l in out):
+        raise InspectError(f"{tp}: the template has a 'run:' section; tbmpc inspect writes run.logs itself: "
+                           "pass a template without it")
+    out += ["", "run:", "  logs:                   # the logs tbmpc inspect read (tbmpc run CONFIG ingests them)"]
+    out += [f"    - {_scalar(str(p))}" for p in logs]
+    return "\n".join(out) + "\n"
+
+
+def _name_of(paths: Sequence[Path]) -> str:
+    stem = paths[0].name.split(".")[0] if paths else "inspected"
+    clean = re.sub(r"[^A-Za-z0-9_.-]+", "-", stem).strip("-.") or "inspected"
+    return clean[:60]
+
+
+def inspect_logs(paths: Sequence[str | Path], *, template: str | Path | None = None,
+                 write_config: str | Path | None = None, force: bool = False, recover: bool = False,
+                 on_warning: Optional[Callable[[str], None]] = None) -> InspectResult:
+    """Inspect ``paths``, suggest one ``log:`` section, check it by ingesting every log with the
+    starter config, and write that config to ``write_config`` (module docstring)."""
+    from tbmpc_cli.config import parse_config
+    from tbmpc_cli.logs.ingest import ingest_logs
+
+    if not paths:
+        raise InspectError("no log given; pass one or more .mcap/.ulg/.bag files or ROS 2 bag directories")
+    logs = [Path(p) for p in paths]
+    out_path = Path(write_config) if write_config is not None else None
+    if out_path is not None and out_path.exists() and not force:
+        raise InspectError(f"{out_path}: exists; pass --force to replace it, or another --write-config path")
+    if out_path is not None and any(out_path.resolve() == p.resolve() for p in logs):
+        raise InspectError(f"{out_path}: is one of the logs; give --write-config another path")
+    found = [inspect_log(p, recover=recover) for p in logs]
+    lead = next((i for i in found if i.frame is not None and "command" in i.section and i.command.get("x")), found[0])
+    if not ({"pose", "position"} & set(lead.section)):
+        raise InspectError(f"{lead.path}: {lead.notes[-1] if lead.notes else 'no state topics'}; "
+                           "write log.pose or log.position + log.attitude by hand (README: Bringing your own logs)")
+    if "command" not in lead.section:
+        raise InspectError(f"{lead.path}: no command topic found (a Twist, or a topic named like cmd/command/setpoint); "
+                           "write log.command by hand (README: Bringing your own logs)")
+    notes = [f"{i.path}: {n}" for i in found for n in i.notes]
+    for i in found:
+        if i is not lead and i.section != lead.section:
+            notes.append(f"{i.path}: its own suggestion differs from that of {lead.path}: "
+                         + json.dumps(i.section, sort_keys=True))
+    yaml_text = render_log_yaml(lead.section, _comments(lead))
+    yaml_text = (f"# log section suggested by tbmpc inspect from {', '.join(str(p) for p in logs)}\n"
+                 "# (more log keys: window, airborne, command.delay, ...: README, Bringing your own logs)\n" + yaml_text)
+    tp = Path(template) if template is not None else DEFAULT_TEMPLATE
+    config_text = starter_config(tp, yaml_text, logs, _name_of(logs))
+    try:
+        cfg = parse_config(config_text, source=str(out_path or "<starter config>"))
+    except ConfigError as err:
+        raise InspectError(f"the suggested config does not load ({err}); inspect's suggestion is wrong here: "
+                           "write the log section by hand (README: Bringing your own logs)") from err
+    try:
+        ds = ingest_logs(logs, cfg, recover=recover)
+        c = ds.meta["counts"]
+        check = {"ok": c["usable_pairs"] > 0, "samples": c["samples"], "valid": c["valid"],
+                 "usable_pairs": c["usable_pairs"], "flagged": c["flagged"]}
+    except TbmpcError as err:
+        check = {"ok": False, "error": str(err)}
+    if not check["ok"]:
+        notes.append("the suggested config does not ingest these logs: " + check.get("error", "no usable pair"))
+    for n in notes:
+        if on_warning is not None:
+            on_warning(n)
+    if out_path is not None:
+        with atomic_path(out_path) as tmp:
+            tmp.write_text(config_text, encoding="utf-8")
+    return InspectResult(found, lead.section, yaml_text, config_text, check, out_path, notes)
