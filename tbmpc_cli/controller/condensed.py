@@ -27,8 +27,8 @@ Laws (paper symbols; X_r = [r, 0, 0], U_r = 0):
   not depend on r, so every admissible r keeps the QP feasible.
 
 Every set is tightened by ``margin`` inside the QP; :meth:`CondensedQP.check`
-tests a solution against the untightened sets (with ``tol``), by the same
-exact propagation.
+tests a solution against the untightened sets (with ``tol``), by the exact
+propagation G z.
 """
 
 from __future__ import annotations
@@ -79,16 +79,19 @@ class CondensedQP:
         """The parts of f, b_lo, b_hi that change with the reference: (F_r r, b_lo,0 + S_r r, b_hi,0 + S_r r + L_λ λ)."""
         return self.Fr * r, self.b_lo0 + self.Sr * r, self.b_hi0 + self.Sr * r + self.Llam * lam
 
-    def check(self, z: np.ndarray, x0: np.ndarray, r: float, lam: float = 0.0, tol: float = 1e-12) -> bool:
-        """z is feasible for the untightened sets from X̄_0 = x0 (NaN fails every comparison)."""
-        _, lo, hi = self.reference_terms(r, lam)
+    def bounds(self, x0: np.ndarray, lo_r: np.ndarray, hi_r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The QP's bound vectors at X̄_0 = x0 from the reference parts (:meth:`reference_terms`)."""
         off = self.S @ x0
-        lo, hi = lo + off, hi + off
-        finite_lo = lo > -INF / 2
-        lo = np.where(finite_lo, lo - self.margin - tol, -np.inf)
-        hi = hi + self.margin + tol
-        v = np.concatenate([z[: self.ms], self.G @ z])
-        return bool(np.all(v >= lo) and np.all(v <= hi))
+        return lo_r + off, hi_r + off
+
+    def check(self, z: np.ndarray, lo: np.ndarray, hi: np.ndarray, tol: float = 1e-12) -> bool:
+        """z is feasible for the untightened sets, given the QP's (tightened) bounds ``lo``, ``hi`` at
+        the state it was solved for: every row within ``margin + tol`` of them. The rows are the exact
+        propagation of the plan (G z = Γ U + …); one-sided rows carry −INF, which every finite value
+        passes; NaN fails every comparison."""
+        v = np.concatenate((z[: self.ms], self.G @ z))
+        slack = self.margin + tol
+        return bool(np.all(v >= lo - slack) and np.all(v <= hi + slack))
 
     def terminal_input(self, z: np.ndarray, xN: np.ndarray, K: np.ndarray, r: float) -> float:
         """The terminal law at X̄_N: K (X̄_N − x̄_s) + ū_s (tracking, θ = z[N]) or K (X̄_N − X_r) (paper)."""

@@ -161,8 +161,8 @@ class TubeMPC:
         self.solver.reset()
         if self.law == "tracking":
             self._set_terms(r, float("nan"))
-            sol = self._solve(self.solver, x0, 0.0)
-            if not self._accept(sol, x0, r, 0.0):
+            sol, ok = self._solve(self.solver, x0, 0.0)
+            if not ok:
                 raise ValueError(
                     f"state {np.round(x0, 4).tolist()} is outside the domain of attraction of the tracking law "
                     f"(no admissible plan of N = {self.art.N} steps into Ω_t; {sol.status})"
@@ -195,8 +195,8 @@ class TubeMPC:
             raise RuntimeError("call reset(x0, reference=r) first")
         x = _state(x)
         xb = self._x
-        sol = self._solve(self.solver, xb, self.art.solver.time_limit)
-        fallback = not self._accept(sol, xb, self._r, self._lam)
+        sol, ok = self._solve(self.solver, xb, self.art.solver.time_limit)
+        fallback = not ok
         if fallback:
             z = self._fallback_plan()
             self.fallbacks += 1
@@ -238,13 +238,13 @@ class TubeMPC:
         np.clip(self._lo_r, -INF, INF, out=self._lo_r)
         self._r, self._lam = r, lam
 
-    def _solve(self, solver: QPSolver, x0: np.ndarray, time_limit: float) -> Solution:
+    def _solve(self, solver: QPSolver, x0: np.ndarray, time_limit: float) -> tuple[Solution, bool]:
+        """Solve at X̄_0 = x0 for the current reference; the solution and whether it is accepted
+        (the solver's optimum, and the plan inside the untightened sets)."""
         q = self.cqp
-        off = q.S @ x0
-        return solver.solve(q.F @ x0 + self._fr, self._lo_r + off, self._hi_r + off, time_limit)
-
-    def _accept(self, sol: Solution, x0: np.ndarray, r: float, lam: float) -> bool:
-        return sol.ok and self.cqp.check(sol.z, x0, r, 0.0 if np.isnan(lam) else lam, CHECK_TOL)
+        lo, hi = q.bounds(x0, self._lo_r, self._hi_r)
+        sol = solver.solve(q.F @ x0 + self._fr, lo, hi, time_limit)
+        return sol, sol.ok and q.check(sol.z, lo, hi, CHECK_TOL)
 
     def _paper_reference(self, r: float) -> None:
         """The paper law's waypoint change: λ(X_r) in closed form, then a trial solve on the probe."""
@@ -255,8 +255,8 @@ class TubeMPC:
         self._set_terms(r, lam)
         assert self.probe is not None and self._x is not None
         self.probe.reset()
-        sol = self._solve(self.probe, self._x, 0.0)
-        if not self._accept(sol, self._x, r, lam):
+        sol, ok = self._solve(self.probe, self._x, 0.0)
+        if not ok:
             self._fr, self._lo_r, self._hi_r, self._r, self._lam = saved
             raise ValueError(
                 f"waypoint {r:g} m is not reachable from the current nominal state "

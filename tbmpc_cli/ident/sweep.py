@@ -1,7 +1,8 @@
 """The α/β sweep (paper §4.3, DESIGN.md §3): choose the bounds of (12) by the size of Z.
 
 For every (α, β) of the grid: identify (A, B) by (12), W = conv{W_k} of the
-residuals (:mod:`.hull`, with the configured trimming / inflation), the
+residuals (:mod:`.hull`, with the configured trimming / inflation, or the box
+margin calibrated to ``identification.coverage`` on the cell's own residuals, :mod:`.coverage`), the
 ε-outer mRPI approximation Z of A_K = A + B K (Raković et al. 2005, Algorithm 1,
 :func:`tbmpc_cli.sets.mrpi.mrpi_outer` with the design's state scaling), the
 position width of Z
@@ -28,7 +29,7 @@ from __future__ import annotations
 
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -36,7 +37,8 @@ import numpy as np
 from tbmpc_cli.config import Config
 from tbmpc_cli.errors import ConfigError
 from tbmpc_cli.ident.errors import IdentError, NoFeasibleCell
-from tbmpc_cli.ident.hull import disturbance_from_points
+from tbmpc_cli.ident.coverage import disturbance_with_coverage, pair_groups
+from tbmpc_cli.ident.hull import Disturbance, disturbance_from_points
 from tbmpc_cli.ident.identify import Regression, assemble, row_data, row_upper, solve_direct, usable_pairs
 from tbmpc_cli.logs.dataset import Dataset
 from tbmpc_cli.sets.design import constraint_sets, state_scale, tighten
@@ -51,17 +53,42 @@ _AXES_DIRS = np.vstack([np.eye(3), -np.eye(3)])
 
 @dataclass(frozen=True)
 class HullOptions:
-    """How W is made from a residual cloud (see :mod:`.hull`)."""
+    """How W is made from a residual cloud (see :mod:`.hull`; ``coverage``: the margin calibrated by
+    :mod:`.coverage` on the folds ``labels`` of the cloud's rows)."""
 
     trim_quantile: float = 0.0
     inflate: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    coverage: float | None = None
+    labels: np.ndarray | None = field(default=None, compare=False, repr=False)
 
     @classmethod
-    def from_config(cls, cfg: Config, trim_quantile: float | None = None, inflate: Sequence[float] | None = None) -> "HullOptions":
+    def from_config(
+        cls, cfg: Config, trim_quantile: float | None = None, inflate: Sequence[float] | None = None, coverage: float | None = None
+    ) -> "HullOptions":
+        """The config's options; an explicit ``inflate`` overrides the config's coverage and vice versa."""
         ic = cfg.identification
         q = ic.trim_quantile if trim_quantile is None else float(trim_quantile)
         m = ic.inflate if inflate is None else tuple(float(v) for v in np.broadcast_to(np.asarray(inflate, float), (3,)))
-        return cls(trim_quantile=q, inflate=tuple(m))  # type: ignore[arg-type]
+        p = coverage if coverage is not None else (ic.coverage if inflate is None else None)
+        if coverage is not None and inflate is None:
+            m = (0.0, 0.0, 0.0)
+        return cls(trim_quantile=q, inflate=tuple(m), coverage=p)  # type: ignore[arg-type]
+
+    def with_folds(self, ds: Dataset, axes: Sequence[str]) -> "HullOptions":
+        """These options with the fold labels of ``ds``'s pairs, which a coverage is calibrated on."""
+        if self.coverage is None or self.labels is not None:
+            return self
+        return replace(self, labels=pair_groups(ds, axes)[0])
+
+    def disturbance(self, cloud: np.ndarray) -> Disturbance:
+        """W of ``cloud`` (the residuals of ``labels``' pairs when a coverage is set)."""
+        if self.coverage is None:
+            return disturbance_from_points(cloud, trim_quantile=self.trim_quantile, inflate=self.inflate)
+        return disturbance_with_coverage(cloud, self.labels, trim_quantile=self.trim_quantile,
+                                         coverage=self.coverage, report=False)
+
+    def summary(self) -> dict[str, Any]:
+        return {"trim_quantile": self.trim_quantile, "inflate": list(self.inflate), "coverage": self.coverage}
 
 
 @dataclass
@@ -81,6 +108,8 @@ class SweepCell:
     #: h_Z(Kᵀ), h_Z(−Kᵀ): the support of KZ in ±1
     kz_support: list[float] | None = None
     w_vertices: int = 0
+    #: the margin of W's box (the calibrated one when a coverage is set)
+    w_inflate: list[float] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -96,6 +125,7 @@ class SweepCell:
             "z_support": self.z_support,
             "kz_support": self.kz_support,
             "w_vertices": self.w_vertices,
+            "w_inflate": self.w_inflate,
         }
 
 
@@ -137,7 +167,7 @@ class SweepResult:
             "axes": self.axes,
             "n_pairs": self.n_pairs,
             "epsilon": self.epsilon,
-            "hull": {"trim_quantile": self.hull.trim_quantile, "inflate": list(self.hull.inflate)},
+            "hull": self.hull.summary(),
             "n_feasible": int(sum(c.feasible for c in self.cells)),
             "notes": [*self.notes, *self.edge_notes()],
         }
@@ -186,8 +216,9 @@ def evaluate_cell(alpha: float, beta: float, A: np.ndarray, B: np.ndarray, cloud
     cell = SweepCell(alpha=float(alpha), beta=float(beta), A=A, B=B, z_position_width=None, feasible=False)
     K = np.asarray(cfg.controller.K, dtype=float).reshape(1, 3)
     try:
-        dist = disturbance_from_points(cloud, trim_quantile=hull.trim_quantile, inflate=hull.inflate)
+        dist = hull.disturbance(cloud)
         cell.w_vertices = dist.n_vertices
+        cell.w_inflate = dist.inflate.tolist()
         Z = mrpi_outer(
             A + B @ K, dist.W, cfg.sets.epsilon, scale=state_scale(cfg.constraints), max_s=cfg.sets.max_s, n_directions=0
         )
@@ -270,7 +301,7 @@ def sweep_alpha_beta(
 ) -> SweepResult:
     """Every cell of the grid (default: ``cfg.identification.sweep``) by the fast path of the module doc."""
     a, b = grid_values(cfg, alphas, betas)
-    hull = hull or HullOptions.from_config(cfg)
+    hull = (hull or HullOptions.from_config(cfg)).with_folds(ds, axes)
     reg = Regression.from_pairs(*usable_pairs(ds, axes), where=str(ds.path or "dataset"))
     t1 = reg.solve(0, 1.0, 1.0)
     t2 = [reg.solve(1, al, 1.0) for al in a]
@@ -320,7 +351,7 @@ def sweep_naive(
 ) -> SweepResult:
     """The straightforward path: every cell solves the three rows of (12) on the full data."""
     a, b = grid_values(cfg, alphas, betas)
-    hull = hull or HullOptions.from_config(cfg)
+    hull = (hull or HullOptions.from_config(cfg)).with_folds(ds, axes)
     X, U, Xn = usable_pairs(ds, axes)
     Regression.from_pairs(X, U, Xn, where=str(ds.path or "dataset"))  # the same sample and excitation checks
     data = [row_data(X, U, Xn, r) for r in range(3)]
