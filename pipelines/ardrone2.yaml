@@ -42,11 +42,14 @@ identification:
   sweep:                  # grid for tbmpc sweep-alpha-beta: [lo, hi, count]
     alpha: [0.90, 0.99, 10]
     beta: [0.90, 0.99, 10]
-  # W = conv of the residuals, inflated by this box [position, velocity, tilt] (tbmpc hull --inflate):
-  # the hull of a finite sample misses rarer realisations, chiefly the residual of a large input
-  # step held back by the 20-80 ms WiFi delay, which the TBMPC's waypoint changes produce more
-  # than the linear identification law did (the paper refines W with TBMPC flights for this).
-  inflate: [2.0e-4, 2.0e-3, 2.0e-3]
+  # W = conv of the residuals, inflated by the smallest scaled box (theta * residual std per state)
+  # whose leave-one-log-out coverage reaches this fraction (tbmpc hull --coverage): the hull of a
+  # finite sample misses rarer realisations, chiefly the residual of a large input step held back
+  # by the 20-80 ms WiFi delay. tbmpc hull states the coverage it reaches and the margin it chose.
+  coverage: 0.999
+  # explicit overrides instead (set inflate or coverage, not both):
+  # inflate: [2.0e-4, 2.0e-3, 2.0e-3]   # a hand-set box margin [position, velocity, tilt]
+  # trim_quantile: 0.0                   # drop this fraction of the most extreme residuals first
 
 sets:
   epsilon: 1.0e-4         # mRPI outer approximation accuracy (inf-norm, scaled states)

@@ -96,11 +96,23 @@ def _sweep(c: Context) -> str:
     return f"alpha = {m.alpha:.4g}, beta = {m.beta:.4g} chosen of {len(r.sweep.cells)} cells"
 
 
+def _holdout(c: Context) -> list[Path]:
+    """A recorded validation log (run.validation.log) is the hull's holdout: its residuals are counted
+    against W for the coverage figure, never used for W (a simulated one is flown after the hull)."""
+    return [c.validation_log] if c.cfg.run.validation.log else []
+
+
 def _hull(c: Context) -> str:
     from tbmpc_cli.ident.stage import run_hull
 
-    d = run_hull([c.p("dataset.npz")], c.p("model.json"), c.p("disturbance.json"), cfg=c.cfg, warn=c.warn)
-    return f"W: {len(d.W.vertices)} vertices from {d.n_points} residuals"
+    d = run_hull([c.p("dataset.npz")], c.p("model.json"), c.p("disturbance.json"), cfg=c.cfg, holdout=_holdout(c),
+                 warn=c.warn)
+    cov = d.coverage or {}
+    pred = cov.get("predicted_outside")
+    held = cov.get("holdout")
+    return (f"W: {len(d.W.vertices)} vertices from {d.n_points} residuals"
+            + (f", predicted {100 * pred:.3f} % outside" if pred is not None else "")
+            + (f", holdout {held['outside']}/{held['n']} outside" if held else ""))
 
 
 def _sets(c: Context) -> str:
@@ -151,7 +163,8 @@ STAGES: list[Stage] = [
     Stage("ingest", ("tau", "log", "axes"), lambda c: list(c.logs), _files("dataset.npz", "dataset.json"), _ingest),
     Stage("sweep", ("tau", "axes", "identification", "controller", "constraints", "sets"),
           _files("dataset.npz"), _files("sweep.json", "model.json", "heatmap.png"), _sweep),
-    Stage("hull", ("axes", "identification"), _files("dataset.npz", "model.json"), _files("disturbance.json"), _hull),
+    Stage("hull", ("tau", "log", "axes", "identification"), lambda c: [c.p("dataset.npz"), c.p("model.json"), *_holdout(c)],
+          _files("disturbance.json"), _hull),
     Stage("sets", ("tau", "controller", "constraints", "sets"), _files("model.json", "disturbance.json"),
           _files("sets.json"), _sets),
     Stage("export", ("tau", "axes", "controller", "run"), _files("sets.json"),

@@ -2,7 +2,8 @@
 
 Keys: ``W`` (polytope ``{"H", "h", "vertices"}``: W = {w | H w <= h}), ``n_points``
 (residuals it was made from), and the hull report (``n_used``, ``n_vertices``,
-``n_facets``, ``trim_quantile``, ``inflate``, ``bbox``, ``notes``).
+``n_facets``, ``trim_quantile``, ``inflate``, ``bbox``, ``notes``, and ``coverage``:
+the stated coverage of W, :mod:`tbmpc_cli.ident.coverage`).
 Minimal hand-written form (e.g. a box)::
 
     {"schema": "tbmpc.disturbance/1", "n_points": 0,
@@ -12,10 +13,12 @@ Minimal hand-written form (e.g. a box)::
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from tbmpc_cli.artifacts import load_json_artifact, write_json_artifact
+from tbmpc_cli.artifacts import MAX_ARTIFACT_BYTES, load_json_artifact, sha256_file, write_json_artifact
+from tbmpc_cli.errors import TbmpcError
 from tbmpc_cli.ident.errors import IdentError
 from tbmpc_cli.sets.polytope import Polytope
 
@@ -42,3 +45,48 @@ def load_disturbance(path: str | Path) -> Polytope:
     if W.vertices is None and not W.is_bounded():
         raise IdentError(f"{art.path}: key 'W': the polytope is unbounded; W must be a bounded set (regenerate it with `tbmpc hull`)")
     return W
+
+
+def stated_coverage(artifact: str | Path, depth: int = 3) -> tuple[dict[str, Any], Path] | None:
+    """The ``coverage`` that ``tbmpc hull`` stated for the W an artifact was made from, and its file.
+
+    Follows the provenance (``inputs``: path and sha256) from ``artifact`` (e.g. controller.json →
+    sets.json → disturbance.json) up to ``depth`` links; an input is found at its recorded path or,
+    failing that, by name beside the file that records it, and only when its sha256 matches. None
+    when no such disturbance.json is found or it states no coverage.
+    """
+    path = Path(artifact)
+    try:
+        art = load_json_artifact(path, _tbmpc_schema(path))
+    except (TbmpcError, OSError, ValueError):
+        return None
+    if art.get("schema") == SCHEMA:
+        cov = art.get("coverage")
+        return (cov, path) if isinstance(cov, dict) else None
+    if depth <= 0:
+        return None
+    inputs = art.get("inputs")
+    for rec in inputs if isinstance(inputs, list) else []:
+        if not (isinstance(rec, dict) and isinstance(rec.get("path"), str) and str(rec["path"]).endswith(".json")):
+            continue
+        for cand in (Path(rec["path"]), path.parent / Path(rec["path"]).name):
+            try:
+                if cand.is_file() and sha256_file(cand) == rec.get("sha256"):
+                    found = stated_coverage(cand, depth - 1)
+                    if found is not None:
+                        return found
+                    break
+            except OSError:
+                continue
+    return None
+
+
+def _tbmpc_schema(path: Path) -> str:
+    """The ``schema`` a tbmpc JSON artifact names (loaded again, checked, by load_json_artifact)."""
+    if path.stat().st_size > MAX_ARTIFACT_BYTES:
+        raise ValueError("too large")
+    doc = json.loads(path.read_text(encoding="utf-8"))
+    schema = doc.get("schema") if isinstance(doc, dict) else None
+    if not (isinstance(schema, str) and schema.startswith("tbmpc.")):
+        raise ValueError("not a tbmpc artifact")
+    return schema

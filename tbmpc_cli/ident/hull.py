@@ -14,6 +14,9 @@ Two options, both off by default:
   covers every recorded residual: a trade of guarantee for size, to be stated.
 * ``inflate`` m (one value or one per state, ≥ 0): W ⊕ {‖w_j‖ ≤ m_j}, computed
   exactly as the hull of every vertex of W plus every corner of the box.
+
+The coverage of W (how much of a new flight's disturbance it holds) and the
+margin calibrated to a stated coverage are in :mod:`.coverage`.
 """
 
 from __future__ import annotations
@@ -44,6 +47,8 @@ class Disturbance:
     residual_lo: np.ndarray  # bounding box of the residual cloud
     residual_hi: np.ndarray
     notes: list[str] = field(default_factory=list)
+    #: the coverage report of :mod:`.coverage` (None: not computed)
+    coverage: dict[str, Any] | None = None
 
     @property
     def n_vertices(self) -> int:
@@ -64,6 +69,7 @@ class Disturbance:
             "bbox": {"lo": self.lo.tolist(), "hi": self.hi.tolist()},
             "residual_bbox": {"lo": self.residual_lo.tolist(), "hi": self.residual_hi.tolist()},
             "notes": self.notes,
+            **({"coverage": self.coverage} if self.coverage is not None else {}),
         }
 
 
@@ -77,29 +83,37 @@ def trim(points: np.ndarray, q: float) -> np.ndarray:
     return points[score <= np.quantile(score, 1.0 - q)]
 
 
-def hull_candidates(points: np.ndarray) -> np.ndarray:
-    """A subset of ``points`` holding every vertex of their convex hull (exact, fast for large clouds).
+def vertex_index(points: np.ndarray) -> np.ndarray:
+    """Indices of the points that are vertices of conv(points) (exact, fast for large clouds).
 
     Qhull in the cloud's affine span (thin SVD, the flatness threshold of
-    :meth:`Polytope.from_points`), keeping the vertex points; the hull itself
-    is then taken by :meth:`Polytope.from_points` on this small subset, which
-    has the same affine span and the same hull.
+    :meth:`Polytope.from_points`): affine dimension 0 gives one point, 1 the two
+    ends, ≥ 2 Qhull's vertices in the span. Should Qhull fail on a degenerate
+    cloud beyond the threshold, every index is returned (a superset).
     """
+    pts = np.asarray(points, dtype=float)
+    c = pts.mean(axis=0)
+    _, sv, vt = np.linalg.svd(pts - c, full_matrices=False)
+    r = int(np.sum(sv > FLAT_TOL * sv[0])) if sv.size and sv[0] > 0 else 0
+    if r == 0:
+        return np.array([0])
+    y = (pts - c) @ vt[:r].T
+    if r == 1:
+        return np.unique([int(np.argmin(y[:, 0])), int(np.argmax(y[:, 0]))])
+    try:
+        return np.sort(ConvexHull(y).vertices)
+    except QhullError:  # degenerate beyond the threshold: let from_points decide on the whole cloud
+        return np.arange(len(pts))
+
+
+def hull_candidates(points: np.ndarray) -> np.ndarray:
+    """A subset of ``points`` holding every vertex of their convex hull (:func:`vertex_index`;
+    small clouds are returned whole). The hull itself is then taken by
+    :meth:`Polytope.from_points` on this subset, which has the same affine span and hull."""
     pts = np.asarray(points, dtype=float)
     if len(pts) <= 64:
         return pts
-    c = pts.mean(axis=0)
-    _, sv, vt = np.linalg.svd(pts - c, full_matrices=False)
-    r = int(np.sum(sv > FLAT_TOL * sv[0])) if sv[0] > 0 else 0
-    if r == 0:
-        return pts[:1]
-    y = (pts - c) @ vt[:r].T
-    if r == 1:
-        return pts[[int(np.argmin(y[:, 0])), int(np.argmax(y[:, 0]))]]
-    try:
-        return pts[ConvexHull(y).vertices]
-    except QhullError:  # degenerate beyond the threshold: let from_points decide on the whole cloud
-        return pts
+    return pts[vertex_index(pts)]
 
 
 def hull(points: np.ndarray) -> Polytope:
@@ -114,15 +128,27 @@ def _margin(inflate: float | Sequence[float] | None) -> np.ndarray:
     return m
 
 
-def disturbance_from_points(
-    points: np.ndarray, *, trim_quantile: float = 0.0, inflate: float | Sequence[float] | None = None
-) -> Disturbance:
-    """W = conv(points) with the optional trimming and inflation of the module docstring."""
+def check_cloud(points: np.ndarray) -> np.ndarray:
+    """The residual cloud as a finite (m, 3) float array, else :class:`IdentError`."""
     pts = np.asarray(points, dtype=float)
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
         raise IdentError(f"need a cloud of residuals (m×3), got shape {pts.shape}")
     if not np.all(np.isfinite(pts)):
         raise IdentError("the residuals contain NaN or Inf; check the model and the dataset")
+    return pts
+
+
+def box_corners(margin: np.ndarray) -> np.ndarray:
+    """The 2ⁿ corners of the box {|w_j| <= m_j}."""
+    m = np.asarray(margin, dtype=float)
+    return np.array(list(product((-1.0, 1.0), repeat=len(m)))) * m
+
+
+def disturbance_from_points(
+    points: np.ndarray, *, trim_quantile: float = 0.0, inflate: float | Sequence[float] | None = None
+) -> Disturbance:
+    """W = conv(points) with the optional trimming and inflation of the module docstring."""
+    pts = check_cloud(points)
     if not 0.0 <= trim_quantile < 0.5:
         raise IdentError(f"--trim-quantile {trim_quantile:g}: must be in [0, 0.5) (the fraction of residuals dropped)")
     m = _margin(inflate)
@@ -133,9 +159,8 @@ def disturbance_from_points(
         notes.append(str(W.note))
     if np.any(m > 0):
         V = W.vertices if W.vertices is not None else used
-        corners = np.array(list(product((-1.0, 1.0), repeat=3))) * m
-        W = hull((V[:, None, :] + corners[None, :, :]).reshape(-1, 3))
-        notes.append(f"inflated by the box |w_j| <= {m.tolist()}")
+        W = hull((V[:, None, :] + box_corners(m)[None, :, :]).reshape(-1, 3))
+        notes.append(f"inflated by the box |w_j| <= [{', '.join(f'{v:.4g}' for v in m)}]")
     if trim_quantile > 0:
         notes.append(f"trimmed: {len(pts) - len(used)} of {len(pts)} residuals outside W (quantile {trim_quantile:g})")
     V = W.vertices if W.vertices is not None else used

@@ -10,7 +10,8 @@ from typing import Callable, Sequence
 from tbmpc_cli.config import Config
 from tbmpc_cli.ident.data import load_inputs, select_axes
 from tbmpc_cli.ident.disturbance import save_disturbance
-from tbmpc_cli.ident.hull import Disturbance, disturbance_set
+from tbmpc_cli.ident.coverage import disturbance_set
+from tbmpc_cli.ident.hull import Disturbance
 from tbmpc_cli.ident.identify import Identification, identify
 from tbmpc_cli.ident.model import load_model, save_model
 from tbmpc_cli.ident.sweep import HullOptions, Progress, SweepResult, sweep_alpha_beta
@@ -75,7 +76,8 @@ def run_sweep(
     chosen.model.extra["sweep"] = {
         "z_position_width": best.z_position_width,
         "z_support": best.z_support,
-        "hull": {"trim_quantile": hull.trim_quantile, "inflate": list(hull.inflate)},
+        "hull": hull.summary(),
+        "w_inflate": best.w_inflate,
     }
     if warn is not None:
         for note in result.edge_notes():
@@ -100,17 +102,26 @@ def run_hull(
     axis: str | None = None,
     trim_quantile: float | None = None,
     inflate: Sequence[float] | None = None,
+    coverage: float | None = None,
+    holdout: Sequence[str | Path] = (),
     warn: Callable[[str], None] | None = None,
 ) -> Disturbance:
-    """``tbmpc hull``: W = conv of the model's residuals on the dataset, written to ``disturbance.json``."""
+    """``tbmpc hull``: W = conv of the model's residuals on the dataset (trimmed / inflated / calibrated
+    to a coverage), with its coverage report (:mod:`.coverage`; ``holdout``: datasets or logs counted
+    against W, never used for it), written to ``disturbance.json``."""
     ds = load_inputs(inputs, cfg, warn)
     model = load_model(model_path)
-    opts = HullOptions.from_config(cfg, trim_quantile, inflate) if cfg is not None else HullOptions(
-        trim_quantile=trim_quantile or 0.0, inflate=tuple(inflate) if inflate is not None else (0.0, 0.0, 0.0)  # type: ignore[arg-type]
+    opts = HullOptions.from_config(cfg, trim_quantile, inflate, coverage) if cfg is not None else HullOptions(
+        trim_quantile=trim_quantile or 0.0, inflate=tuple(inflate) if inflate is not None else (0.0, 0.0, 0.0),  # type: ignore[arg-type]
+        coverage=coverage,
     )
     axes = select_axes(ds, cfg, axis)
-    dist = disturbance_set(ds, model, axes, trim_quantile=opts.trim_quantile, inflate=opts.inflate)
+    held = load_inputs(holdout, cfg, warn) if holdout else None
+    dist = disturbance_set(ds, model, axes, trim_quantile=opts.trim_quantile, inflate=opts.inflate,
+                           coverage=opts.coverage, holdout=held)
     report = dist.summary()
     report["axes"] = axes
-    save_disturbance(out, dist.W, dist.n_points, report, [*_provenance(inputs, cfg), model_path])
+    if holdout and report["coverage"]["holdout"] is not None:
+        report["coverage"]["holdout"]["inputs"] = [str(h) for h in holdout]
+    save_disturbance(out, dist.W, dist.n_points, report, [*_provenance(inputs, cfg), *holdout, model_path])
     return dist

@@ -6,7 +6,10 @@ four checks (:mod:`.checks`), write ``replay.json`` and the figures.
 ``tolerance``, the ``log``, the ``axes``, ``nominal`` (its source and, when the log
 has it, the largest difference between the logged and the rebuilt nominal
 trajectory), and ``series``: per axis the arrays of :class:`.data.AxisTrace`, so
-that figures and reports are redrawn from the file alone.
+that figures and reports are redrawn from the file alone. ``coverage``: the observed
+fraction of the flight's residuals outside W next to the fraction ``tbmpc hull``
+predicted for it (the disturbance.json the controller was made from, found through
+the artifacts' provenance; None when it is not found).
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import numpy as np
 from tbmpc_cli.artifacts import load_json_artifact, write_json_artifact
 from tbmpc_cli.config import Config
 from tbmpc_cli.controller.artifact import ControllerArtifact, load_controller
+from tbmpc_cli.ident.disturbance import stated_coverage
 from tbmpc_cli.logs import flags as F
 from tbmpc_cli.logs.dataset import Dataset
 from tbmpc_cli.logs.ingest import ingest_logs
@@ -51,6 +55,8 @@ class ReplayResult:
     nominal_source: str
     rebuild_max_diff: float | None
     figures: dict[str, Path] = field(default_factory=dict)
+    #: observed vs predicted fraction of residuals outside W (:func:`coverage_summary`)
+    coverage: dict[str, Any] | None = None
 
     @property
     def ok(self) -> bool:
@@ -63,6 +69,7 @@ class ReplayResult:
             **{k: {"total": s.total, "inside": s.inside, "max_excess": s.max_excess, "events": len(s.events)}
                for k, s in self.sections.items()},
             "figures": {k: str(v) for k, v in self.figures.items()},
+            "coverage": self.coverage,
         }
 
 
@@ -167,8 +174,10 @@ def run_replay(
         raise ReplayError(f"{log}: no grid step carries a nominal state or waypoint; not a validation flight")
     traces = build_traces(ds, art, nom, axes)
     sections = check_flight(traces, art.W, art.tube(), art.X, art.U, tol)
-    result = ReplayResult(sections=sections, traces=traces, nominal_source=nom.source, rebuild_max_diff=diff)
+    result = ReplayResult(sections=sections, traces=traces, nominal_source=nom.source, rebuild_max_diff=diff,
+                          coverage=coverage_summary(sections["disturbance"], controller))
     payload = {
+        "coverage": result.coverage,
         **{name: sections[name].to_dict() for name in SECTIONS},
         "tolerance": tol,
         "log": str(log),
@@ -183,6 +192,25 @@ def run_replay(
         result.figures = draw_figures(traces, art, Path(figures), fmt=fmt)
     write_json_artifact(out, SCHEMA, payload, inputs=[log, controller, *([cfg.path] if cfg.path else [])])
     return result
+
+
+def coverage_summary(disturbance: Section, controller: str | Path) -> dict[str, Any]:
+    """The flight's residuals outside W (observed) next to the fraction ``tbmpc hull`` stated for W
+    (``predicted_outside``: its leave-one-log/segment-out estimate; None when not found)."""
+    n, out = disturbance.total, disturbance.total - disturbance.inside
+    stated = stated_coverage(controller)
+    cov = stated[0] if stated else {}
+    pred = cov.get("predicted_outside")
+    block = cov.get("block") if isinstance(cov.get("block"), dict) else {}
+    return {
+        "n": n,
+        "outside": out,
+        "observed_outside": out / n if n else None,
+        "predicted_outside": float(pred) if isinstance(pred, (int, float)) and not isinstance(pred, bool) else None,
+        "predicted_by": f"leave one {block['by']} out" if isinstance(block.get("by"), str) else None,
+        "target": cov.get("target") if isinstance(cov.get("target"), (int, float)) else None,
+        "disturbance": str(stated[1]) if stated else None,
+    }
 
 
 def load_replay(path: str | Path):
