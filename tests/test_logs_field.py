@@ -264,3 +264,33 @@ def test_estimate_delay_of_a_simulated_flight(tmp_path, delayed_flight):
     assert ds.meta["input_delay"]["delay_s"] == est["delay_s"] and ds.meta["input_delay"]["source"] == "--estimate-delay"
     assert est["rms_at_estimate"] < 0.8 * est["rms_at_zero"]
     assert est["range_s"] == [0.0, 0.3] and len(est["curve"]) == 61
+
+
+@pytest.mark.parametrize("fmt,storage,name", [("mcap", "sqlite3", "f.mcap"), ("mcap-ros1", "sqlite3", "f.mcap"),
+                                              ("bag", "sqlite3", "f.bag"), ("rosbag2", "sqlite3", "f_bag")])
+def test_split_topics_in_every_format(tmp_path, fmt, storage, name):
+    """log.position and log.attitude by field paths of a PoseStamped (ENU, every format) equal log.pose."""
+    motion = Motion(yaw0=1.0, amp=0.5)
+    rec, _ = record(motion, 10.0, seed=12)
+    write_flight(rec, tmp_path / name, fmt, storage)
+    pose = ingest_logs([tmp_path / name], cfg_with())
+    topic = "/vrpn_client_node/ardrone/pose"
+    split = ingest_logs([tmp_path / name], cfg_with(
+        pose=None, position=f"{{topic: {topic}, x: pose.position.x, y: pose.position.y, z: pose.position.z}}",
+        attitude=f"{{topic: {topic}, q: pose.orientation}}"))
+    for a in ("x", "y"):
+        np.testing.assert_allclose(split.X[a], pose.X[a], atol=1e-12)
+        np.testing.assert_array_equal(split.U[a], pose.U[a])
+    assert within(truth_rms(split, motion, "unix"))
+
+
+def test_px4_msgs_in_a_sqlite3_bag(tmp_path):
+    """px4_msgs in a rosbag2 db3: decoded from the message definitions the bag stores."""
+    motion = Motion(yaw0=0.2)
+    rec, vel = record(motion, 8.0, seed=13)
+    topics = px4_topics(rec, vel)
+    bag = tmp_path / "px4_bag"
+    write_flight(rec, bag, "rosbag2", "sqlite3", extra=px4_ros2_extra(rec, topics), skip=["pose", "cmd"])
+    ds = ingest_logs([bag], parse_config(px4_log_yaml(*ROS2_TOPICS.values(), velocity=True)))
+    assert within(truth_rms(ds, motion, "px4"))
+    assert ds.meta["sources"][0]["format"].startswith("ROS 2 bag, sqlite3")

@@ -97,10 +97,12 @@ def holes(t: np.ndarray, tg: np.ndarray, h: float, gap: float) -> tuple[np.ndarr
     d = np.diff(t)
     limit = max(h, HOLE_FACTOR * float((t[-1] - t[0]) / (len(t) - 1)))
     k = np.flatnonzero((d > limit) & (d <= gap))
-    out = np.zeros(len(tg), dtype=bool)
-    for i in k:  # holes are rare: a loop over them
-        out |= (tg + h > t[i]) & (tg - h < t[i + 1])
-    return out, limit
+    lo = np.searchsorted(tg, t[k] - h, side="right")  # grid times with t − h < hole end and t + h > hole start
+    hi = np.searchsorted(tg, t[k + 1] + h, side="left")
+    mark = np.zeros(len(tg) + 1, dtype=np.int64)
+    np.add.at(mark, lo, 1)
+    np.add.at(mark, hi, -1)
+    return np.cumsum(mark[:-1]) > 0, limit
 
 
 def airborne(tg: np.ndarray, height: np.ndarray, vz: np.ndarray, t_pos: np.ndarray, z_pos: np.ndarray, *,

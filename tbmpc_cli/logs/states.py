@@ -40,6 +40,8 @@ from __future__ import annotations
 import numpy as np
 
 _PERM = {"z": (0, 1, 2), "y": (2, 0, 1), "x": (1, 2, 0)}
+#: grid samples per block of the heading fit
+_CHUNK = 2048
 
 
 def frame_matrix(up_axis: str, signs: tuple[float, float, float]) -> np.ndarray:
@@ -89,8 +91,10 @@ def sample_heading(t_att: np.ndarray, yaw: np.ndarray, tg: np.ndarray, h: float)
     quadratic fit of half-width ``h`` over the unwrapped yaw (linear interpolation where the window
     holds fewer than 3 samples); ψ_k wrapped to (−π, π]."""
     yu = np.unwrap(yaw)
-    val, rate, used = local_quadratic(t_att, yu[:, None], tg, h)
-    psi, dpsi = val[:, 0], rate[:, 0]
+    psi, dpsi, used = np.empty(len(tg)), np.empty(len(tg)), np.empty(len(tg), dtype=np.int64)
+    for a in range(0, len(tg), _CHUNK):  # the window holds ~2 h × rate samples: bound the (m, width, 3) arrays
+        val, rate, n = local_quadratic(t_att, yu[:, None], tg[a:a + _CHUNK], h)
+        psi[a:a + _CHUNK], dpsi[a:a + _CHUNK], used[a:a + _CHUNK] = val[:, 0], rate[:, 0], n
     thin = used < 3
     if thin.any():
         psi[thin] = np.interp(tg[thin], t_att, yu)
