@@ -81,6 +81,9 @@ def test_each_sample_log_gives_a_config_that_ingests_like_the_shipped_one(tmp_pa
     ned = next(c for c in ins["frame_candidates"] if c["frame"] == "ned")
     assert max(ned["corr_x"], ned["corr_y"]) < -0.8  # up is down, the body's z points down
     assert fr["rest_tilt_rad"] < 0.02 and fr["vertical_speed_rms"] < 0.01 * fr["horizontal_speed_rms"]
+    if "yaw0.5" in log:  # a level body at yaw 0.5 is tilted by 0.5 rad about any other up axis
+        others = [c for c in ins["frame_candidates"] if c["up_axis"] != "z"]
+        assert len(others) == 2 and all("at rest" in c["rejected"] for c in others)
     assert ins["command"]["x"]["field"] == "linear.x" and ins["command"]["x"]["corr"] > 0.6
     assert 0.0 < ins["command"]["x"]["lag_s"] <= 1.0
     topics = {t["topic"]: t for t in ins["topics"]}
@@ -105,12 +108,38 @@ def test_all_sample_logs_at_once_match_the_shipped_config(tmp_path: Path) -> Non
         np.testing.assert_array_equal(a.X[axis], b.X[axis])
 
 
+def with_ground(topics: dict, ground_s: float = 6.0, climb_s: float = 2.0, position_every: int = 12) -> dict:
+    """PX4 topics with ``ground_s`` s on the ground before the flight (the last ``climb_s`` s a smooth
+    climb from z = 0), vehicle_local_position at 1/``position_every`` of the 120 Hz attitude rate
+    (10 Hz: PX4's default logging profile), zero set-points on the ground."""
+    lp, at, sp = (topics[k] for k in ("vehicle_local_position", "vehicle_attitude", "vehicle_attitude_setpoint"))
+    rng = np.random.default_rng(0)
+    t0, n = int(lp["timestamp"][0]), int(ground_s * 120)
+    tg = t0 - np.round(np.arange(n, 0, -1) * 1e6 / 120).astype(np.uint64)
+    s = np.clip((tg.astype(float) - (t0 - climb_s * 1e6)) / (climb_s * 1e6), 0.0, 1.0)
+    z0 = float(lp["z"][0])
+    f32 = np.float32
+    noise = lambda: 1e-4 * rng.standard_normal(n)  # noqa: E731
+    ground = {"timestamp": tg, "x": (lp["x"][0] + noise()).astype(f32), "y": (lp["y"][0] + noise()).astype(f32),
+              "z": (z0 * (0.5 - 0.5 * np.cos(np.pi * s)) + noise()).astype(f32), "vx": np.zeros(n, f32),
+              "vy": np.zeros(n, f32), "vz": (z0 * np.pi / (2 * climb_s) * np.sin(np.pi * s)).astype(f32),
+              "xy_valid": np.ones(n, np.bool_)}
+    m = int(ground_s * 20)
+    ts = int(sp["timestamp"][0]) - np.round(np.arange(m, 0, -1) * 1e6 / 20).astype(np.uint64)
+    rest = {k: ts if k == "timestamp" else np.repeat(sp[k][:1] * (k == "q_d"), m, axis=0) for k in sp}
+    return {"vehicle_local_position": {k: np.concatenate([ground[k], lp[k]])[::position_every] for k in lp},
+            "vehicle_attitude": {"timestamp": np.concatenate([tg, at["timestamp"]]),
+                                 "q": np.concatenate([np.repeat(at["q"][:1], n, axis=0), at["q"]])},
+            "vehicle_attitude_setpoint": {k: np.concatenate([rest[k], sp[k]]) for k in sp}}
+
+
 @pytest.fixture(scope="module")
 def px4_flight(tmp_path_factory):
-    """A simulated flight at yaw 1.2 rad as a PX4 ULog (NED, FRD, pitch_body = −U_x, roll_body = −U_y)."""
+    """A simulated flight at yaw 1.2 rad as a PX4 ULog (NED, FRD, pitch_body = −U_x, roll_body = −U_y),
+    with ground time and a takeoff before it and the position at 10 Hz."""
     tmp = tmp_path_factory.mktemp("px4")
     rec = simulate_flight(load_config(CFG), "identification", 5, 30.0, yaw=1.2)
-    ulg = write_ulog(tmp / "flight.ulg", px4_topics(rec, _world_velocity(rec)))
+    ulg = write_ulog(tmp / "flight.ulg", with_ground(px4_topics(rec, _world_velocity(rec))))
     return tmp, ulg
 
 
@@ -133,10 +162,14 @@ def test_ulog_gives_ned_split_topics_and_px4_command_signs(px4_flight, tmp_path:
     for c in ins["frame_candidates"]:
         if c["up_axis"] != "z":
             assert c["rejected"] or max(c["corr_x"], c["corr_y"]) < 0.5
+    assert ins["frame"]["rest_samples"] > 5 * 20  # the ground time (20 Hz grid), level at yaw 1.2 rad
     topics = {t["topic"]: t for t in ins["topics"]}
     assert topics["vehicle_attitude"]["time"] == "timestamp" and topics["vehicle_attitude"]["roles"].keys() == {"attitude"}
+    assert topics["vehicle_local_position"]["rate_hz"] == pytest.approx(10.0, rel=0.05)
+    assert topics["vehicle_attitude"]["rate_hz"] == pytest.approx(120.0, rel=0.05)
     ds = ingest([str(ulg)], starter, tmp_path / "d.npz")
-    assert ds["valid"] == s["check"]["valid"] and ds["valid"] > 0.95 * ds["samples"]
+    assert ds["valid"] == s["check"]["valid"] and ds["usable_pairs"] > 500
+    assert ds["flagged"]["ground"] > 0 and ds["flagged"]["takeoff_landing"] > 0  # airborne detection, by default
 
 
 def test_px4_msgs_ros2_bag_from_simulate_gives_back_its_config(tmp_path: Path) -> None:

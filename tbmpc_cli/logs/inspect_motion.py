@@ -9,9 +9,9 @@ the local quadratic fit of :mod:`.states`, attitudes by nlerp), and three tests:
 
 1. **gravity in the attitude**: the body z axis of a multirotor points up, within its tilt of
    the vertical; ``R₃₃ = cos(tilt)``. A candidate whose median tilt over the log exceeds
-   :data:`MAX_TILT` is rejected. At rest (speed below :data:`REST_SPEED`) the tilt is reported:
-   a rest attitude is a pure rotation about the true vertical, so this tells the up axis
-   whenever the heading at rest is not zero;
+   :data:`MAX_TILT`, or whose median tilt at rest (speed below :data:`REST_SPEED`) exceeds
+   :data:`MAX_REST_TILT`, is rejected: a rest attitude is a pure rotation about the true
+   vertical, so this tells the up axis whenever the heading at rest is not zero;
 2. **tilt drives the acceleration**: in the heading frame of each sample's own yaw a positive
    tilt (pitch on x, minus roll on y) accelerates along the positive axis, ``v̇ ≈ g tan(tilt)``
    less drag. The correlation of ``g tan(tilt)`` with the acceleration (the derivative of the
@@ -49,6 +49,8 @@ ACCEL_HALF_WIDTH = 0.15
 MAX_TILT = 0.6
 #: "at rest": horizontal and vertical speed below this [m/s]
 REST_SPEED = 0.05
+#: ... where a multirotor is level: a candidate whose median tilt at rest is larger is rejected [rad]
+MAX_REST_TILT = 0.25
 MIN_SUPPORT = 0.5
 MAX_LAG = 1.0
 #: a command field correlated this weakly with every tilt is not suggested
@@ -175,6 +177,9 @@ def score_frame(m: Motion, c: Candidate, tg: np.ndarray) -> FrameScore:
     if fs.median_tilt > MAX_TILT:
         fs.rejected = (f"the body z axis is {np.degrees(fs.median_tilt):.0f}° from this vertical (median): "
                        "not a hovering multirotor's attitude")
+    elif fs.rest_tilt is not None and fs.rest_tilt > MAX_REST_TILT:
+        fs.rejected = (f"at rest the body z axis is {np.degrees(fs.rest_tilt):.0f}° from this vertical: "
+                       "a rest attitude is a rotation about the true vertical only")
     return fs
 
 
