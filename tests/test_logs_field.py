@@ -10,6 +10,7 @@ heading; each within the round-trip tolerances of the truth (RMS position < 2 mm
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,7 +21,7 @@ from logs_field import (BOOT_S, ROS2_TOPICS, Motion, bursty_stamps, px4_log_yaml
                         record)
 from logs_synth import T0, synth_record
 from test_ingest_roundtrip import assert_recovers, cfg_with
-from tbmpc_cli.config import load_config, parse_config
+from tbmpc_cli.config import parse_config
 from tbmpc_cli.logs import flags as F
 from tbmpc_cli.logs.errors import LogError
 from tbmpc_cli.logs.ingest import ingest_logs
@@ -249,7 +250,7 @@ def test_delay_config_shifts_commands(tmp_path):
 @pytest.fixture(scope="module")
 def delayed_flight():
     sim = pytest.importorskip("tbmpc_cli.sim")
-    doc = yaml.safe_load(open(load_config("pipelines/ardrone2.yaml").path).read())
+    doc = yaml.safe_load((Path(__file__).resolve().parents[1] / "pipelines" / "ardrone2.yaml").read_text())
     doc.setdefault("simulate", {})["delay"] = [0.06, 0.06]
     cfg = parse_config(yaml.safe_dump(doc))
     return cfg, sim.simulate_flight(cfg, "identification", 21, 40.0)
