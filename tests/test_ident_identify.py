@@ -190,6 +190,15 @@ def test_all_samples_flagged() -> None:
     ds.valid[:] = False
     with pytest.raises(IdentError, match="all 200 samples are flagged"):
         identify(ds)
+    # with the ingest flags recorded, the message names the flag that removed most and what to do
+    from tbmpc_cli.logs.flags import NEAR_GAP, SPARSE_POSE
+
+    flags = np.full(200, SPARSE_POSE)
+    flags[:20] |= NEAR_GAP
+    ds.extra["flags"] = flags
+    with pytest.raises(IdentError, match=r"flag 'sparse_pose' removed 200 of 200 grid samples \(also near_gap 20\); "
+                                         r"fewer than 5 pose samples per smoothing window"):
+        identify(ds)
 
 
 def test_no_excitation_zero_input() -> None:

@@ -48,6 +48,7 @@ from tbmpc_cli.config import Config
 from tbmpc_cli.ident.errors import IdentError
 from tbmpc_cli.ident.model import LinearModel
 from tbmpc_cli.logs.dataset import Dataset
+from tbmpc_cli.logs.flags import why_unusable
 
 #: fewer usable one-step pairs than this cannot identify 8 coefficients with any confidence
 MIN_PAIRS = 30
@@ -190,9 +191,11 @@ def usable_pairs(ds: Dataset, axes: Sequence[str]) -> tuple[np.ndarray, np.ndarr
     """Pooled one-step pairs; :class:`IdentError` when every sample is flagged."""
     where = str(ds.path or "dataset")
     if not ds.valid.any():
+        flags = ds.extra.get("flags")
+        why = why_unusable(flags.astype(np.int64)) if flags is not None and flags.shape == ds.valid.shape else None
         raise IdentError(
-            f"{where}: all {len(ds.valid)} samples are flagged not usable (key 'valid': auto-hover all-zero commands, "
-            "mocap glitches or gaps); nothing to identify — check the command topic and the log"
+            f"{where}: all {len(ds.valid)} samples are flagged not usable (key 'valid'"
+            + (f": {why})" if why else "; the dataset records no flags)") + "; nothing to identify"
         )
     return ds.pairs(axes)
 

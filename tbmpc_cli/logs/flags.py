@@ -36,6 +36,18 @@ FLAG_HINTS = {
     "yaw_rate": "raise log.max_yaw_rate (rad/s)",
     "one_sided": "the pose stream has holes; raise log.smoothing",
 }
+def why_unusable(flags: np.ndarray) -> str | None:
+    """The flag that removed the most samples, with the others and what to do (for the messages of an
+    ingest or identification that finds nothing usable); None when no sample is flagged."""
+    counts = {name: int(np.sum((flags & bit) != 0)) for bit, name in FLAG_NAMES.items()}
+    if not any(counts.values()):
+        return None
+    name = max(counts, key=lambda k: counts[k])
+    others = ", ".join(f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1]) if v and k != name)
+    return (f"flag '{name}' removed {counts[name]} of {len(flags)} grid samples"
+            f"{' (also ' + others + ')' if others else ''}; {FLAG_HINTS[name]}")
+
+
 #: a hole: consecutive pose samples further apart than max(h, HOLE_FACTOR × the mean interval)
 HOLE_FACTOR = 10.0
 

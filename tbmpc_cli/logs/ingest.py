@@ -548,15 +548,12 @@ def _topic_info(raw: RawLog, s: Stream, t: np.ndarray) -> dict:
 
 def _refuse_empty(cfg: Config, n: int, flags: np.ndarray, paths: list[str]) -> None:
     """No usable pair: exit 2 naming the flag that removed the most samples and what to do."""
-    counts = {name: int(np.sum((flags & bit) != 0)) for bit, name in F.FLAG_NAMES.items()}
     logs = ", ".join(paths)
-    if not any(counts.values()):
+    why = F.why_unusable(flags)
+    if why is None:
         raise LogError(f"{logs}: no usable pair of consecutive valid samples in {n} grid sample(s); "
                        "the logs are too short for the grid (tau)")
-    name = max(counts, key=lambda k: counts[k])
-    others = ", ".join(f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1]) if v and k != name)
-    raise LogError(f"{logs}: no usable pair of consecutive valid samples: flag '{name}' removed {counts[name]} of {n} "
-                   f"grid samples{' (also ' + others + ')' if others else ''}; {F.FLAG_HINTS[name]}")
+    raise LogError(f"{logs}: no usable pair of consecutive valid samples: {why}")
 
 
 def _concatenate(parts: list[dict], cfg: Config, warnings: list[str], warn: Callable[[str], None],
