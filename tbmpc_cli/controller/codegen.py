@@ -1,137 +1,170 @@
-"""The embedded C controller: OSQP's code generation plus a small C step function.
+"""The embedded C controller: the law of :class:`tbmpc_cli.controller.runtime.TubeMPC` in C, on DAQP.
 
 ``generate_c_code(art, folder)`` writes, atomically (a failed export leaves no folder):
 
-* ``osqp/`` — OSQP's embedded sources (``solver.codegen(..., parameters="vectors")``,
-  OSQP ≥ 1.0: only q, l, u are updated online, no matrix refactorisation, no
-  malloc — Stellato et al. 2020, Banjac et al. 2017);
-* ``tbmpc_<axis>_workspace.{c,h}`` — one solver workspace per axis (the warm starts
-  of the axes are independent), generated from QP (10) as built by
-  :class:`tbmpc_cli.controller.qp.NominalQP`;
-* ``tbmpc_data.h`` — the constants of the law (A, B, K, bounds, H_f, h_f and the
-  support values of X̄f(0)), written as exact C99 hexadecimal floats;
-* ``tbmpc_controller.{c,h}`` — the online law of :mod:`tbmpc_cli.controller.runtime`
-  line by line: λ in closed form, QP solve at X̄_k, the exact plan check, the
-  K-extended fallback, U_k = Ū_k + K (X_k − X̄_k), X̄_{k+1} = A X̄_k + B Ū_k;
-* ``tbmpc_driver.c`` — a command-line driver (``reset``/``ref``/``step`` lines on
-  stdin, results on stdout) used by the equivalence test and the benchmark;
+* ``tbmpc_data.h`` — the constants of the law, as exact C99 hexadecimal floats: the condensed QP
+  of the exported law (:mod:`.condensed`: H, F, F_r, G, S, S_r, L_λ, b_lo,0, b_hi,0, the margin),
+  the rows Φ_{N−1}, Γ_{N−1} of the prediction that the fallback needs, M_θ, A, B, K, U, Z's outer
+  polytope (for ``tube_excess``), X̄, Ū and the support values of X̄f(0) (λ(X_r) of the paper law in
+  closed form), the admissible waypoint range and DAQP's settings;
+* ``tbmpc_controller.{c,h}`` — the online law, mirroring :class:`TubeMPC` line by line (reset,
+  set_reference, step, the exact plan check, the fallback, clipping to U, ``tube_excess`` and the
+  guards: step before reset, a non-finite state, step after a refused reset);
+* ``tbmpc_driver.c`` — a command-line driver (``reset``/``ref``/``step``/``range`` lines on stdin,
+  one flushed answer line each; ``--bench`` times the steps), used by the tests and the benchmark;
+* ``daqp/`` — DAQP 0.11.0's C library (MIT licence; the version of the Python package ``daqp``
+  that the runtime uses, so that both run the same iterations);
 * ``Makefile`` — ``make`` builds ``libtbmpc.a`` and ``tbmpc_driver`` with ``$(CC)``.
 
-The Python runtime runs OSQP with the same settings (no adaptive ρ, no polishing:
-embedded mode 1 has neither), so both run the same iterations; the test checks
-their inputs agree to 1e-6 over a closed loop.
+The C sources are package data (``tbmpc_cli/controller/c/``); only ``tbmpc_data.h`` is generated.
+Each axis gets its own ``tbmpc_t`` (its own DAQP workspace; the paper law also a probe workspace
+for the trial solves of ``set_reference``), so the axes' warm starts stay independent.
+C code is generated for the default solver, DAQP, only (``controller.solver: daqp``).
 """
 
 from __future__ import annotations
 
-import shutil
-import tempfile
+import inspect
+from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from tbmpc_cli.artifacts import atomic_path
-from tbmpc_cli.controller import ControllerError, c_sources
+from tbmpc_cli.controller import ControllerError
 from tbmpc_cli.controller.artifact import ControllerArtifact
-from tbmpc_cli.controller.qp import NominalQP
+from tbmpc_cli.controller.condensed import INF, CondensedQP
 from tbmpc_cli.controller.runtime import CHECK_TOL
+from tbmpc_cli.controller.solvers import DaqpSolver
 
-OSQP_INFTY = 1e30
+if TYPE_CHECKING:
+    from importlib.resources.abc import Traversable
+
+#: the package-data folder with the C sources and DAQP
+SOURCES = "c"
+REFUSE_SOLVER = "C code is generated for controller.solver: daqp"
 
 
 def _hex(v: float) -> str:
     v = float(v)
-    if v >= OSQP_INFTY:
-        return "OSQP_INFTY"
-    if v <= -OSQP_INFTY:
-        return "(-OSQP_INFTY)"
-    return v.hex() if v != 0 else "0.0"
+    if not np.isfinite(v):
+        raise ControllerError(f"cannot write the C code: a constant of the law is not finite ({v!r})")
+    return v.hex()
 
 
 def _array(name: str, values: np.ndarray) -> str:
     flat = np.asarray(values, dtype=float).ravel()
     body = ",\n  ".join(", ".join(_hex(v) for v in flat[i : i + 4]) for i in range(0, len(flat), 4))
-    return f"static const OSQPFloat {name}[{max(len(flat), 1)}] = {{\n  {body or '0.0'}\n}};\n"
+    return f"static const double {name}[{max(len(flat), 1)}] = {{\n  {body or '0.0'}\n}};\n"
 
 
-def data_header(art: ControllerArtifact, qp: NominalQP) -> str:
-    """``tbmpc_data.h``: dimensions and constants (row-major matrices)."""
+def _daqp_defaults() -> tuple[float, float]:
+    """primal_tol and dual_tol of the Python runtime's DAQP (:class:`DaqpSolver`'s defaults)."""
+    p = inspect.signature(DaqpSolver.__init__).parameters
+    return float(p["primal_tol"].default), float(p["dual_tol"].default)
+
+
+def waypoint_range(art: ControllerArtifact) -> tuple[float, float]:
+    """:attr:`TubeMPC.waypoint_range` of ``art``'s law."""
+    if art.law == "tracking":
+        return art.waypoint_range
+    return float(art.x_lo[0]), float(art.x_hi[0])
+
+
+def data_header(art: ControllerArtifact, qp: CondensedQP) -> str:
+    """``tbmpc_data.h``: dimensions and settings as macros; the arrays (row-major) only where
+    ``TBMPC_DATA_ARRAYS`` is defined (tbmpc_controller.c), so that other files see the macros."""
+    N = art.N
+    PhiN = qp.Phi[3 * (N - 2) : 3 * (N - 1)] if N > 1 else np.eye(3)
+    GamN = qp.Gam[3 * (N - 2) : 3 * (N - 1), : N - 1] if N > 1 else np.zeros((3, 0))
+    primal_tol, dual_tol = _daqp_defaults()
+    r_lo, r_hi = waypoint_range(art)
+    axes = ", ".join(f'"{a}"' for a in art.axes)
     lines = [
-        "/* tbmpc: constants of the Tube-Based MPC law (generated by tbmpc export; do not edit). */",
+        "/* tbmpc: constants of the Tube-Based MPC law (generated by tbmpc export; do not edit).",
+        f" * law {art.law}, N = {N}, tau = {art.tau:g} s, axes {', '.join(art.axes)}; matrices row-major. */",
         "#ifndef TBMPC_DATA_H",
         "#define TBMPC_DATA_H",
-        '#include "osqp.h"',
-        f"#define TBMPC_N {art.N}",
-        f"#define TBMPC_NX {qp.nx}",
-        f"#define TBMPC_NZ {qp.n}",
+        f"#define TBMPC_LAW_TRACKING {1 if art.law == 'tracking' else 0}",
+        f'#define TBMPC_LAW "{art.law}"',
+        f"#define TBMPC_AXES {{{axes}}}",
+        f"#define TBMPC_N {N}",
+        f"#define TBMPC_NZ {qp.nz}",
         f"#define TBMPC_M {qp.m}",
-        f"#define TBMPC_NF {qp.n_term}",
-        f"#define TBMPC_I_TERM {qp.i_term}",
+        f"#define TBMPC_MS {qp.ms}",
+        f"#define TBMPC_NTERM {qp.n_term}",
+        f"#define TBMPC_NZH {len(art.Z.h)}",
         f"#define TBMPC_TAU {_hex(art.tau)}",
-        f"#define TBMPC_ULO {_hex(art.u_lo)}",
-        f"#define TBMPC_UHI {_hex(art.u_hi)}",
-        f"#define TBMPC_MARGIN {_hex(art.solver.margin)}",
+        f"#define TBMPC_MAX_ITER {int(art.solver.max_iter)}",
+        f"#define TBMPC_PRIMAL_TOL {_hex(primal_tol)}",
+        f"#define TBMPC_DUAL_TOL {_hex(dual_tol)}",
+        f"#define TBMPC_MARGIN {_hex(qp.margin)}",
         f"#define TBMPC_CHECK_TOL {_hex(CHECK_TOL)}",
+        f"#define TBMPC_INF {_hex(INF)}",
+        f"#define TBMPC_U_LO {_hex(-art.U.h[1])}",
+        f"#define TBMPC_U_HI {_hex(art.U.h[0])}",
+        f"#define TBMPC_R_LO {_hex(r_lo)}",
+        f"#define TBMPC_R_HI {_hex(r_hi)}",
+        "#ifdef TBMPC_DATA_ARRAYS",
+        _array("TBMPC_H", qp.H),
+        _array("TBMPC_F", qp.F),
+        _array("TBMPC_FR", qp.Fr),
+        _array("TBMPC_G", qp.G),
+        _array("TBMPC_S", qp.S),
+        _array("TBMPC_SR", qp.Sr),
+        _array("TBMPC_LLAM", qp.Llam),
+        _array("TBMPC_BLO0", qp.b_lo0),
+        _array("TBMPC_BHI0", qp.b_hi0),
+        _array("TBMPC_PHIN", PhiN),
+        _array("TBMPC_GAMN", GamN),
+        _array("TBMPC_MTHETA", qp.Mtheta),
         _array("TBMPC_A", art.A),
         _array("TBMPC_B", art.B[:, 0]),
         _array("TBMPC_K", art.K[0]),
-        _array("TBMPC_Q", art.Q),
-        _array("TBMPC_P", art.P),
-        _array("TBMPC_XLO", art.x_lo),
-        _array("TBMPC_XHI", art.x_hi),
+        _array("TBMPC_ZH", art.Z.H),
+        _array("TBMPC_ZHV", art.Z.h),
         _array("TBMPC_XBAR_H", art.Xbar.H),
         _array("TBMPC_XBAR_HV", art.Xbar.h),
+        _array("TBMPC_UBAR_H", art.Ubar.H.ravel()),
         _array("TBMPC_UBAR_HV", art.Ubar.h),
         _array("TBMPC_SUP_X", art.xf0_support_xbar),
         _array("TBMPC_SUP_U", art.xf0_support_ubar),
-        _array("TBMPC_HF", qp.Hf),
-        _array("TBMPC_HFV", qp.hf),
-        _array("TBMPC_L0", np.maximum(qp.l, -OSQP_INFTY)),
-        _array("TBMPC_U0", np.minimum(qp.u, OSQP_INFTY)),
+        "#endif /* TBMPC_DATA_ARRAYS */",
         "#endif",
         "",
     ]
     return "\n".join(lines)
 
 
-def _driver(axes: tuple[str, ...]) -> str:
-    text = c_sources.DRIVER_C
-    includes = "\n".join(f'#include "tbmpc_{a}_workspace.h"\n#include "tbmpc_{a}_probe_workspace.h"' for a in axes)
-    table = "\n".join(f'    {{"{a}", &tbmpc_{a}_solver, &tbmpc_{a}_probe_solver}},' for a in axes)
-    return text.replace("/*@INCLUDES@*/", includes).replace("/*@SOLVERS@*/", table)
+def _copy_tree(src: "Traversable", dst: Path) -> None:
+    dst.mkdir(exist_ok=True)
+    for item in src.iterdir():
+        if item.name.startswith((".", "__")) or item.name.endswith(".o"):
+            continue
+        if item.is_dir():
+            _copy_tree(item, dst / item.name)
+        else:
+            (dst / item.name).write_bytes(item.read_bytes())
 
 
 def generate_c_code(art: ControllerArtifact, folder: str | Path) -> list[str]:
-    """Write the embedded C controller for every axis of ``art`` into ``folder`` (atomically,
-    replacing an older folder). Returns the relative paths of the files written."""
+    """Write the embedded C controller of ``art`` (module docstring) into ``folder``, atomically,
+    replacing an older folder. Returns the relative paths of the files written. Refuses
+    (:class:`ControllerError`, nothing written) a controller whose solver is not DAQP."""
+    if art.solver.name != "daqp":
+        raise ControllerError(f"{REFUSE_SOLVER} (this controller uses {art.solver.name}); "
+                              "set controller.solver: daqp or export without --c-code")
     target = Path(folder)
     if target.exists() and not target.is_dir():
         raise ControllerError(f"{target}: exists and is not a directory; choose another --c-code folder")
+    header = data_header(art, art.condensed())
     try:
-        with atomic_path(target, directory=True) as tmp, tempfile.TemporaryDirectory() as scratch:
+        with atomic_path(target, directory=True) as tmp:
             tmp.mkdir()
-            for i, axis in enumerate(art.axes):
-                qp = NominalQP(art)  # fresh: the generated workspace starts from a zero iterate
-                gen = Path(scratch) / axis
-                qp.codegen(str(gen), prefix=f"tbmpc_{axis}_")
-                if i == 0:
-                    (tmp / "osqp").mkdir()
-                    shutil.copytree(gen / "src", tmp / "osqp" / "src")
-                    shutil.copytree(gen / "inc", tmp / "osqp" / "inc")
-                    shutil.copy2(gen / "osqp_configure.h", tmp / "osqp" / "osqp_configure.h")
-                    (tmp / "tbmpc_data.h").write_text(data_header(art, qp), encoding="utf-8")
-                for name in (f"tbmpc_{axis}_workspace.c", f"tbmpc_{axis}_workspace.h"):
-                    shutil.copy2(gen / name, tmp / name)
-                # the probe: a second workspace of the same QP for set_reference's trial solves
-                probe = Path(scratch) / f"{axis}_probe"
-                NominalQP(art).codegen(str(probe), prefix=f"tbmpc_{axis}_probe_")
-                for name in (f"tbmpc_{axis}_probe_workspace.c", f"tbmpc_{axis}_probe_workspace.h"):
-                    shutil.copy2(probe / name, tmp / name)
-            (tmp / "tbmpc_controller.h").write_text(c_sources.CONTROLLER_H, encoding="utf-8")
-            (tmp / "tbmpc_controller.c").write_text(c_sources.CONTROLLER_C, encoding="utf-8")
-            (tmp / "tbmpc_driver.c").write_text(_driver(art.axes), encoding="utf-8")
-            (tmp / "Makefile").write_text(c_sources.MAKEFILE, encoding="utf-8")
-            written = sorted(str(p.relative_to(tmp)) for p in tmp.rglob("*") if p.is_file())
+            _copy_tree(resources.files("tbmpc_cli.controller").joinpath(SOURCES), tmp)
+            (tmp / "tbmpc_data.h").write_text(header, encoding="utf-8")
+            written = sorted(p.relative_to(tmp).as_posix() for p in tmp.rglob("*") if p.is_file())
     except OSError as err:
         raise ControllerError(f"{target}: cannot write the C code ({err})") from err
     return written

@@ -44,11 +44,19 @@ class ExportResult:
             f"wrote {self.out} (axes {', '.join(a.axes)}, N = {a.N}, tau = {a.tau:g} s)",
             "X̄: " + ", ".join(f"{lo:.4f} <= {n} <= {hi:.4f}" for n, lo, hi in zip(("pos", "vel", "ang"), a.x_lo, a.x_hi)),
             f"Ū: {a.u_lo:.4f} <= u <= {a.u_hi:.4f}; terminal set X̄f(0): {len(a.Xf0.h)} rows",
-            f"OSQP: eps {a.solver.eps:g}, max_iter {a.solver.max_iter}, time limit {a.solver.time_limit:g} s",
+            _solver_line(a),
         ]
         if self.c_code:
             lines.append(f"C code: {self.c_code} ({len(self.c_files)} files; build with `make -C {self.c_code}`)")
         return "\n".join(lines)
+
+
+def _solver_line(a: ControllerArtifact) -> str:
+    s = a.solver
+    limit = f"time limit {s.time_limit:g} s per step (Python runtime)" if s.time_limit > 0 else "no time limit"
+    if s.name == "daqp":
+        return f"law {a.law}; QP solver DAQP (dual active set, exact): max_iter {s.max_iter}, {limit}"
+    return f"law {a.law}; QP solver OSQP (ADMM): eps {s.eps:g}, max_iter {s.max_iter}, {limit}; no C code (DAQP only)"
 
 
 def export_controller(
@@ -65,7 +73,11 @@ def export_controller(
     art = from_design(design, cfg, where=str(sets_path))
     files: list[str] = []
     if c_code is not None:
-        from tbmpc_cli.controller.codegen import generate_c_code
+        from tbmpc_cli.controller.codegen import REFUSE_SOLVER, generate_c_code
+
+        if art.solver.name != "daqp":
+            raise ControllerError(f"{cfg.path or 'config'}: key 'controller.solver' is {art.solver.name}: "
+                                  f"{REFUSE_SOLVER}; set it to daqp or export without --c-code")
 
         files = generate_c_code(art, c_code)
     inputs = [sets_path] + ([cfg.path] if cfg.path and Path(cfg.path).is_file() else [])
