@@ -141,3 +141,74 @@ def test_replay_of_a_validation_flight_with_another_rigs_config(tmp_path: Path) 
         assert a["total"] > 100 and (a["total"], a["inside"]) == (b["total"], b["inside"])
         assert a["max_excess"] == pytest.approx(b["max_excess"], abs=1e-9)
     assert results["rig"]["nominal"]["source"] == results["default"]["nominal"]["source"]
+
+
+PX4_SECTION = """
+log:
+  frame: ned
+  position: {topic: /fmu/out/vehicle_local_position, x: x, y: y, z: z}
+  attitude: {topic: /fmu/out/vehicle_attitude, q: q}
+  command: {topic: /fmu/out/vehicle_attitude_setpoint, x: -pitch_body, y: -roll_body, scale: 1.0}
+"""
+
+
+def _with_section(tmp: Path, section: str) -> Path:
+    lines = Path(CFG).read_text().splitlines()
+    start = lines.index("log:")
+    end = next(i for i in range(start + 1, len(lines)) if lines[i][:1].isalpha())
+    p = tmp / "section.yaml"
+    p.write_text("\n".join(lines[:start] + section.strip("\n").splitlines() + [""] + lines[end:]) + "\n")
+    return p
+
+
+@pytest.mark.parametrize("fmt", ["mcap", "rosbag2"])
+def test_px4_split_topics_in_ned_ingest_to_the_same_states(tmp_path: Path, fmt: str) -> None:
+    cfg = _with_section(tmp_path, PX4_SECTION)
+    a, b = tmp_path / ("px4.mcap" if fmt == "mcap" else "px4"), tmp_path / "default.mcap"
+    res = runner.invoke(app, ["simulate", "--config", str(cfg), "--seed", "3", "--duration", "12", "--yaw", "0.7",
+                              "--format", fmt, "--storage", "mcap", "--out", str(a), "--json"])
+    assert res.exit_code == 0, res.output
+    topics = json.loads(res.stdout)["topics"]
+    assert topics == {"position": {"topic": "/fmu/out/vehicle_local_position", "type": "px4_msgs/msg/VehicleLocalPosition"},
+                      "attitude": {"topic": "/fmu/out/vehicle_attitude", "type": "px4_msgs/msg/VehicleAttitude"},
+                      "command": {"topic": "/fmu/out/vehicle_attitude_setpoint",
+                                  "type": "px4_msgs/msg/VehicleAttitudeSetpoint"}}
+    log = read_log(a, {"/fmu/out/vehicle_local_position", "/fmu/out/vehicle_attitude"})
+    lp = log.messages["/fmu/out/vehicle_local_position"]
+    m = lp.decode(lp.data[0])
+    rec = simulate_flight(load_config(cfg), "identification", 3, 12.0, yaw=0.7)
+    p = rec.pose.data[0, :3]
+    np.testing.assert_allclose([m.x, m.y, m.z], [p[1], p[0], -p[2]], atol=1e-6)  # NED: north, east, down
+    assert m.timestamp == 10_000_000 and m.xy_valid  # µs since the simulated boot
+    assert runner.invoke(app, ["simulate", "--config", CFG, "--seed", "3", "--duration", "12", "--yaw", "0.7",
+                               "--out", str(b)]).exit_code == 0
+    ra = _ingest(a, cfg, tmp_path / "a.npz")
+    rb = _ingest(b, Path(CFG), tmp_path / "b.npz")
+    np.testing.assert_array_equal(ra.t, rb.t)
+    for axis in ("x", "y"):  # float32 fields and µs stamps: agreement to their resolution
+        np.testing.assert_allclose(ra.X[axis][:, 0], rb.X[axis][:, 0], atol=5e-5)
+        np.testing.assert_allclose(ra.X[axis][:, 1], rb.X[axis][:, 1], atol=2e-5)
+        np.testing.assert_allclose(ra.X[axis][:, 2], rb.X[axis][:, 2], atol=1e-6)
+        np.testing.assert_allclose(ra.U[axis], rb.U[axis], atol=1e-7)
+
+
+def test_types_are_chosen_by_the_field_paths(tmp_path: Path) -> None:
+    from tbmpc_cli.logs.writer import write_flight
+
+    rec = simulate_flight(load_config(CFG), "identification", 1, 2.0)
+    write_flight(rec, tmp_path / "default.mcap")
+    ref = _ingest(tmp_path / "default.mcap", Path(CFG), tmp_path / "default.npz")
+    cases = {("data[0]", "data[1]"): "std_msgs/msg/Float64MultiArray",
+             ("twist.linear.x", "-twist.linear.y"): "geometry_msgs/msg/TwistStamped",
+             ("ctrl.tilt[0]", "ctrl.tilt[1]"): "tbmpc_sim/msg/RigCmd"}
+    for (x, y), expected in cases.items():
+        cfg = load_config(rig_config(tmp_path, cmd="/rig/cmd", x=x, y=y, up="z", signs="[1, 1, 1]"))
+        lay = config_layout(rec, cfg)
+        assert lay.topics["command"]["type"] == expected and lay.skip == ("cmd",)
+        out = tmp_path / "t.mcap"
+        write_flight(lay.record, out, extra=lay.extra, skip=lay.skip)
+        ds = _ingest(out, tmp_path / "rig.yaml", tmp_path / "t.npz")
+        for axis in ("x", "y"):  # U = sign * 0.5 * field comes back exactly
+            np.testing.assert_allclose(ds.U[axis], ref.U[axis], atol=1e-15)
+            np.testing.assert_allclose(ds.X[axis], ref.X[axis], atol=1e-12)
+        assert np.abs(ds.U["x"]).max() > 0.01
