@@ -320,3 +320,32 @@ def test_calibrated_w_on_an_unseen_simulated_flight(tmp_path: Path) -> None:
     assert 3 * h["outside"] <= h["plain_outside"]
     # the holdout never entered W: the same W without it
     np.testing.assert_array_equal(disturbance_set(ds, model, ds.axes, coverage=0.999).W.h, d.W.h)
+
+
+def test_tbmpc_run_passes_a_recorded_validation_log_as_holdout(tmp_path: Path) -> None:
+    from tbmpc_cli import pipeline
+    from tbmpc_cli.ident.data import load_inputs
+    from tbmpc_cli.logs.ingest import ingest_logs
+    from tbmpc_cli.sim.run import simulate_to_log
+
+    cfg = load_config(CONFIG)
+    ident, flight = tmp_path / "ident.mcap", tmp_path / "flight.mcap"
+    simulate_to_log(cfg, "identification", 91, 30.0, ident)
+    simulate_to_log(cfg, "identification", 92, 20.0, flight)  # stands for a recorded validation flight
+    run = dataclasses.replace(cfg.run, validation=dataclasses.replace(cfg.run.validation, log=str(flight)))
+    cfg = dataclasses.replace(cfg, run=run)
+    build = tmp_path / "build"
+    save_dataset(build / "dataset.npz", ingest_logs([ident], cfg))
+    model = identify(load_inputs([build / "dataset.npz"], cfg), cfg).model
+    save_model(build / "model.json", model)
+    ctx = pipeline.Context(cfg=cfg, build=build, logs=[ident], validation_log=flight, say=print, warn=lambda _m: None)
+    hull_stage = next(s for s in pipeline.STAGES if s.name == "hull")
+    assert flight in hull_stage.inputs(ctx)  # a new validation log re-runs the hull stage
+    summary = hull_stage.run(ctx)
+    h = json.loads((build / "disturbance.json").read_text())["coverage"]["holdout"]
+    held = load_inputs([flight], cfg)
+    assert h["inputs"] == [str(flight)] and h["n"] == 2 * int(held.pair_mask().sum())
+    assert f"holdout {h['outside']}/{h['n']} outside" in summary and "predicted" in summary
+    # without a recorded log (the simulated validation flight comes after the hull) there is no holdout
+    ctx.cfg = load_config(CONFIG)
+    assert hull_stage.inputs(ctx) == [build / "dataset.npz", build / "model.json"]
