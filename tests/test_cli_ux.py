@@ -35,7 +35,7 @@ COMMANDS = sorted(c.name or c.callback.__name__ for c in app.registered_commands
 
 def test_the_commands_of_design_md_are_all_there() -> None:
     assert set(COMMANDS) == {"simulate", "ingest", "identify", "sweep-alpha-beta", "hull", "sets", "export",
-                             "replay", "report", "run"}
+                             "replay", "report", "run", "inspect"}
 
 
 @pytest.mark.parametrize("command", COMMANDS)
@@ -97,6 +97,7 @@ WRITERS: dict[str, tuple[tuple[str, ...], Callable[[Path], list[Any]], str, str 
                           "--out", d / "r.json"], "r.json", "tbmpc.replay/1"),
     "report": (("model.json", "sweep.json", "heatmap.png", "disturbance.json", "sets.json", "controller.json",
                 "replay.json", "figures"), lambda d: ["report", d, "--out", d / "rep.md"], "rep.md", None),
+    "inspect": ((), lambda d: ["inspect", LOGS[0], "--write-config", d / "starter.yaml"], "starter.yaml", None),
 }
 
 

@@ -216,6 +216,12 @@ def test_write_config_refuses_to_clobber_and_bad_input_is_one_line(tmp_path: Pat
     assert res.exit_code == 0 and load_config(starter).log.command.topic == "/cmd_vel"
     bad = tmp_path / "notes.txt"
     bad.write_text("not a log")
+    (tmp_path / "folder.yaml").mkdir()
+    for out, needle in ((bad, "must end in .yaml"), (tmp_path / "folder.yaml", "not a regular file"),
+                        (bad / "c.yaml", "is a file, not a folder")):
+        res = runner.invoke(app, ["inspect", SAMPLES[0], "--write-config", str(out)])
+        assert res.exit_code == 2 and needle in res.output and len(res.output.strip().splitlines()) == 1, res.output
+    assert bad.read_text() == "not a log" and not any(p.name.startswith(".") for p in tmp_path.iterdir())
     for args, needle in (([str(bad)], "not a flight log"), ([str(tmp_path / "nope.mcap")], "log not found"),
                          ([SAMPLES[0], "--template", str(bad)], "no top-level 'log:' section")):
         res = runner.invoke(app, ["inspect", *args])

@@ -517,6 +517,23 @@ def starter_config(template: str | Path, section_yaml: str, logs: Sequence[str |
     return "\n".join(out) + "\n"
 
 
+def _check_output(out: Path, logs: Sequence[Path], force: bool) -> None:
+    """Refuse, before any log is read, a --write-config path that cannot or must not be written."""
+    where = f"--write-config {out}"
+    if out.suffix.lower() not in (".yaml", ".yml"):
+        raise InspectError(f"{where}: a pipeline config is written there, so the name must end in .yaml or .yml")
+    if any(out.resolve() == p.resolve() for p in logs):
+        raise InspectError(f"{where}: is one of the logs; give another path")
+    if out.exists() or out.is_symlink():
+        if not out.is_file():
+            raise InspectError(f"{where}: exists and is not a regular file; give another path")
+        if not force:
+            raise InspectError(f"{where}: exists; pass --force to replace it, or give another path")
+    blocker = next((q for q in out.parents if q.exists() and not q.is_dir()), None)
+    if blocker is not None:
+        raise InspectError(f"{where}: {blocker} is a file, not a folder; give another path")
+
+
 def _name_of(paths: Sequence[Path]) -> str:
     stem = paths[0].name.split(".")[0] if paths else "inspected"
     clean = re.sub(r"[^A-Za-z0-9_.-]+", "-", stem).strip("-.") or "inspected"
@@ -535,10 +552,8 @@ def inspect_logs(paths: Sequence[str | Path], *, template: str | Path | None = N
         raise InspectError("no log given; pass one or more .mcap/.ulg/.bag files or ROS 2 bag directories")
     logs = [Path(p) for p in paths]
     out_path = Path(write_config) if write_config is not None else None
-    if out_path is not None and out_path.exists() and not force:
-        raise InspectError(f"{out_path}: exists; pass --force to replace it, or another --write-config path")
-    if out_path is not None and any(out_path.resolve() == p.resolve() for p in logs):
-        raise InspectError(f"{out_path}: is one of the logs; give --write-config another path")
+    if out_path is not None:
+        _check_output(out_path, logs, force)
     found = [inspect_log(p, recover=recover) for p in logs]
     lead = next((i for i in found if i.frame is not None and "command" in i.section and i.command.get("x")), found[0])
     if not ({"pose", "position"} & set(lead.section)):
