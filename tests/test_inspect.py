@@ -239,3 +239,17 @@ def test_a_log_without_pose_or_command_is_refused_naming_what_is_missing(tmp_pat
         out = tmp_path / "x.yaml"
         res = runner.invoke(app, ["inspect", str(log), "--write-config", str(out)])
         assert res.exit_code == 2 and needle in res.output and not out.exists(), res.output
+
+
+def test_vectorised_columns_equal_the_per_message_ones() -> None:
+    from tbmpc_cli.logs import inspect as I
+    from tbmpc_cli.logs.reader import read_log
+
+    raw = read_log(Path(SAMPLES[0]), {"/vrpn_client_node/ardrone/pose", "/cmd_vel"})
+    for tm in raw.messages.values():
+        fast = I.topic_data(Path(SAMPLES[0]), tm, 0)
+        cols, kinds = I._columns_of_messages([tm.decode(d) for d in tm.data])
+        cols = {k: v for k, v in cols.items() if not k.startswith("header.")}
+        assert set(cols) == set(fast.columns) and all(kinds[k] == "f" for k in cols)
+        for k in cols:
+            np.testing.assert_array_equal(cols[k], fast.columns[k])

@@ -36,6 +36,7 @@ from tbmpc_cli.artifacts import atomic_path
 from tbmpc_cli.errors import ConfigError, TbmpcError
 from tbmpc_cli.logs.errors import LogError
 from tbmpc_cli.logs.extract import POSE_FIELDS
+from tbmpc_cli.logs.fastdecode import decode_fixed
 from tbmpc_cli.logs.inspect_motion import (MIN_COMMAND_CORR, MIN_SUPPORT, FieldCorr, FrameScore, Motion,
                                            assign_axes, choose_frame, command_correlations, grid_times, on_grid)
 from tbmpc_cli.logs.reader import RawLog, TopicMessages, read_log
@@ -49,6 +50,13 @@ BULKY_TYPES = frozenset({
 #: a topic whose name matches may carry commands
 COMMAND_NAME = re.compile(r"(cmd|command|setpoint|set_point|control|ctrl|input|manual|rc_|joy)", re.I)
 TWIST_TYPES = ("geometry_msgs/msg/Twist", "geometry_msgs/msg/TwistStamped")
+#: the float64 fields of the types :func:`tbmpc_cli.logs.fastdecode.decode_fixed` reads, in its order
+FAST_COLUMNS = {
+    "geometry_msgs/msg/PoseStamped": tuple(f"pose.{a}.{c}" for a, cs in (("position", "xyz"), ("orientation", "xyzw"))
+                                           for c in cs),
+    "geometry_msgs/msg/TwistStamped": tuple(f"twist.{a}.{c}" for a in ("linear", "angular") for c in "xyz"),
+    "geometry_msgs/msg/Twist": tuple(f"{a}.{c}" for a in ("linear", "angular") for c in "xyz"),
+}
 #: at most this many messages per topic are decoded for the roles and the motion
 MAX_DECODE = 200_000
 _NOT_POSITION = re.compile(r"(linear|angular|twist|vel|acc|delta|magnet|gyro|force|torque|thrust|rate|wind)", re.I)
@@ -140,6 +148,14 @@ def topic_data(path: Path, tm: TopicMessages, ref_ns: int) -> TopicData:
         cols = {k: v.astype(float) for k, v in cols.items() if k != "timestamp"}
         return TopicData(tm.topic, tm.msgtype, n, t, cols, kinds, time_source="timestamp")
     k = min(len(tm.data), MAX_DECODE)
+    fast = decode_fixed(tm.msgtype, tm.encoding, tm.data[:k])  # PoseStamped, TwistStamped, Twist: vectorised
+    if fast is not None:
+        values, stamps = fast
+        names = FAST_COLUMNS[tm.msgtype]
+        cols = {name: values[:, i] for i, name in enumerate(names)}
+        log_ns = np.asarray(tm.log_ns[:k], dtype=np.int64)
+        t_ns, src = (stamps, "header") if stamps is not None and np.any(stamps != 0) else (log_ns, "log")
+        return TopicData(tm.topic, tm.msgtype, n, (t_ns - ref_ns) * 1e-9, cols, {c: "f" for c in cols}, time_source=src)
     msgs = []
     for i in range(k):
         try:
