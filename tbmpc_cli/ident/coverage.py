@@ -123,19 +123,34 @@ def box_shape(points: np.ndarray) -> np.ndarray:
     return np.ones_like(sigma) if top <= 0 else np.maximum(sigma, 1e-9 * top)
 
 
+def _dot(points: np.ndarray, H: np.ndarray) -> np.ndarray:
+    """points @ H.T for a handful of columns by elementwise products: a tall-thin product through
+    a multi-threaded BLAS stalls on a loaded machine, and this runs once per fold of every sweep cell."""
+    out = points[:, :1] * H[:, 0]
+    for j in range(1, H.shape[1]):
+        out += points[:, j : j + 1] * H[:, j]
+    return out
+
+
 def box_distance(V: np.ndarray, points: np.ndarray, shape: np.ndarray) -> np.ndarray:
     """min_{u ∈ conv V} ‖D⁻¹(w − u)‖_∞ for each row w of ``points``, D = diag(shape) (module docstring)."""
     V = np.atleast_2d(np.asarray(V, dtype=float))
     pts = np.atleast_2d(np.asarray(points, dtype=float))
     if len(pts) == 0:
         return np.zeros(0)
+    d = np.zeros(len(pts))
+    P = Polytope.from_points(V)
+    out = np.any(_dot(pts, P.H) > P.h, axis=1)  # inside conv V: 0
+    if not out.any():
+        return d
     half = 0.5 * (V.max(axis=0) - V.min(axis=0))
     c = float(np.mean(half / shape)) or 1.0  # a box of W's size: a well-conditioned hull for Qhull
     S = (V[:, None, :] + c * box_corners(shape)[None, :, :]).reshape(-1, V.shape[1])
-    H = Polytope.from_points(hull_candidates(S)).H
+    H = Polytope.from_points(S).H
     hW = (H @ V.T).max(axis=1)
     hB = np.abs(H) @ shape
-    return np.maximum(0.0, ((pts @ H.T - hW) / hB).max(axis=1))
+    d[out] = np.maximum(0.0, ((_dot(pts[out], H) - hW) / hB).max(axis=1))
+    return d
 
 
 def construct(points: np.ndarray, trim_quantile: float, margin: np.ndarray) -> Polytope:
@@ -148,8 +163,8 @@ def construct(points: np.ndarray, trim_quantile: float, margin: np.ndarray) -> P
 
 def outside(W: Polytope, points: np.ndarray) -> np.ndarray:
     """Residuals outside W (a facet violated by more than :data:`TOL`)."""
-    pts = np.atleast_2d(points)
-    return ~np.asarray(W.contains(pts, tol=TOL), dtype=bool) if len(pts) else np.zeros(0, dtype=bool)
+    pts = np.atleast_2d(np.asarray(points, dtype=float))
+    return np.any(_dot(pts, W.H) > W.h + TOL, axis=1) if len(pts) else np.zeros(0, dtype=bool)
 
 
 def loo_outside_count(points: np.ndarray, margin: np.ndarray | None = None) -> int:
@@ -228,7 +243,13 @@ def disturbance_with_coverage(
         if coverage is not None:
             raise IdentError(f"a coverage of {coverage:g} is calibrated by leaving out one log, segment or block; "
                              "these residuals come with no folds (pass a dataset)")
-    train = [hull_candidates(trim(pts[~f], trim_quantile)) for f in folds]
+    if trim_quantile > 0:
+        train = [hull_candidates(trim(pts[~f], trim_quantile)) for f in folds]
+        candidates = None
+    else:  # conv(P ∖ F_g) = conv(∪_{h≠g} vertices of conv F_h): one Qhull per fold, not per training set
+        fold_v = [hull_candidates(pts[f]) for f in folds]
+        train = [hull_candidates(np.vstack([v for h, v in enumerate(fold_v) if h != g])) for g in range(len(folds))]
+        candidates = hull_candidates(np.vstack(fold_v)) if folds else None
     shape = box_shape(pts)
     theta = None
     if coverage is not None:
@@ -239,7 +260,7 @@ def disturbance_with_coverage(
         margin = theta * shape
     else:
         margin = _margin(inflate)
-    dist = disturbance_from_points(pts, trim_quantile=trim_quantile, inflate=margin)
+    dist = disturbance_from_points(pts, trim_quantile=trim_quantile, inflate=margin, candidates=candidates)
     if coverage is not None:
         dist.notes.append(f"calibrated to a coverage of {coverage:g} (leave one {by} out): box margin "
                           f"θ·σ = {theta:.4g}·σ = [{', '.join(f'{v:.4g}' for v in margin)}]")

@@ -145,16 +145,21 @@ def box_corners(margin: np.ndarray) -> np.ndarray:
 
 
 def disturbance_from_points(
-    points: np.ndarray, *, trim_quantile: float = 0.0, inflate: float | Sequence[float] | None = None
+    points: np.ndarray,
+    *,
+    trim_quantile: float = 0.0,
+    inflate: float | Sequence[float] | None = None,
+    candidates: np.ndarray | None = None,
 ) -> Disturbance:
-    """W = conv(points) with the optional trimming and inflation of the module docstring."""
+    """W = conv(points) with the optional trimming and inflation of the module docstring
+    (``candidates``: a subset of the untrimmed points holding every vertex of their hull, when known)."""
     pts = check_cloud(points)
     if not 0.0 <= trim_quantile < 0.5:
         raise IdentError(f"--trim-quantile {trim_quantile:g}: must be in [0, 0.5) (the fraction of residuals dropped)")
     m = _margin(inflate)
     used = trim(pts, trim_quantile)
     notes: list[str] = []
-    W = hull(used)
+    W = hull(used if candidates is None or trim_quantile > 0 else candidates)
     if getattr(W, "note", None):
         notes.append(str(W.note))
     if np.any(m > 0):
