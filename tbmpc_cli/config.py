@@ -28,6 +28,23 @@ from tbmpc_cli.errors import ConfigError
 
 MAX_CONFIG_BYTES = 1 << 20
 
+# Limits on the values that size a computation (checked by :func:`check_limits` when a config is
+# loaded, so that a typo fails at once with the bound named instead of exhausting memory later).
+#: smallest sampling period [s]: 1 kHz, beyond any motion-capture rate the pipeline reads
+MIN_TAU = 1.0e-3
+#: longest horizon controller.N [steps]: the condensed QP holds N² entries per axis
+MAX_HORIZON = 500
+#: most values per axis of the α/β sweep grid, and most cells of the whole grid
+MAX_SWEEP_COUNT = 200
+MAX_SWEEP_CELLS = 10_000
+#: most directions of Z's outer polytope (sets.directions)
+MAX_DIRECTIONS = 5_000
+#: caps on sets.max_s (Algorithm 1) and sets.moas_max_iter
+MAX_MRPI_S = 100_000
+MAX_MOAS_ITER = 10_000
+#: most grid samples of one log: its duration / tau (2e6 is 27 h at tau = 0.05 s, ~200 MB of arrays)
+MAX_GRID_SAMPLES = 2_000_000
+
 
 # --------------------------------------------------------------------------- sections
 
@@ -519,29 +536,126 @@ def load_config(path: str | Path) -> Config:
     return parse_config(text, source=str(p))
 
 
+class _YamlRefusal(Exception):
+    """A document the config loader refuses (raised inside PyYAML, prefixed with the file later)."""
+
+
+class _ConfigLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses a key given twice in one mapping (PyYAML silently keeps the
+    last one) naming the dotted key and both lines, and an integer too long to convert naming its line."""
+
+    def construct_document(self, node: yaml.Node) -> Any:
+        _refuse_duplicate_keys(node)
+        return super().construct_document(node)
+
+    def construct_yaml_int(self, node: yaml.ScalarNode) -> int:
+        try:
+            return super().construct_yaml_int(node)
+        except ValueError:
+            raise _YamlRefusal(f"line {node.start_mark.line + 1}: an integer of {len(node.value)} digits; "
+                               "no config value is that long") from None
+
+
+_ConfigLoader.add_constructor("tag:yaml.org,2002:int", _ConfigLoader.construct_yaml_int)
+
+
+def _refuse_duplicate_keys(root: yaml.Node) -> None:
+    """Walk the node tree (iteratively: no recursion limit) and refuse a repeated mapping key."""
+    stack: list[tuple[yaml.Node, str]] = [(root, "")]
+    while stack:
+        node, where = stack.pop()
+        if isinstance(node, yaml.MappingNode):
+            seen: dict[str, int] = {}
+            for k, v in node.value:
+                name = k.value if isinstance(k, yaml.ScalarNode) else "?"
+                key = f"{where}.{name}" if where else name
+                if isinstance(k, yaml.ScalarNode):
+                    if name in seen:
+                        raise _YamlRefusal(f"key '{key}' is given twice (lines {seen[name] + 1} and "
+                                           f"{k.start_mark.line + 1}); keep one of them")
+                    seen[name] = k.start_mark.line
+                stack.append((v, key))
+        elif isinstance(node, yaml.SequenceNode):
+            stack.extend((v, f"{where}[{i}]") for i, v in enumerate(node.value))
+
+
 def parse_config(text: str, source: str = "<config>") -> Config:
-    """Validate a config given as YAML text (see :func:`load_config`)."""
+    """Validate a config given as YAML text (see :func:`load_config`): aliases, duplicate keys,
+    nesting beyond the parser's stack and overlong integers are refused, then every key is checked
+    by name and type, then the limits of :func:`check_limits`."""
     try:
         for event in yaml.parse(text, Loader=yaml.SafeLoader):
             if isinstance(event, yaml.AliasEvent):
                 raise ConfigError(f"{source}: YAML aliases (*name) are not allowed in a pipeline config; write values out")
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_ConfigLoader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
         raise ConfigError(f"{source}: invalid YAML{where}: {getattr(err, 'problem', None) or err}") from err
+    except _YamlRefusal as err:
+        raise ConfigError(f"{source}: {err}") from None
+    except RecursionError:
+        raise ConfigError(f"{source}: nested too deeply (thousands of levels); a pipeline config is a few "
+                          "levels of keys") from None
+    except (ValueError, OverflowError) as err:  # a value PyYAML cannot convert
+        raise ConfigError(f"{source}: invalid value ({str(err).split(';')[0][:120]})") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: a pipeline config must be a YAML mapping of keys (name, tau, log, ...)")
     try:
         cfg = _build(Config, data, "")
+        check_limits(cfg)
     except ConfigError as err:
         raise ConfigError(f"{source}: {err}") from None
     return dataclasses.replace(cfg, path=source, raw=data)
 
 
+def check_name(name: str) -> None:
+    """``name`` names the build folder ``build/NAME``: a plain folder name, so that it stays inside build/."""
+    _require(bool(name) and not any(c in name for c in "/\\\0") and name not in (".", ".."), "name",
+             f"{name!r} is not a plain folder name (no '/', '\\' or '..'): the build folder build/NAME "
+             "must stay inside build/")
+
+
+def check_limits(cfg: Config) -> None:
+    """The bounds above on the values that size a computation; each message names its bound."""
+    check_name(cfg.name)
+    _require(cfg.tau >= MIN_TAU, "tau", f"{cfg.tau:g} s is below the smallest sampling period {MIN_TAU:g} s "
+             "(MIN_TAU); the model and controller run at the mocap rate or slower")
+    _require(cfg.controller.N <= MAX_HORIZON, "controller.N", f"{cfg.controller.N} is above the longest horizon "
+             f"{MAX_HORIZON} (MAX_HORIZON); the paper uses 30")
+    sweep = cfg.identification.sweep
+    for key in ("alpha", "beta"):
+        n = getattr(sweep, key)[2]
+        _require(n <= MAX_SWEEP_COUNT, f"identification.sweep.{key}", f"a count of {n} is above "
+                 f"{MAX_SWEEP_COUNT} values per axis (MAX_SWEEP_COUNT)")
+    cells = sweep.alpha[2] * sweep.beta[2]
+    _require(cells <= MAX_SWEEP_CELLS, "identification.sweep", f"{cells} cells are above {MAX_SWEEP_CELLS} "
+             "(MAX_SWEEP_CELLS)")
+    _require(cfg.sets.directions <= MAX_DIRECTIONS, "sets.directions", f"{cfg.sets.directions} is above "
+             f"{MAX_DIRECTIONS} (MAX_DIRECTIONS)")
+    _require(cfg.sets.max_s <= MAX_MRPI_S, "sets.max_s", f"{cfg.sets.max_s} is above {MAX_MRPI_S} (MAX_MRPI_S)")
+    _require(cfg.sets.moas_max_iter <= MAX_MOAS_ITER, "sets.moas_max_iter",
+             f"{cfg.sets.moas_max_iter} is above {MAX_MOAS_ITER} (MAX_MOAS_ITER)")
+
+
+def check_grid_length(span: float, tau: float, where: str) -> None:
+    """Refuse a τ grid longer than :data:`MAX_GRID_SAMPLES` samples (``span`` seconds of log at ``tau``)."""
+    n = span / tau if tau > 0 else math.inf
+    if not math.isfinite(n) or n > MAX_GRID_SAMPLES:
+        raise ConfigError(f"{where}: {span:.6g} s of log at tau = {tau:g} s make {n:.3g} grid samples, above the "
+                          f"bound of {MAX_GRID_SAMPLES:,} (MAX_GRID_SAMPLES); raise tau or cut the log")
+
+
 def _require(cond: bool, key: str, msg: str) -> None:
     if not cond:
         raise ConfigError(f"key '{key}': {msg}")
+
+
+def _finite(value: float) -> bool:
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an int beyond the float range
+        return False
 
 
 def _describe(value: Any) -> str:
@@ -557,6 +671,7 @@ def _build(cls: type, data: Any, where: str) -> Any:
     unknown = sorted(set(map(str, data)) - set(fields))
     if unknown:
         key = f"{where}.{unknown[0]}" if where else unknown[0]
+        key = key if key.isprintable() else repr(key)[1:-1]  # one line, whatever the key holds
         raise ConfigError(f"unknown key '{key}' (allowed here: {', '.join(sorted(fields))})")
     kwargs = {}
     for name, f in fields.items():
@@ -608,7 +723,7 @@ def _coerce(tp: Any, value: Any, key: str) -> Any:
                 value = float(value)
             except ValueError:
                 pass
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not _finite(value):
             raise ConfigError(f"key '{key}': expected a finite number, got {_describe(value)}")
         return float(value)
     if tp is str:

@@ -36,3 +36,12 @@ class CheckFailed(TbmpcError):
     """A validation check failed (replay found a violation)."""
 
     exit_code = 1
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGTERM (or another terminating signal) while a command runs: handled as Ctrl-C is, so
+    temporary files are removed and worker processes stopped; the exit code is 128 + the signal."""
+
+    def __init__(self, signum: int):
+        super().__init__(f"signal {signum}")
+        self.signum = signum

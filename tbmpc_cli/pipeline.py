@@ -10,6 +10,13 @@ whose outputs are missing or were changed since it ran is run again. Every
 stage writes its artifacts atomically and its record last, so a run killed in
 the middle of a stage leaves the earlier artifacts valid and the next run
 resumes at that stage.
+
+Before any stage runs, every output of every stage goes through the output
+guard (:func:`tbmpc_cli.artifacts.guard_outputs`): no log or config the run
+reads may be one of them (e.g. a ``run.validation.log`` pointing at
+``BUILD/replay.json``), and each must be a regular file or absent. The default
+build folder ``build/NAME`` needs a ``name`` without a path separator or
+``..``, so that it stays inside ``build/``.
 """
 
 from __future__ import annotations
@@ -23,8 +30,8 @@ from pathlib import Path
 from typing import Callable
 
 from tbmpc_cli import __version__
-from tbmpc_cli.artifacts import atomic_path, sha256_file
-from tbmpc_cli.config import Config
+from tbmpc_cli.artifacts import Output, atomic_path, guard_outputs, out_dir, out_file, sha256_file
+from tbmpc_cli.config import Config, check_name
 from tbmpc_cli.errors import CheckFailed, ConfigError
 from tbmpc_cli.progress import progress_bar
 from tbmpc_cli.replay.data import SECTIONS
@@ -155,6 +162,28 @@ def _report(c: Context) -> str:
     return f"{c.p('report.md')} and {c.p('report.html')}"
 
 
+#: what each output file of a stage holds (for the output guard: suffix and message)
+_KINDS = {".npz": "the dataset", ".json": "an artifact", ".png": "an image", ".md": "the Markdown report",
+          ".html": "the HTML report", ".mcap": "the validation log"}
+
+
+def _guard(c: Context, stages: list["Stage"]) -> None:
+    """Every output of ``stages`` through the output guard, with the run's logs and config as inputs."""
+    from tbmpc_cli.replay.stage import figure_names
+
+    outs: list[Output | None] = []
+    for stage in stages:
+        for p in stage.outputs(c):
+            if p.name == "c":
+                outs.append(out_dir(p, "build", "the C code", marker="tbmpc_controller.h"))
+            elif p.name == "figures":
+                outs.append(out_dir(p, "build", "the figures", files=figure_names("png")))
+            else:
+                outs.append(out_file(p, "build", p.suffix, _KINDS.get(p.suffix, "an output")))
+    inputs = [*c.logs, *([c.validation_log] if c.cfg.run.validation.log else []), c.cfg.path]
+    guard_outputs(outs, inputs)
+
+
 def _files(*names: str) -> Callable[[Context], list[Path]]:
     return lambda c: [c.p(n) for n in names]
 
@@ -175,7 +204,7 @@ STAGES: list[Stage] = [
           _files("replay.json", "figures"), _replay),
     Stage("report", (), _files("model.json", "sweep.json", "heatmap.png", "disturbance.json", "sets.json",
                                "controller.json", "replay.json", "figures"),
-          _files("report.md", "report.html"), _report),
+          _files("report.md", "report.html", "terminal_sets.png"), _report),
 ]
 STAGE_NAMES = [s.name for s in STAGES]
 
@@ -265,6 +294,8 @@ def run_pipeline(
     :class:`CheckFailed` (exit 1) at the end when the replay found a violation."""
     if start is not None and start not in STAGE_NAMES:
         raise ConfigError(f"--from {start}: unknown stage; use one of {', '.join(STAGE_NAMES)}")
+    if build is None:
+        check_name(cfg.name)
     build = Path(build) if build is not None else Path("build") / cfg.name
     if build.exists() and not build.is_dir():
         raise ConfigError(f"--build {build}: is a file; give a folder for the build (default build/{cfg.name})")
@@ -273,10 +304,14 @@ def run_pipeline(
         raise ConfigError(f"key 'run.validation.log': {v.log} does not exist; give a recorded validation flight "
                           "or remove the key to simulate one with the controller")
     logs = resolve_logs(cfg.run.logs)
-    build.mkdir(parents=True, exist_ok=True)
     ctx = Context(cfg=cfg, build=build, logs=logs, say=say, warn=warn, progress=progress,
                   validation_log=Path(v.log) if v.log else build / "validation.mcap")
     stages = [s for s in STAGES if not (s.name == "simulate" and v.log)]
+    _guard(ctx, stages)
+    try:
+        build.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ConfigError(f"--build {build}: cannot create the build folder ({err.strerror})") from err
     forced = False
     result = RunResult(build=build)
     for stage in stages:

@@ -538,6 +538,8 @@ WRITERS: dict[str, tuple[tuple[str, ...], Callable[[Path, Path], list[Any]]]] = 
     "report": (("sets.json", "replay.json"), lambda d, o: ["report", d, "--out", o, "--no-html"]),
 }
 OUT_CASES = [(w, k) for w in WRITERS for k in ("out_is_a_directory", "parent_is_a_file")]
+#: the suffix of what each writer writes (the output guard refuses any other)
+SUFFIX = {"simulate": ".mcap", "ingest": ".npz", "report": ".md"}
 
 
 @pytest.mark.parametrize("writer,case", OUT_CASES, ids=["-".join(c) for c in OUT_CASES])
@@ -548,15 +550,16 @@ def test_unwritable_output(tmp_path: Path, writer: str, case: str) -> None:
     d = tmp_path / "in"
     d.mkdir()
     stage(d, Consumer(writer, needs, "", lambda _: []))
+    name = "out" + SUFFIX.get(writer, ".json")
     if case == "out_is_a_directory":
-        out = tmp_path / "out.dat"
+        out = tmp_path / name
         out.mkdir()
         (out / "keep").write_text("mine")
         blocker = out
     else:
         blocker = tmp_path / "a-file"
         blocker.write_text("mine")
-        out = blocker / "out.dat"
+        out = blocker / name
     before = digest_tree(tmp_path)
     r = invoke(*argv(d, out))
     assert_user_error(r, str(out), "give another output path")

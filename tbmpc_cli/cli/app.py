@@ -16,18 +16,23 @@ Commands stay thin: parse, call one library function, print.
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import functools
 import json
+import signal
 import sys
+import threading
 import time
 import traceback
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import typer
 
 from tbmpc_cli import __version__
-from tbmpc_cli.errors import TbmpcError
+from tbmpc_cli.artifacts import describe_os_error, is_disk_error
+from tbmpc_cli.errors import Interrupted, TbmpcError
 
 app = typer.Typer(
     name="tbmpc",
@@ -95,9 +100,48 @@ def _global(
     out.quiet, out.verbose, out.debug = quiet, verbose, debug
 
 
+def _on_sigterm(signum: int, frame: Any) -> None:
+    raise Interrupted(signum)
+
+
+@contextlib.contextmanager
+def sigterm_interrupts() -> Iterator[None]:
+    """While a command runs, SIGTERM ends it as Ctrl-C does (:class:`Interrupted`): temporary files
+    are removed and worker processes are stopped on the way out (only in the main thread, where
+    Python delivers signals; the previous handler is restored)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    try:
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    except (ValueError, OSError):  # not supported here
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _input_error(err: BaseException) -> str | None:
+    """The one line for an error that comes from the input or the machine rather than from a bug
+    in tbmpc (exit 2): a write on a full or read-only disk, input nested beyond the parser's stack,
+    a number beyond the float range. None for anything else."""
+    if is_disk_error(err):
+        where = getattr(err, "filename", None) or "a file tbmpc reads or writes"
+        full = getattr(err, "errno", None) in (errno.ENOSPC, getattr(errno, "EDQUOT", None), errno.EFBIG)
+        return f"{where}: {describe_os_error(err)}" + ("; free space or give another output path" if full else "")  # type: ignore[arg-type]
+    if isinstance(err, RecursionError):
+        return "an input is nested too deeply to read (e.g. a YAML or JSON document of thousands of levels)"
+    if isinstance(err, OverflowError):
+        return f"an input holds a number out of range ({err}); check the inputs for absurd values"
+    return None
+
+
 def command(fn: Callable[..., Any]) -> Callable[..., Any]:
     """Wrap a command body: user errors become one line and their exit code; a bug
-    becomes one line and exit 3 (traceback with --debug)."""
+    becomes one line and exit 3 (traceback with --debug). SIGTERM ends a command as
+    Ctrl-C does (exit 130, or 143 for SIGTERM)."""
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
@@ -105,7 +149,8 @@ def command(fn: Callable[..., Any]) -> Callable[..., Any]:
             out.json = bool(kwargs["json_out"])
         start = time.perf_counter()
         try:
-            return fn(*args, **kwargs)
+            with sigterm_interrupts():
+                return fn(*args, **kwargs)
         except typer.Exit:
             raise
         except TbmpcError as err:
@@ -113,10 +158,19 @@ def command(fn: Callable[..., Any]) -> Callable[..., Any]:
                 traceback.print_exc()
             typer.echo(f"error: {err}", err=True)
             raise typer.Exit(err.exit_code) from None
+        except Interrupted as err:
+            typer.echo("terminated; earlier artifacts are untouched", err=True)
+            raise typer.Exit(128 + err.signum) from None
         except KeyboardInterrupt:
             typer.echo("interrupted; earlier artifacts are untouched", err=True)
             raise typer.Exit(130) from None
         except Exception as err:  # a bug: say so in one line
+            line = _input_error(err)
+            if line is not None:
+                if out.debug:
+                    traceback.print_exc()
+                typer.echo(f"error: {line}", err=True)
+                raise typer.Exit(2) from None
             if out.debug:
                 traceback.print_exc()
             typer.echo(

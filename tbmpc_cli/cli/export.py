@@ -7,6 +7,7 @@ from typing import Optional
 
 import typer
 
+from tbmpc_cli.artifacts import guard_outputs, out_dir, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.config import load_config
 
@@ -30,5 +31,7 @@ def export_cmd(
     """
     from tbmpc_cli.controller.export import export_controller
 
+    guard_outputs([out_file(out_path, "--out", ".json", "controller.json"),
+                   out_dir(c_code, "--c-code", "the C code", marker="tbmpc_controller.h")], [sets, config])
     result = export_controller(sets, load_config(config), out_path, c_code)
     out.result(result.summary(), result.human())

@@ -9,6 +9,7 @@ import numpy as np
 import typer
 
 from tbmpc_cli.ident.options import parse_margin
+from tbmpc_cli.artifacts import guard_outputs, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.config import load_config
 from tbmpc_cli.ident.stage import run_hull
@@ -51,6 +52,7 @@ def hull_cmd(
 
     Example: tbmpc hull build/dataset.npz --model build/model.json --out build/disturbance.json
     """
+    guard_outputs([out_file(out_path, "--out", ".json", "disturbance.json")], [*inputs, model, config])
     cfg = load_config(config) if config is not None else None
     if cfg is None and inflate is None and trim_quantile is None and coverage is None:
         out.warn("no --config: W is the bare hull (the config's identification.inflate, coverage and trim_quantile, "

@@ -8,6 +8,7 @@ from typing import List, Optional
 import numpy as np
 import typer
 
+from tbmpc_cli.artifacts import guard_outputs, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.config import load_config
 from tbmpc_cli.ident.identify import Identification
@@ -57,5 +58,6 @@ def identify_cmd(
 
     Example: tbmpc identify data/ident.mcap --config pipelines/ardrone2.yaml --out build/model.json
     """
+    guard_outputs([out_file(out_path, "--out", ".json", "model.json")], [*inputs, config])
     r = run_identify(inputs, load_config(config), out_path, alpha=alpha, beta=beta, axis=axis, warn=out.warn)
     out.result({"out": str(out_path), **r.summary()}, "\n".join([f"wrote {out_path}", *describe(r)]))

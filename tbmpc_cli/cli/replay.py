@@ -7,11 +7,12 @@ from typing import Optional
 
 import typer
 
+from tbmpc_cli.artifacts import guard_outputs, out_dir, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.config import load_config
 from tbmpc_cli.errors import CheckFailed
 from tbmpc_cli.replay.data import SECTIONS
-from tbmpc_cli.replay.stage import ReplayResult, run_replay
+from tbmpc_cli.replay.stage import ReplayResult, figure_names, run_replay
 
 LABELS = {
     "disturbance": "disturbance  W_k^m ∈ W",
@@ -60,8 +61,11 @@ def replay_cmd(
     Example: tbmpc replay build/validation.mcap --controller build/controller.json
     --config pipelines/ardrone2.yaml --out build/replay.json --figures build/figures
     """
+    fmt = "svg" if svg else "png"
+    guard_outputs([out_file(out_path, "--out", ".json", "replay.json"),
+                   out_dir(figures, "--figures", "the figures", files=figure_names(fmt))], [log, controller, config])
     result = run_replay(log, controller, load_config(config), out_path, figures=figures,
-                        fmt="svg" if svg else "png", on_warning=out.warn, progress=out.progress)
+                        fmt=fmt, on_warning=out.warn, progress=out.progress)
     out.result({"out": str(out_path), **result.summary()}, _human(result, out_path))
     if not result.ok:
         failed = [n for n in SECTIONS if not result.sections[n].ok]

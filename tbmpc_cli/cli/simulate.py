@@ -7,6 +7,7 @@ from typing import Optional
 
 import typer
 
+from tbmpc_cli.artifacts import guard_outputs, out_dir, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.config import load_config
 from tbmpc_cli.progress import progress_bar
@@ -45,6 +46,9 @@ def simulate_cmd(
         raise SimError(f"--format: unknown log format '{fmt}'; use one of {', '.join(FORMATS)}")
     if storage not in ("sqlite3", "mcap"):
         raise SimError(f"--storage: unknown ROS 2 bag storage '{storage}'; use sqlite3 or mcap")
+    log_out = (out_dir(out_path, "--out", "a ROS 2 bag", marker="metadata.yaml") if fmt == "rosbag2"
+               else out_file(out_path, "--out", ".bag" if fmt == "bag" else ".mcap", f"a {fmt} log"))
+    guard_outputs([log_out], [config, controller])
     cfg = load_config(config)
     policy = None
     if controller is not None:

@@ -9,6 +9,7 @@ from typing import List, Optional
 import typer
 
 from tbmpc_cli.ident.options import parse_grid, parse_margin
+from tbmpc_cli.artifacts import guard_outputs, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.cli.identify import describe
 from tbmpc_cli.config import load_config
@@ -61,6 +62,10 @@ def sweep_cmd(
     """
     if jobs < 0:
         raise typer.BadParameter("must be >= 0", param_hint="--jobs")
+    guard_outputs([out_file(out_path, "--out", ".json", "sweep.json"),
+                   out_file(model_out if model_out is not None else out_path.with_name("model.json"),
+                            "--model-out", ".json", "model.json"),
+                   out_file(plot, "--plot", ".png", "a PNG heat-map")], [*inputs, config])
     cfg = load_config(config)
     alphas, betas = parse_grid(alpha_grid, "alpha"), parse_grid(beta_grid, "beta")
     kwargs = dict(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from tbmpc_cli.config import MAX_SWEEP_COUNT
 from tbmpc_cli.ident.errors import IdentError
 
 
@@ -33,4 +34,6 @@ def parse_grid(text: str | None, name: str) -> list[float] | None:
         raise IdentError(f"--{name}-grid {text!r}: expected LO,HI,N (e.g. 0.90,0.99,20)") from None
     if not (0 <= lo <= hi <= 1 and n >= 1 and (n > 1 or lo == hi)):
         raise IdentError(f"--{name}-grid {text!r}: needs 0 <= LO <= HI <= 1 and N >= 1 (N = 1 needs LO = HI)")
+    if n > MAX_SWEEP_COUNT:
+        raise IdentError(f"--{name}-grid {text!r}: N = {n} is above {MAX_SWEEP_COUNT} values per axis (MAX_SWEEP_COUNT)")
     return [lo] if n == 1 else [lo + (hi - lo) * i / (n - 1) for i in range(n)]

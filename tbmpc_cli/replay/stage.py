@@ -10,6 +10,14 @@ that figures and reports are redrawn from the file alone. ``coverage``: the obse
 fraction of the flight's residuals outside W next to the fraction ``tbmpc hull``
 predicted for it (the disturbance.json the controller was made from, found through
 the artifacts' provenance; None when it is not found).
+
+A replay never passes on nothing: a log in which no sample is both valid and
+under control (every sample flagged, no nominal, ...) or that leaves a check
+without a single sample is refused (exit 2) with the reason (the flag counts
+of ingest), never reported as "0/0 inside". Logged nominal rows holding NaN or
+Inf (the runtime's ``nominal_input`` is NaN before its first step) mark their
+grid steps as not controlled, with a warning. When the replay fails, a figures
+folder it created is removed again.
 """
 
 from __future__ import annotations
@@ -44,6 +52,8 @@ from tbmpc_cli.replay.nominal import (
 )
 
 SCHEMA = "tbmpc.replay/1"
+#: the figures of :func:`tbmpc_cli.replay.figures.draw_figures` (Fig. 3 needs both axes)
+FIGURE_STEMS = ("fig1_disturbance", "fig2_tube", "fig3_trajectory", "fig4_x", "fig4_y")
 SERIES_KEYS = ("t", "X", "U", "Xbar", "Ubar", "reference", "controlled", "checked", "W_meas", "W_k")
 Warn = Optional[Callable[[str], None]]
 
@@ -73,6 +83,11 @@ class ReplayResult:
         }
 
 
+def figure_names(fmt: str = "png") -> tuple[str, ...]:
+    """The file names the figures of a replay may take in the figures folder."""
+    return tuple(f"{stem}.{fmt}" for stem in FIGURE_STEMS)
+
+
 def _decode(raw, topic: str) -> tuple[np.ndarray, list[Any]]:
     tm = raw.messages.get(topic)
     if tm is None or not tm.data:
@@ -80,8 +95,10 @@ def _decode(raw, topic: str) -> tuple[np.ndarray, list[Any]]:
     return np.asarray(tm.log_ns, dtype=np.int64), [tm.decode(b) for b in tm.data]
 
 
-def nominal_on_grid(log: Path, ds: Dataset, art: ControllerArtifact, axes: tuple[str, ...]) -> tuple[Nominal, float | None]:
-    """The nominal trajectory on the dataset grid, logged or rebuilt (:mod:`.nominal`)."""
+def nominal_on_grid(log: Path, ds: Dataset, art: ControllerArtifact, axes: tuple[str, ...],
+                    warn: Warn = None) -> tuple[Nominal, float | None]:
+    """The nominal trajectory on the dataset grid, logged or rebuilt (:mod:`.nominal`). Logged rows
+    with NaN or Inf leave their grid steps uncontrolled (a warning says how many)."""
     src = ds.meta["sources"][0]
     t0_ns = int(src["grid_start_ns"])
     yaw = float(src.get("yaw", 0.0))
@@ -105,9 +122,20 @@ def nominal_on_grid(log: Path, ds: Dataset, art: ControllerArtifact, axes: tuple
     flags = ds.extra.get("flags", np.zeros(K, dtype=np.int64))
     X0 = {a: ds.X[a].copy() for a in axes}  # X̄_0 at phase starts: the measured state unless logged
     if nom_msgs:
-        data = np.array([np.asarray(m.data, dtype=float) for m in nom_msgs])
+        rows = [np.asarray(m.data, dtype=float).ravel() for m in nom_msgs]
+        if len({len(r) for r in rows}) != 1:
+            raise ReplayError(f"topic '{NOMINAL_TOPIC}': messages of different lengths "
+                              f"({sorted({len(r) for r in rows})}); expected 8 numbers per message (X̄x, X̄y, Ūx, Ūy)")
+        data = np.array(rows)
         nidx = align(ds.t, rel(nom_ns), ds.tau, NOMINAL_TOPIC)
         Xbar, Ubar, controlled = logged_nominal(K, nidx, data, axes)
+        finite = np.logical_and.reduce([np.isfinite(Xbar[a]).all(axis=1) & np.isfinite(Ubar[a]) for a in axes])
+        bad = controlled & ~finite
+        if bad.any():
+            controlled &= finite
+            if warn is not None:
+                warn(f"{log}: topic '{NOMINAL_TOPIC}': {int(bad.sum())} message(s) hold NaN or Inf (the runtime's "
+                     "nominal_input is NaN before its first step); those grid steps are not checked")
         for a in axes:
             X0[a][controlled] = Xbar[a][controlled]
         source = "logged"
@@ -165,7 +193,7 @@ def run_replay(
     ds = ingest_logs([log], cfg, on_warning=on_warning, progress=progress)
     axes = tuple(a for a in cfg.axes if a in ds.X)
     try:
-        nom, diff = nominal_on_grid(log, ds, art, axes)
+        nom, diff = nominal_on_grid(log, ds, art, axes, on_warning)
     except ReplayError as err:  # errors about a topic of the log: name the log too
         if str(err).startswith(str(log)):
             raise
@@ -173,6 +201,7 @@ def run_replay(
     if not nom.controlled.any():
         raise ReplayError(f"{log}: no grid step carries a nominal state or waypoint; not a validation flight")
     traces = build_traces(ds, art, nom, axes)
+    _require_something_checked(log, ds, nom, traces)
     sections = check_flight(traces, art.W, art.tube(), art.X, art.U, tol)
     result = ReplayResult(sections=sections, traces=traces, nominal_source=nom.source, rebuild_max_diff=diff,
                           coverage=coverage_summary(sections["disturbance"], controller))
@@ -186,12 +215,45 @@ def run_replay(
         "nominal": {"source": nom.source, "rebuild_max_diff": diff},
         "series": {a: _series(tr) for a, tr in traces.items()},
     }
-    if figures is not None:
-        from tbmpc_cli.replay.figures import draw_figures
+    fig_dir = Path(figures) if figures is not None else None
+    made = fig_dir is not None and not fig_dir.exists()
+    try:
+        if fig_dir is not None:
+            from tbmpc_cli.replay.figures import draw_figures
 
-        result.figures = draw_figures(traces, art, Path(figures), fmt=fmt)
-    write_json_artifact(out, SCHEMA, payload, inputs=[log, controller, *([cfg.path] if cfg.path else [])])
+            result.figures = draw_figures(traces, art, fig_dir, fmt=fmt)
+        write_json_artifact(out, SCHEMA, payload, inputs=[log, controller, *([cfg.path] if cfg.path else [])])
+    except BaseException:
+        if made and fig_dir is not None and fig_dir.is_dir():  # no empty or half-filled figures folder
+            for name in figure_names(fmt):
+                (fig_dir / name).unlink(missing_ok=True)
+            try:
+                fig_dir.rmdir()
+            except OSError:
+                pass
+        raise
     return result
+
+
+def _require_something_checked(log: Path, ds: Dataset, nom: Nominal, traces: dict[str, AxisTrace]) -> None:
+    """Refuse a replay that would pass on nothing: no valid sample under control, or no usable
+    pair for the disturbance check (module docstring)."""
+    checked = sum(int(tr.checked.sum()) for tr in traces.values())
+    pairs = sum(len(tr.W_k) for tr in traces.values())
+    if checked and pairs:
+        return
+    n_valid, n_ctl = int(ds.valid.sum()), int(nom.controlled.sum())
+    flagged = (ds.meta.get("counts") or {}).get("flagged") or {}
+    why = ", ".join(f"{k} {v}" for k, v in flagged.items() if v) or "none"
+    if not checked:
+        raise ReplayError(
+            f"{log}: no sample to check: {n_valid} of {len(ds.t)} grid samples are valid and {n_ctl} are under control, "
+            f"none both (flagged: {why}); the log holds no usable validation flight"
+        )
+    raise ReplayError(
+        f"{log}: no two consecutive checked samples ({checked} checked, flagged: {why}), so the disturbance check "
+        "has nothing to check; the log holds no usable validation flight"
+    )
 
 
 def coverage_summary(disturbance: Section, controller: str | Path) -> dict[str, Any]:
