@@ -7,6 +7,7 @@ from typing import List
 
 import typer
 
+from tbmpc_cli.artifacts import guard_outputs, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.config import load_config
 from tbmpc_cli.logs.dataset import json_path, save_dataset
@@ -29,6 +30,8 @@ def ingest_cmd(
     Example: tbmpc ingest data/ident-seed1.mcap data/ident-seed2.mcap --config pipelines/ardrone2.yaml
     --out build/dataset.npz
     """
+    guard_outputs([out_file(out_path, "--out", ".npz", "the dataset"),
+                   out_file(json_path(out_path), "--out", ".json", "the dataset's description")], [config, *logs])
     cfg = load_config(config)
     ds = ingest_logs(logs, cfg, recover=recover, progress=out.progress, on_warning=out.warn,
                      estimate_delay=estimate_delay)
