@@ -81,7 +81,7 @@ def test_markdown_links_and_html_embeds_the_figures(build, tmp_path):
     md = (root / "report.md").read_text()
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
     # the sweep's heat-map, the terminal sets of both laws (drawn by the report), Figs. 1–4
-    links_expected = ["heatmap.png", "figures/terminal_sets.png", *[f"figures/{s}.png" for s in rh_figures()]]
+    links_expected = ["heatmap.png", "terminal_sets.png", *[f"figures/{s}.png" for s in rh_figures()]]
     assert links == links_expected
     page = (root / "report.html").read_text()
     srcs = re.findall(r'src="([^"]+)"', page)
@@ -133,7 +133,7 @@ def test_missing_optional_artifacts_are_stated_not_errors(tmp_path):
     assert "A and B are read from sets.json." in md
     assert rows["α (bound on a_v)"][0] == "—"
     # only the terminal sets, which the report draws from sets.json itself
-    assert re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md) == ["figures/terminal_sets.png"]
+    assert re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md) == ["terminal_sets.png"]
     assert (tmp_path / "r.html").read_text().count("data:image") == 1
 
 
@@ -256,8 +256,7 @@ def test_redraw_from_replay_series_equals_the_flight(build, tmp_path):
     np.testing.assert_array_equal(line.get_ydata(), np.array(doc["series"]["x"]["X"])[:, 1])
     res = runner.invoke(app, ["report", str(root), "--redraw", "--out", str(tmp_path / "out" / "report.md")])
     assert res.exit_code == 0, res.output
-    assert sorted(p.name for p in (tmp_path / "out" / "figures").iterdir()) == sorted(
-        f"{s}.png" for s in [*rh_figures(), "terminal_sets"])
+    assert sorted(p.name for p in (tmp_path / "out" / "figures").iterdir()) == sorted(f"{s}.png" for s in rh_figures())
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", (tmp_path / "out" / "report.md").read_text())
     assert links[2:] == [f"figures/{s}.png" for s in rh_figures()] and links[0].endswith("b/heatmap.png")
     # a replay.json without series, or with a wrong shape, cannot be redrawn: exit 2 naming the key

@@ -69,8 +69,8 @@ def test_the_report_shows_both_laws_with_independently_counted_jumps(report):
 
 def test_the_terminal_sets_figure_is_drawn_and_linked(report):
     root, md = report
-    png = root / "figures" / "terminal_sets.png"
+    png = root / "terminal_sets.png"
     assert png.read_bytes()[:8] == PNG_MAGIC and png.stat().st_size > 10_000
-    assert "figures/terminal_sets.png" in md
+    assert "terminal_sets.png" in md
     html = (root / "report.html").read_text()
     assert html.count("data:image/png;base64,") >= 1

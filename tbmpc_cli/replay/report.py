@@ -853,7 +853,7 @@ def write_report(build_dir: str | Path, out: str | Path | None = None, html_out:
         fig_dir = md_path.parent / "figures"
         redraw_figures(build_dir, fig_dir)
     b = read_build(build_dir, fig_dir)
-    b.images["terminal_sets"] = _terminal_sets_figure(b, md_path.parent / "figures" / "terminal_sets.png")
+    b.images["terminal_sets"] = _terminal_sets_figure(b, md_path.parent / "terminal_sets.png")
     html_path = (Path(html_out) if html_out is not None else md_path.with_suffix(".html")) if html_page else None
     if html_path is not None and html_path.resolve() == md_path.resolve():
         raise ReportError(f"{md_path}: the Markdown and HTML reports cannot be the same file; give --html another name")
