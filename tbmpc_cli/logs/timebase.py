@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tbmpc_cli.config import check_grid_length
 from tbmpc_cli.logs.errors import LogError
 from tbmpc_cli.logs.extract import Stream
 
@@ -58,6 +59,7 @@ def make_grid(path: Path, streams: dict[str, np.ndarray], tau: float) -> np.ndar
         spans = ", ".join(f"{k}: {t[0]:.3f}..{t[-1]:.3f} s" for k, t in streams.items())
         raise LogError(f"{path}: the required streams overlap for {max(end - start, 0):.3f} s only ({spans}); "
                        "nothing to resample: check the topics and the time source (log.time)")
+    check_grid_length(end - start, tau, str(path))  # before allocating: tau against the log's span
     n = int(np.floor((end - start) / tau + 1e-9)) + 1
     return start + tau * np.arange(n)
 
