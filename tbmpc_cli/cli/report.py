@@ -57,6 +57,7 @@ def report_cmd(
     html = None if no_html else (html_path if html_path is not None else md.with_suffix(".html"))
     guard_outputs([out_file(md, "--out", (".md", ".markdown"), "the Markdown report"),
                    out_file(html, "--html", (".html", ".htm"), "the HTML report"),
+                   out_file(md.parent / "terminal_sets.png", "--out", ".png", "the terminal-sets figure"),
                    out_dir(md.parent / "figures", "--redraw", "the figures", files=figure_names("png")) if redraw else None],
                   _inputs(build_dir, redraw))
     result = write_report(build_dir, out_path, html_path, html_page=not no_html, redraw=redraw)

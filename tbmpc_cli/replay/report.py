@@ -43,7 +43,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from tbmpc_cli.artifacts import Artifact, atomic_path, load_json_artifact, sha256_file
+from tbmpc_cli.artifacts import Artifact, atomic_paths, describe_os_error, load_json_artifact, sha256_file
 from tbmpc_cli.errors import TbmpcError
 from tbmpc_cli.replay.data import SECTIONS, AxisTrace, Section
 from tbmpc_cli.controller.artifact import SCHEMA as CONTROLLER_SCHEMA
@@ -860,13 +860,15 @@ def write_report(build_dir: str | Path, out: str | Path | None = None, html_out:
     blocks = compose(b)
     md_text = render_markdown(blocks, md_path.parent)
     html_text = render_html(blocks) if html_path is not None else None
-    for path, text in ((md_path, md_text), (html_path, html_text)):
-        if path is None or text is None:
-            continue
-        try:
-            with atomic_path(path) as tmp:
+    pages = [(path, text) for path, text in ((md_path, md_text), (html_path, html_text))
+             if path is not None and text is not None]
+    # both pages to their temporary files first, renamed only when both are complete: a failed
+    # HTML write (a full disk) leaves no new report.md beside the old report.html
+    with atomic_paths(*(path for path, _ in pages)) as tmps:
+        for (path, text), tmp in zip(pages, tmps):
+            try:
                 tmp.write_text(text, encoding="utf-8")
-        except OSError as err:
-            raise ReportError(f"{path}: cannot write the report ({err.strerror or err})") from err
+            except OSError as err:
+                raise ReportError(f"{path}: cannot write the report ({describe_os_error(err)})") from err
     return ReportResult(markdown=md_path, html=html_path, ok=None if b.replay is None else b.replay.ok,
                         missing=b.missing, stale=b.stale)
