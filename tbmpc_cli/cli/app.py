@@ -25,6 +25,7 @@ import sys
 import threading
 import time
 import traceback
+import warnings
 from dataclasses import dataclass
 from typing import Any, Callable, Iterator
 
@@ -134,24 +135,44 @@ def _input_error(err: BaseException) -> str | None:
     if isinstance(err, RecursionError):
         return "an input is nested too deeply to read (e.g. a YAML or JSON document of thousands of levels)"
     if isinstance(err, OverflowError):
-        return f"an input holds a number out of range ({err}); check the inputs for absurd values"
+        return ("an input holds a number beyond the float range (e.g. a position of 1e300 m); check the inputs "
+                "for absurd values")
     return None
+
+
+def _emit_warnings(caught: list[warnings.WarningMessage]) -> None:
+    """Python warnings of a successful command (e.g. numpy's RuntimeWarning), one line each and
+    each text once, instead of the two-line 'file:line: Category: text / source line' format."""
+    seen: set[str] = set()
+    for w in caught:
+        text = (str(w.message).strip().splitlines() or [w.category.__name__])[0]
+        if text not in seen:
+            seen.add(text)
+            out.warn(f"{text} ({w.category.__name__})")
 
 
 def command(fn: Callable[..., Any]) -> Callable[..., Any]:
     """Wrap a command body: user errors become one line and their exit code; a bug
     becomes one line and exit 3 (traceback with --debug). SIGTERM ends a command as
-    Ctrl-C does (exit 130, or 143 for SIGTERM)."""
+    Ctrl-C does (exit 130, or 143 for SIGTERM). Python warnings raised on the way are
+    printed as one ``warning:`` line each when the command succeeds, and dropped when
+    it fails (its error line says what went wrong; --debug shows them)."""
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         if "json_out" in kwargs:
             out.json = bool(kwargs["json_out"])
         start = time.perf_counter()
+        caught: list[warnings.WarningMessage] = []
         try:
-            with sigterm_interrupts():
-                return fn(*args, **kwargs)
+            with sigterm_interrupts(), warnings.catch_warnings(record=True) as caught:
+                if out.debug:
+                    warnings.simplefilter("always")
+                result = fn(*args, **kwargs)
+            _emit_warnings(caught)
+            return result
         except typer.Exit:
+            _emit_warnings(caught)
             raise
         except TbmpcError as err:
             if out.debug:

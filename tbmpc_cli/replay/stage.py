@@ -243,16 +243,17 @@ def _require_something_checked(log: Path, ds: Dataset, nom: Nominal, traces: dic
     if checked and pairs:
         return
     n_valid, n_ctl = int(ds.valid.sum()), int(nom.controlled.sum())
-    flagged = (ds.meta.get("counts") or {}).get("flagged") or {}
-    why = ", ".join(f"{k} {v}" for k, v in flagged.items() if v) or "none"
+    flags = np.asarray(ds.extra.get("flags", np.zeros(len(ds.t), dtype=np.int64)))
+    ctl_flags = flags[nom.controlled] if n_ctl else flags
+    why = F.why_unusable(ctl_flags) or "no sample is flagged"
     if not checked:
         raise ReplayError(
-            f"{log}: no sample to check: {n_valid} of {len(ds.t)} grid samples are valid and {n_ctl} are under control, "
-            f"none both (flagged: {why}); the log holds no usable validation flight"
+            f"{log}: no sample to check: {n_valid} of {len(ds.t)} grid samples are valid and {n_ctl} under control, "
+            f"none both (under control: {why}); the log holds no usable validation flight"
         )
     raise ReplayError(
-        f"{log}: no two consecutive checked samples ({checked} checked, flagged: {why}), so the disturbance check "
-        "has nothing to check; the log holds no usable validation flight"
+        f"{log}: no two consecutive checked samples ({checked} checked; under control: {why}), so the disturbance "
+        "check has nothing to check; the log holds no usable validation flight"
     )
 
 
