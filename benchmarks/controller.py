@@ -1,23 +1,38 @@
-"""Online step time of the Tube-Based MPC (DESIGN.md §7), measured in one run on one machine:
+"""Online step time of the Tube-Based MPC, both laws × both QP solvers, measured in one run on one machine.
 
-* the Python runtime ``TubeMPC.step`` (QP (10) by warm-started OSQP + λ + plan check + feedback),
-* the generated C controller (``tbmpc export --c-code``; ``tbmpc_step``, timed inside the driver),
-* the baseline: the same QP (10) re-built and solved with cvxpy each step (OSQP backend, same tolerance).
+Scenarios (the demo design of the tests, tests/controller_helpers.py; N = 30, τ = 0.05 s):
 
-All three fly the same 10 000-step closed loop on the paper's model with disturbances from W and a
-new waypoint every 500 steps. Targets: Python median <= 100 µs, p99 <= 500 µs, >= 50x faster than
-the baseline; C median <= 20 µs.
+* ``manoeuvre`` — far waypoint jumps across the admissible range every ``--jump-every`` steps
+  (alternately next to either end of the range, every third one anywhere in it), disturbances
+  at adversarial vertices of W (the vertex pushing the next state hardest toward its closest
+  face of X); the paper law gets the same waypoints and refuses those it cannot reach in N steps;
+* ``hover`` — one waypoint in the middle of the range, disturbances at random vertices of W (scaled).
 
-    .venv/bin/python benchmarks/controller.py [--steps 10000] [--baseline-steps 300] [--guarantee EPISODES]
+Measured per run: the Python runtime ``TubeMPC.step`` (a waypoint change's ``set_reference`` is
+counted in the step it precedes) with DAQP (the default) and OSQP, median / p99 / max step time,
+DAQP's or OSQP's iterations (median / p99 / max), fallbacks, clipped steps and refused waypoints;
+the generated C controller (DAQP; ``tbmpc_driver --bench`` fed the states the Python runtime
+visited; ``tbmpc_set_reference`` counted in the step as well) for both laws; and the baseline:
+the same QP re-built with cvxpy and solved (Clarabel) at states of the manoeuvre,
+with the ratios of the medians. Then the same manoeuvres with two busy processes beside them
+(``python -c "while True: pass"``), and the acceptance of 169 waypoint jumps from rest at 13
+interior points of the admissible range, without and with the load.
+
+Targets (manoeuvre, this 2-core machine): Python median <= 60 µs, p99 <= 150 µs; C p99 <= 20 µs;
+with two busy processes no admissible waypoint refused.
+
+    .venv/bin/python benchmarks/controller.py [--steps 6000] [--jump-every 100] [--baseline-steps 150]
+                                              [--no-load] [--guarantee EPISODES]
 
 ``--guarantee E`` also runs the tube-guarantee check of tests/test_controller_guarantee.py with E
-episodes of 600 steps (the suite runs 100).
+episodes of 600 steps per law.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import gc
 import os
 import platform
 import shutil
@@ -25,6 +40,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -37,131 +53,338 @@ from tbmpc_cli import TubeMPC  # noqa: E402
 from tbmpc_cli.controller.artifact import ControllerArtifact  # noqa: E402
 from tbmpc_cli.controller.codegen import generate_c_code  # noqa: E402
 
-WAYPOINTS = [0.2, 0.5, 0.8, 1.0, 0.7, 0.4, 0.1, 0.3, 0.6, 0.9, 0.6, 0.4]  # steps <= 0.3 m, cyclic
+LAWS = ("tracking", "paper")
+SOLVERS = ("daqp", "osqp")
+
+
+# --------------------------------------------------------------------------- machine
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def load() -> str:
+    a, b, c = os.getloadavg()
+    return f"{a:.2f} {b:.2f} {c:.2f}"
 
 
 def machine() -> str:
+    import daqp  # noqa: F401
     import osqp
+    from importlib.metadata import version
 
-    return (
-        f"{platform.platform()} | {platform.processor() or platform.machine()} | "
-        f"{os.cpu_count()} CPUs | Python {platform.python_version()} | OSQP {osqp.__version__} | "
-        f"load average {os.getloadavg()[0]:.2f} (other processes inflate the tails)"
-    )
+    return (f"{platform.platform()} | {cpu_model()} | {os.cpu_count()} CPUs | Python {platform.python_version()} | "
+            f"numpy {np.__version__} | DAQP {version('daqp')} | OSQP {osqp.__version__}")
 
 
-def stats(name: str, t: np.ndarray) -> dict[str, float]:
-    us = np.asarray(t) * 1e6
-    s = {"median": float(np.median(us)), "p99": float(np.percentile(us, 99)), "worst": float(us.max()), "n": len(us)}
-    print(f"{name:<28} median {s['median']:9.1f} µs   p99 {s['p99']:9.1f} µs   worst {s['worst']:9.1f} µs   ({s['n']} steps)")
-    return s
+@contextmanager
+def busy(n: int):
+    """``n`` busy processes beside the benchmark for the duration of the block."""
+    procs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+    try:
+        time.sleep(1.0)  # let them reach full speed
+        yield
+    finally:
+        for p in procs:
+            p.kill()
+        for p in procs:
+            p.wait()
 
 
-def python_run(art: ControllerArtifact, steps: int, seed: int = 0):
-    """The closed loop with the Python runtime; returns step times, the commands for the C driver
-    and the states visited (for the baseline)."""
+# --------------------------------------------------------------------------- the closed loops
+
+
+def artifact(law: str, solver: str = "daqp") -> ControllerArtifact:
+    art = h.paper_controller()
+    art.law = law
+    # no wall-clock limit: the figures measure the solve, not the limit (the C code has no clock)
+    art.solver = dataclasses.replace(art.solver, name=solver, time_limit=0.0)
+    return art
+
+
+@dataclasses.dataclass
+class Run:
+    times: np.ndarray  # s per step
+    iters: np.ndarray
+    fallbacks: int
+    clipped: int
+    accepted: int
+    refused: int
+    cmds: list[str]  # for the C driver
+    states: list[tuple[np.ndarray, float]]  # (X̄_k, r) per step, for the baseline
+    ubar: np.ndarray
+
+
+def waypoints(lo: float, hi: float, n: int, seed: int) -> list[float]:
+    rng = np.random.default_rng(seed)
+    far = [lo + 0.02, hi - 0.02]
+    return [far[j % 2] if j % 3 else float(rng.uniform(lo, hi)) for j in range(n)]
+
+
+def fly(art: ControllerArtifact, scenario: str, steps: int, jump_every: int, seed: int = 0) -> Run:
     ctl = TubeMPC(art, axis="x")
     rng = np.random.default_rng(seed)
-    V = art.W.vertices
-    x = np.array([0.0, 0.0, 0.0])
-    ctl.reset(x, reference=WAYPOINTS[0])
-    cmds = ["reset 0.0 0.0 0.0 %r" % WAYPOINTS[0]]
-    times = np.empty(steps)
-    visited = []
-    refs = []
-    fallbacks = 0
+    V, Hx, hx = art.W.vertices, art.X.H, art.X.h
+    lo, hi = TubeMPC(artifact("tracking")).waypoint_range  # the same waypoints for both laws
+    mid = 0.5 * (lo + hi)
+    x = np.array([mid, 0.0, 0.0])
+    ctl.reset(x, reference=mid)
+    plan = waypoints(lo, hi, steps // jump_every + 1, seed) if scenario == "manoeuvre" else []
+    cmds = ["reset %r %r %r %r" % (*map(float, x), mid)]
+    times, iters, ubar = np.empty(steps), np.empty(steps, dtype=int), np.empty(steps)
+    states = []
+    fallbacks = clipped = accepted = refused = 0
+    gc.collect()
     for k in range(steps):
-        if k and k % 500 == 0:
-            r = WAYPOINTS[(k // 500) % len(WAYPOINTS)]
+        t_ref = 0.0
+        if plan and k % jump_every == jump_every - 1:
+            r = plan[k // jump_every]
             cmds.append("ref %r" % r)
             t0 = time.perf_counter()
-            ctl.set_reference(r)  # a waypoint change: λ and the trial solve are part of that step
+            try:
+                ctl.set_reference(r)
+                accepted += 1
+            except ValueError:
+                refused += 1
             t_ref = time.perf_counter() - t0
-        else:
-            t_ref = 0.0
         cmds.append("step %r %r %r" % tuple(map(float, x)))
-        visited.append(ctl.nominal_state)
-        refs.append(ctl.reference)
+        states.append((ctl.nominal_state, ctl.reference))
         t0 = time.perf_counter()
         u = ctl.step(x)
         times[k] = time.perf_counter() - t0 + t_ref
-        fallbacks += ctl.last.fallback
-        x = art.A @ x + art.B[:, 0] * u + V[rng.integers(len(V))] * rng.uniform(0.3, 1.0)
-    return times, cmds, visited, refs, fallbacks
+        s = ctl.last
+        iters[k], ubar[k] = s.iterations, ctl.nominal_input
+        fallbacks += s.fallback
+        clipped += s.clipped
+        x_next = art.A @ x + art.B[:, 0] * u
+        if scenario == "manoeuvre":
+            i = int(np.argmin((hx - Hx @ x_next) / hx))
+            w = V[np.argmax(V @ Hx[i])]
+        else:
+            w = V[rng.integers(len(V))] * rng.uniform(0.3, 1.0)
+        x = x_next + w
+    return Run(times, iters, fallbacks, clipped, accepted, refused, cmds, states, ubar)
 
 
-def c_run(art: ControllerArtifact, cmds: list[str], cflags: str = "-O3 -march=native") -> np.ndarray | None:
-    cc = shutil.which("cc") or shutil.which("gcc")
-    if cc is None or shutil.which("make") is None:
-        print("C controller: skipped (no C compiler or make)")
-        return None
-    with tempfile.TemporaryDirectory() as tmp:
-        folder = Path(tmp) / "controller_c"
-        generate_c_code(art, folder)
-        subprocess.run(["make", "-s", "-j2", f"CC={cc}", f"CFLAGS={cflags}"], cwd=folder, check=True, capture_output=True)
-        r = subprocess.run([str(folder / "tbmpc_driver"), "x", "--bench"], input="\n".join(cmds) + "\n",
+# --------------------------------------------------------------------------- C
+
+
+class CDriver:
+    """The generated C controller of one law, built once."""
+
+    def __init__(self, art: ControllerArtifact, tmp: Path, cflags: str = "-O3 -march=native"):
+        self.folder = tmp / f"c_{art.law}"
+        generate_c_code(art, self.folder)
+        cc = shutil.which("cc") or shutil.which("gcc")
+        subprocess.run(["make", "-s", "-j2", f"CC={cc}", f"CFLAGS={cflags}"], cwd=self.folder, check=True,
+                       capture_output=True)
+
+    def bench(self, cmds: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Step times (s; an accepted waypoint's set_reference added to its step), iterations, Ū."""
+        r = subprocess.run([str(self.folder / "tbmpc_driver"), "x", "--bench"], input="\n".join(cmds) + "\n",
                            capture_output=True, text=True, check=True)
-    lines = [ln.split() for ln in r.stdout.splitlines() if ln.startswith("step")]
-    return np.array([float(ln[-1]) for ln in lines]) * 1e-9
+        times, iters, ubar, pending = [], [], [], 0.0
+        for ln in r.stdout.splitlines():
+            f = ln.split()
+            if f[0] == "ref" and f[1] == "0":
+                pending = float(f[2])
+            elif f[0] == "step":
+                if f[1] != "0":
+                    raise RuntimeError(f"C driver: {ln}")
+                times.append((float(f[-1]) + pending) * 1e-9)
+                iters.append(int(f[8]))
+                ubar.append(float(f[3]))
+                pending = 0.0
+        return np.array(times), np.array(iters), np.array(ubar)
 
 
-def cvxpy_baseline(art: ControllerArtifact, states: list[np.ndarray], refs: list[float]) -> np.ndarray:
-    """Re-build QP (10) with cvxpy and solve it (OSQP, same eps) at each state."""
+# --------------------------------------------------------------------------- the baseline
+
+
+def tracking_problem(a: ControllerArtifact, x0: np.ndarray, r: float):
+    """The tracking law's nominal QP (Limon et al. 2010, problem (13)) written with cvxpy from
+    the paper, independently of the condensed matrices: (problem, U)."""
     import cvxpy as cp
 
-    times = np.empty(len(states))
-    for k, (x0, r) in enumerate(zip(states, refs)):
+    N, tr = a.N, a.tracking
+    X = cp.Variable((N + 1, 3))
+    U = cp.Variable(N)
+    th = cp.Variable()
+    xs, us = tr.Mtheta[:3] * th, tr.Mtheta[3] * th
+    cost = sum(cp.quad_form(X[i] - xs, a.Q) + a.R[0, 0] * cp.square(U[i] - us) for i in range(N))
+    cost += cp.quad_form(X[N] - xs, a.P) + a.T * cp.square(th - r)
+    cons = [X[0] == x0]
+    cons += [X[i + 1] == a.A @ X[i] + a.B[:, 0] * U[i] for i in range(N)]
+    cons += [X[1:N] <= np.tile(a.x_hi, (N - 1, 1)), X[1:N] >= np.tile(a.x_lo, (N - 1, 1))]
+    cons += [U <= a.u_hi, U >= a.u_lo]
+    cons += [tr.omega.H @ cp.hstack([X[N], th]) <= tr.omega.h]
+    return cp.Problem(cp.Minimize(cost), cons), U
+
+
+def baseline(art: ControllerArtifact, run: Run, n: int) -> tuple[np.ndarray, float]:
+    """cvxpy re-build + solve (Clarabel, an interior-point method, default tolerances) at ``n``
+    states of the run: times and the largest difference of Ū_0 from the runtime's (a check that
+    both solve the same problem; the runtime's QP is tightened by solver.margin = 1e-5)."""
+    import cvxpy as cp
+
+    pick = np.linspace(0, len(run.states) - 1, min(n, len(run.states))).astype(int)
+    times, diff = np.empty(len(pick)), 0.0
+    for j, k in enumerate(pick):
+        x0, r = run.states[k]
         t0 = time.perf_counter()
-        prob, U = h.qp10_problem(art, x0, r)
-        prob.solve(solver=cp.OSQP, eps_abs=art.solver.eps, eps_rel=art.solver.eps)
-        _ = float(U.value[0])  # the applied input also needs K (X − X̄): negligible beside the solve
-        times[k] = time.perf_counter() - t0
-    return times
+        prob, U = tracking_problem(art, x0, r) if art.law == "tracking" else h.qp10_problem(art, x0, r)
+        prob.solve(solver=cp.CLARABEL)
+        u0 = float(U.value[0])
+        times[j] = time.perf_counter() - t0
+        diff = max(diff, abs(u0 - run.ubar[k]))
+    return times, diff
+
+
+# --------------------------------------------------------------------------- report
+
+
+def pct(t: np.ndarray) -> tuple[float, float, float]:
+    return float(np.median(t)), float(np.percentile(t, 99)), float(np.max(t))
+
+
+def line(name: str, t: np.ndarray, iters: np.ndarray | None = None, extra: str = "") -> dict[str, float]:
+    med, p99, mx = (v * 1e6 for v in pct(t))
+    it = "" if iters is None else "   iterations %3d / %3d / %3d" % tuple(round(v) for v in pct(iters))
+    print(f"  {name:<34} median {med:8.1f} µs   p99 {p99:8.1f} µs   max {mx:8.1f} µs{it}{extra}")
+    return {"median": med, "p99": p99, "max": mx}
+
+
+def jump_grid(law: str) -> tuple[int, int]:
+    """From rest at 13 interior points of the admissible range, a jump to each of the 13: accepted."""
+    art = artifact(law)
+    ctl = TubeMPC(art, axis="x")
+    lo, hi = TubeMPC(artifact("tracking")).waypoint_range
+    pts = np.linspace(lo, hi, 15)[1:-1]
+    ok = 0
+    for a in pts:
+        for b in pts:
+            try:
+                ctl.reset([a, 0.0, 0.0], reference=float(a))
+                ctl.set_reference(float(b))
+                ok += 1
+            except ValueError:
+                pass
+    return ok, len(pts) ** 2
+
+
+def section(args, c: dict[str, CDriver], title: str, base: bool) -> dict:
+    print(f"\n{title} (load average at start {load()})")
+    res: dict = {}
+    for scenario in ("manoeuvre", "hover"):
+        print(f" {scenario}: {args.steps} steps" + (f", a far waypoint jump every {args.jump_every} steps "
+              f"({args.jump_every * 0.05:g} s), adversarial W" if scenario == "manoeuvre" else ", random vertices of W"))
+        for law in LAWS:
+            for solver in SOLVERS:
+                art = artifact(law, solver)
+                run = fly(art, scenario, args.steps, args.jump_every)
+                extra = f"   fallbacks {run.fallbacks}, clipped {run.clipped}"
+                if scenario == "manoeuvre":
+                    extra += f", waypoints accepted {run.accepted}, refused {run.refused}"
+                res[(scenario, law, solver)] = line(f"Python {law:<8} {solver}", run.times, run.iters, extra)
+                res[(scenario, law, solver, "run")] = run
+            if law in c:
+                run = res[(scenario, law, "daqp", "run")]
+                t, it, ub = c[law].bench(run.cmds)
+                dev = float(np.abs(ub - run.ubar).max())
+                res[(scenario, law, "C")] = line(f"C      {law:<8} daqp", t, it, f"   max |Ū_C − Ū_Python| {dev:.1e}")
+        if base and scenario == "manoeuvre":
+            for law in LAWS:
+                run = res[(scenario, law, "daqp", "run")]
+                t, diff = baseline(artifact(law), run, args.baseline_steps)
+                art_margin = artifact(law).solver.margin
+                s = line(f"baseline cvxpy {law:<8}", t, extra=f"   ({len(t)} states; max |Ū − runtime| {diff:.1e}, "
+                         f"the runtime's QP tightened by {art_margin:g})")
+                for solver in SOLVERS:
+                    ratio = s["median"] / res[(scenario, law, solver)]["median"]
+                    print(f"    Python {law} {solver}: {ratio:6.0f}x faster than the baseline (medians)")
+                res[("baseline", law)] = s
+    print(f" load average at the end {load()}")
+    return res
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--steps", type=int, default=10_000)
-    ap.add_argument("--baseline-steps", type=int, default=300)
+    ap.add_argument("--steps", type=int, default=6000)
+    ap.add_argument("--jump-every", type=int, default=100)
+    ap.add_argument("--baseline-steps", type=int, default=150)
+    ap.add_argument("--no-load", action="store_true", help="skip the runs with two busy processes")
     ap.add_argument("--guarantee", type=int, default=0, metavar="EPISODES")
     args = ap.parse_args()
 
     print(f"machine: {machine()}")
-    art = h.paper_controller()
-    art.solver = dataclasses.replace(art.solver, time_limit=0.0)
-    print(f"QP (10): N = {art.N}, {4 * art.N} variables, terminal set {len(art.Xf0.h)} rows; "
-          f"OSQP eps {art.solver.eps:g}, rho {art.solver.rho:g}, check_termination {art.solver.check_termination}")
-    py, cmds, states, refs, fallbacks = python_run(art, args.steps)
-    s_py = stats("Python runtime (TubeMPC)", py)
-    print(f"{'':<28} fallbacks: {fallbacks}")
-    c = c_run(art, cmds)
-    s_c = stats("generated C, -O3 -march=native (default)", c) if c is not None else None
-    c3 = c_run(art, cmds, "-O3")
-    s_c3 = stats("generated C, -O3 (portable)", c3) if c3 is not None else None
-    pick = np.linspace(0, len(states) - 1, min(args.baseline_steps, len(states))).astype(int)
-    base = cvxpy_baseline(art, [states[i] for i in pick], [refs[i] for i in pick])
-    s_b = stats("baseline: cvxpy rebuild+solve", base)
-    speedup = s_b["median"] / s_py["median"]
-    print(f"speed-up of the runtime over the baseline (medians): {speedup:.0f}x")
-    checks = [
-        ("Python median <= 100 µs", s_py["median"] <= 100),
-        ("Python p99 <= 500 µs", s_py["p99"] <= 500),
-        ("Python >= 50x faster than the baseline", speedup >= 50),
-        ("Python worst < 4 ms (paper)", s_py["worst"] < 4000),
-    ]
-    if s_c is not None:
-        checks.append(("C (-O3 -march=native, default) median <= 20 µs", s_c["median"] <= 20))
-    if s_c3 is not None:
-        checks.append(("C (-O3, portable) median <= 20 µs", s_c3["median"] <= 20))
+    art = artifact("tracking")
+    lo, hi = TubeMPC(art).waypoint_range
+    for law in LAWS:
+        q = artifact(law).condensed()
+        print(f"{law} law: condensed QP, {q.nz} variables, {q.m} constraints ({q.ms} simple bounds, "
+              f"{q.n_term} terminal rows)")
+    print(f"admissible waypoints of the tracking law [{lo:.4f}, {hi:.4f}] m")
+    c: dict[str, CDriver] = {}
+    tmp = Path(tempfile.mkdtemp(prefix="tbmpc-bench-"))
+    try:
+        if shutil.which("make") and (shutil.which("cc") or shutil.which("gcc")):
+            for law in LAWS:
+                c[law] = CDriver(artifact(law), tmp)
+            print("C: generated code, make with CFLAGS=-O3 -march=native (the Makefile's default)")
+        else:
+            print("C: skipped (no C compiler or make)")
+        quiet = section(args, c, "QUIET (no extra load)", base=True)
+        grid = {law: jump_grid(law) for law in LAWS}
+        loaded, grid_l = None, None
+        if not args.no_load:
+            with busy(2):
+                loaded = section(args, c, "LOADED: two busy processes beside the benchmark", base=False)
+                grid_l = {law: jump_grid(law) for law in LAWS}
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+    print("\nwaypoint jumps from rest, 13 interior points x 13 (accepted):")
+    for law in LAWS:
+        print(f"  {law:<8} quiet {grid[law][0]}/{grid[law][1]}"
+              + (f", loaded {grid_l[law][0]}/{grid_l[law][1]}" if grid_l else ""))
+
+    print("\ntargets (manoeuvre, default law tracking with DAQP; the paper law beside it):")
+    checks = []
+    for tag, res in (("quiet", quiet), ("loaded", loaded)):
+        if res is None:
+            continue
+        for law in LAWS:
+            py = res[("manoeuvre", law, "daqp")]
+            checks += [(f"{tag} {law}: Python median <= 60 µs ({py['median']:.1f})", py["median"] <= 60),
+                       (f"{tag} {law}: Python p99 <= 150 µs ({py['p99']:.1f})", py["p99"] <= 150)]
+            if ("manoeuvre", law, "C") in res:
+                cc = res[("manoeuvre", law, "C")]
+                checks.append((f"{tag} {law}: C p99 <= 20 µs ({cc['p99']:.1f})", cc["p99"] <= 20))
+        run = res[("manoeuvre", "tracking", "daqp", "run")]
+        checks.append((f"{tag}: no admissible waypoint refused by the tracking law ({run.refused} of "
+                       f"{run.accepted + run.refused})", run.refused == 0))
+    if grid_l:
+        checks.append((f"loaded: all 169 jumps from rest accepted by the tracking law ({grid_l['tracking'][0]})",
+                       grid_l["tracking"][0] == 169))
+        checks.append(("paper law: the same jumps accepted with and without load (untimed trial solve)",
+                       grid_l["paper"] == grid["paper"]))
     for name, ok in checks:
         print(f"  [{'ok' if ok else 'MISSED'}] {name}")
 
     if args.guarantee:
         from test_controller_guarantee import run_episodes
 
-        t0 = time.perf_counter()
-        counts = run_episodes(art, episodes=args.guarantee, steps=600, seed=11)
-        print(f"guarantee ({args.guarantee} episodes x 600 steps, {time.perf_counter() - t0:.0f} s): {counts}")
+        for law in LAWS:
+            t0 = time.perf_counter()
+            counts = run_episodes(artifact(law), episodes=args.guarantee, steps=600, seed=11)
+            print(f"guarantee {law} ({args.guarantee} episodes x 600 steps, {time.perf_counter() - t0:.0f} s): {counts}")
 
 
 if __name__ == "__main__":

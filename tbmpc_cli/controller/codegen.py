@@ -78,6 +78,17 @@ def data_header(art: ControllerArtifact, qp: CondensedQP) -> str:
     N = art.N
     PhiN = qp.Phi[3 * (N - 2) : 3 * (N - 1)] if N > 1 else np.eye(3)
     GamN = qp.Gam[3 * (N - 2) : 3 * (N - 1), : N - 1] if N > 1 else np.zeros((3, 0))
+    if art.law == "tracking":  # the terminal rows of G: [H_x Γ_N, H_θ] (Ω_t) or H_f Γ_N (X̄f(0))
+        Hterm, Htheta = art.tracking.omega.H[:, :3], art.tracking.omega.H[:, 3]
+    else:
+        Hterm, Htheta = art.Xf0.H, np.zeros(len(art.Xf0.h))
+    # the C plan check forms G z by the propagation these rows stand for (tbmpc_controller.c: check)
+    G_prop = np.zeros_like(qp.G)
+    G_prop[: 3 * (N - 1), :N] = qp.Gam[: 3 * (N - 1)]
+    G_prop[3 * (N - 1) :, :N] = Hterm @ qp.Gam[3 * (N - 1) :]
+    G_prop[3 * (N - 1) :, N:] = Htheta.reshape(-1, 1)[:, : qp.nz - N]
+    if qp.n_term != len(Htheta) or not np.allclose(qp.G, G_prop, rtol=0, atol=1e-12 * (1 + np.abs(qp.G).max())):
+        raise ControllerError("cannot write the C code: the QP's rows G are not the prediction the C plan check forms")
     primal_tol, dual_tol = _daqp_defaults()
     r_lo, r_hi = waypoint_range(art)
     axes = ", ".join(f'"{a}"' for a in art.axes)
@@ -119,6 +130,8 @@ def data_header(art: ControllerArtifact, qp: CondensedQP) -> str:
         _array("TBMPC_PHIN", PhiN),
         _array("TBMPC_GAMN", GamN),
         _array("TBMPC_MTHETA", qp.Mtheta),
+        _array("TBMPC_HTERM", Hterm),
+        _array("TBMPC_HTHETA", Htheta),
         _array("TBMPC_A", art.A),
         _array("TBMPC_B", art.B[:, 0]),
         _array("TBMPC_K", art.K[0]),

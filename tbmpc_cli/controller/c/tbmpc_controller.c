@@ -141,18 +141,31 @@ static int solve(tbmpc_t *c, tbmpc_qp_t *s, const double x0[3], int *exitflag, i
 }
 
 /* CondensedQP.check with the solve's own bounds: every row of [z_s; G z] within margin + tol of
-   [b_lo, b_hi] (the exact propagation of the plan; -INF rows pass every finite value; NaN fails) */
+   [b_lo, b_hi] (-INF rows pass every finite value; NaN fails). The rows of G z are formed by the
+   exact propagation they stand for (G = [Gamma_1..N-1; H_term Gamma_N, H_theta]): xi_0 = 0,
+   xi_{i+1} = A xi_i + B u_i gives Gamma_i U = xi_i, and the terminal rows are H_term xi_N (+ H_theta
+   theta): 12 N + 4 n_term flops instead of the (m - N) nz of the product, equal up to rounding
+   (far below the margin by which the QP is tightened inside the checked sets). */
 static int check(const tbmpc_t *c, const double *z) {
     const double slack = TBMPC_MARGIN + TBMPC_CHECK_TOL;
-    for (int i = 0; i < TBMPC_M; i++) {
-        double v;
-        if (i < TBMPC_MS) {
-            v = z[i];
-        } else {
-            const double *g = TBMPC_G + (long)(i - TBMPC_MS) * TBMPC_NZ;
-            v = 0.0;
-            for (int j = 0; j < TBMPC_NZ; j++) v += g[j] * z[j];
+    double xi[3] = {0.0, 0.0, 0.0}, nx[3];
+    for (int i = 0; i < TBMPC_MS; i++)
+        if (!(z[i] >= c->lo[i] - slack && z[i] <= c->hi[i] + slack)) return 0;
+    for (int k = 0; k < TBMPC_N; k++) {
+        for (int j = 0; j < 3; j++) nx[j] = dot3(TBMPC_A + 3 * j, xi) + TBMPC_B[j] * z[k];
+        memcpy(xi, nx, sizeof(xi));
+        if (k == TBMPC_N - 1) break;  /* xi = Xbar_N - Phi_N Xbar_0: the terminal rows below */
+        for (int j = 0; j < 3; j++) {
+            int i = TBMPC_MS + 3 * k + j;
+            if (!(xi[j] >= c->lo[i] - slack && xi[j] <= c->hi[i] + slack)) return 0;
         }
+    }
+    for (int r = 0; r < TBMPC_NTERM; r++) {
+        int i = TBMPC_M - TBMPC_NTERM + r;
+        double v = dot3(TBMPC_HTERM + 3 * r, xi);
+#if TBMPC_LAW_TRACKING
+        v += TBMPC_HTHETA[r] * z[TBMPC_N];
+#endif
         if (!(v >= c->lo[i] - slack && v <= c->hi[i] + slack)) return 0;
     }
     return 1;

@@ -10,8 +10,9 @@
  *   A non-zero CODE is followed by its message: "reset 1 refused: ...", "step 5 error: ...".
  *   XBAR is the nominal state after the step (Xbar_{k+1}).
  *
- *   --bench: every step line ends with the step's wall time in ns (tbmpc_step only), and at the
- *   end of the input one line "bench STEPS median_ns p99_ns max_ns max_iter" (p99 by nearest rank).
+ *   --bench: every step line ends with the step's wall time in ns (tbmpc_step only), an accepted
+ *   ref with that of tbmpc_set_reference ("ref 0 NS"), and at the end of the input one line
+ *   "bench STEPS median_ns p99_ns max_ns max_iter" over the steps (p99 by nearest rank).
  *
  *   An unreadable line: a message on stderr and exit 2.
  */
@@ -71,7 +72,15 @@ int main(int argc, char **argv) {
             const double x0[3] = {a, b, d};
             answer_code("reset", tbmpc_reset(&c, x0, r));
         } else if (strcmp(cmd, "ref") == 0 && sscanf(line, "%*s %lf %1s", &r, extra) == 1) {
-            answer_code("ref", tbmpc_set_reference(&c, r));
+            double t0 = now_ns();
+            int code = tbmpc_set_reference(&c, r);
+            double t1 = now_ns();
+            if (bench && code == TBMPC_OK) {
+                printf("ref 0 %.0f\n", t1 - t0);
+                fflush(stdout);
+            } else {
+                answer_code("ref", code);
+            }
         } else if (strcmp(cmd, "range") == 0 && sscanf(line, "%*s %1s", extra) < 1) {
             double lo, hi;
             tbmpc_waypoint_range(&lo, &hi);
