@@ -335,6 +335,7 @@ def guard_outputs(outputs: Iterable[Output | None], inputs: Iterable[str | Path 
     (exit 2) naming the option and the path; nothing has been written then."""
     outs = [o for o in outputs if o is not None]
     ins = [Path(p) for p in inputs if p is not None]
+    ins += [p.with_suffix(".json") for p in ins if p.suffix == ".npz"]  # a dataset's description is read with it
     by_id: dict[tuple[int, int], Path] = {}
     for p in ins:
         ident = _identity(p)

@@ -216,8 +216,9 @@ class ControllerConfig:
     #: online law: "tracking" (Limon et al. 2010: an artificial steady state with offset cost T (θ − r)²
     #: and the terminal set Ω_t; any admissible waypoint) or "paper" (QP (10) with λ X̄f(0) ⊕ {X_r})
     law: Literal["tracking", "paper"] = "tracking"
-    #: offset weight T of the tracking law's V_O = T (θ − r)² [1/m²]
-    T: float = 1000.0
+    #: offset weight T of the tracking law's V_O = T (θ − r)² [1/m²] (about P's position weight: a larger T
+    #: settles far jumps sooner but makes the plan ride the bounds, with more active-set changes per step)
+    T: float = 30.0
     #: QP solver of the online law: "daqp" (dual active set, exact) or "osqp" (ADMM)
     solver: Literal["daqp", "osqp"] = "daqp"
     #: OSQP tolerance (eps_abs = eps_rel) of the online QP (tbmpc_cli.controller.solvers; osqp only)
@@ -540,8 +541,13 @@ class _YamlRefusal(Exception):
     """A document the config loader refuses (raised inside PyYAML, prefixed with the file later)."""
 
 
-class _ConfigLoader(yaml.SafeLoader):
-    """``yaml.SafeLoader`` that refuses a key given twice in one mapping (PyYAML silently keeps the
+#: libyaml's parser where PyYAML has it: linear in the nesting depth and capped at 1000 levels (the
+#: pure-Python scanner takes quadratic time: a minute for 50 000 nested brackets)
+_SafeBase: type = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+class _ConfigLoader(_SafeBase):  # type: ignore[misc,valid-type]
+    """``yaml.SafeLoader`` (libyaml's where available) that refuses a key given twice in one mapping (PyYAML silently keeps the
     last one) naming the dotted key and both lines, and an integer too long to convert naming its line."""
 
     def construct_document(self, node: yaml.Node) -> Any:
@@ -584,14 +590,18 @@ def parse_config(text: str, source: str = "<config>") -> Config:
     nesting beyond the parser's stack and overlong integers are refused, then every key is checked
     by name and type, then the limits of :func:`check_limits`."""
     try:
-        for event in yaml.parse(text, Loader=yaml.SafeLoader):
+        for event in yaml.parse(text, Loader=_SafeBase):
             if isinstance(event, yaml.AliasEvent):
                 raise ConfigError(f"{source}: YAML aliases (*name) are not allowed in a pipeline config; write values out")
         data = yaml.load(text, Loader=_ConfigLoader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"{source}: invalid YAML{where}: {getattr(err, 'problem', None) or err}") from err
+        problem = getattr(err, "problem", None) or str(err)
+        if "nesting depth" in problem:  # libyaml's cap
+            raise ConfigError(f"{source}: nested too deeply{where} (more than 1000 levels); a pipeline config is a "
+                              "few levels of keys") from None
+        raise ConfigError(f"{source}: invalid YAML{where}: {problem}") from err
     except _YamlRefusal as err:
         raise ConfigError(f"{source}: {err}") from None
     except RecursionError:
@@ -606,6 +616,9 @@ def parse_config(text: str, source: str = "<config>") -> Config:
         check_limits(cfg)
     except ConfigError as err:
         raise ConfigError(f"{source}: {err}") from None
+    except RecursionError:  # a value nested hundreds of levels deep
+        raise ConfigError(f"{source}: nested too deeply (hundreds of levels); a pipeline config is a few "
+                          "levels of keys") from None
     return dataclasses.replace(cfg, path=source, raw=data)
 
 
@@ -659,7 +672,10 @@ def _finite(value: float) -> bool:
 
 
 def _describe(value: Any) -> str:
-    text = repr(value)
+    try:
+        text = repr(value)
+    except (RecursionError, ValueError):  # nested hundreds of levels; an int of > 4300 digits
+        return f"a {type(value).__name__} too large to show"
     return text if len(text) <= 40 else text[:37] + "..."
 
 

@@ -3,8 +3,11 @@
 Every command that reads ``--config`` (and ``tbmpc run CONFIG``) is given an
 unknown key (top level and nested), a wrong type, a negative τ, a YAML syntax
 error, a YAML alias bomb ("billion laughs"), an empty file, a binary file, a
-missing file and a directory; the commands that use ``controller.K`` also get
-the non-Schur K = [0.5, 0.4, 1.0]. Each must exit 2 with exactly one
+missing file and a directory, a key given twice (top level and nested), a
+horizon, τ, sweep grid or direction count beyond the limits of
+:func:`tbmpc_cli.config.check_limits`, YAML nested 50 000 levels deep, a
+5000-digit and a 400-digit integer and a ``name`` that leaves ``build/``; the
+commands that use ``controller.K`` also get the non-Schur K = [0.5, 0.4, 1.0]. Each must exit 2 with exactly one
 ``error:`` line naming the file or the key, without a traceback, leaving the
 artifact already at ``--out`` (for ``run``: the whole build folder)
 byte-identical and no temporary file behind. The valid inputs come from the
@@ -70,6 +73,22 @@ BAD: dict[str, tuple[Callable[[Path], Any], tuple[str, ...]]] = {
     "too_large": (lambda p: p.write_text("name: ardrone2\n" + "# padding\n" * 110_000), ("larger than",)),
     "missing": (lambda p: None, ("not found",)),
     "directory": (lambda p: p.mkdir(), ("directory",)),
+    # limits up front (tbmpc_cli.config.check_limits and the loader), each message naming its bound
+    "duplicate_key": (lambda p: p.write_text(write_config(p, _doc(lambda d: None)).read_text() + "tau: 0.02\n"),
+                      ("key 'tau' is given twice", "lines 2 and")),
+    "duplicate_nested_key": (lambda p: p.write_text(write_config(p, _doc(lambda d: None)).read_text().replace(
+        "controller:\n", "controller:\n  N: 20\n", 1)), ("key 'controller.N' is given twice", "lines")),
+    "huge_horizon": (lambda p: write_config(p, _doc(_set("controller.N", 100_000_000))), ("'controller.N'", "MAX_HORIZON")),
+    "tiny_tau": (lambda p: write_config(p, _doc(_set("tau", 1.0e-7))), ("'tau'", "MIN_TAU")),
+    "sweep_grid": (lambda p: write_config(p, _doc(_set("identification.sweep.alpha", [0.9, 0.99, 100_000]))),
+                   ("'identification.sweep.alpha'", "MAX_SWEEP_COUNT")),
+    "directions": (lambda p: write_config(p, _doc(_set("sets.directions", 10_000_000))),
+                   ("'sets.directions'", "MAX_DIRECTIONS")),
+    "deep_nesting": (lambda p: p.write_text("name: " + "[" * 50_000 + "]" * 50_000 + "\n"), ("nested too deeply",)),
+    "long_integer": (lambda p: p.write_text(write_config(p, _doc(lambda d: None)).read_text().replace(
+        "tau: 0.05", "tau: " + "9" * 5000, 1)), ("5000 digits", "line 2")),
+    "huge_integer": (lambda p: write_config(p, _doc(_set("tau", 10 ** 400))), ("'tau'", "finite number")),
+    "name_escapes_build": (lambda p: write_config(p, _doc(_set("name", "../../escape"))), ("'name'", "build/")),
 }
 NON_SCHUR = (lambda p: write_config(p, _doc(_set("controller.K", [0.5, 0.4, 1.0]))), ("controller.K",))
 
