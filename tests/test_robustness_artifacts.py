@@ -197,6 +197,34 @@ def wrong_schema(p: Path, where: tuple[Any, ...]) -> tuple[str, ...]:
     return ("schema",)
 
 
+def _replace_number(p: Path, where: tuple[Any, ...], token: str, keep_checksum: bool) -> None:
+    doc = json.loads(p.read_text())
+    if not keep_checksum:
+        doc.pop("checksum")
+    _set(doc, where, 424242.25)
+    text = json.dumps(doc, indent=1)
+    assert text.count("424242.25") == 1
+    p.write_text(text.replace("424242.25", token))
+
+
+def deep_nesting(p: Path, where: tuple[Any, ...]) -> tuple[str, ...]:
+    """A number replaced by a list nested 100 000 levels deep (the JSON parser's stack overflows)."""
+    _replace_number(p, where, "[" * 100_000 + "]" * 100_000, keep_checksum=True)
+    return ("nested too deeply",)
+
+
+def long_integer(p: Path, where: tuple[Any, ...]) -> tuple[str, ...]:
+    """A 5000-digit integer: beyond Python's limit for converting digits to int."""
+    _replace_number(p, where, "9" * 5000, keep_checksum=True)
+    return ("not valid JSON", "4300 digits")
+
+
+def huge_integer(p: Path, where: tuple[Any, ...]) -> tuple[str, ...]:
+    """A hand-written copy (no checksum) with a 400-digit integer: readable, but beyond the float range."""
+    _replace_number(p, where, "1" + "0" * 400, keep_checksum=False)
+    return (f"'{where[0]}",)
+
+
 def directory(p: Path, where: tuple[Any, ...]) -> tuple[str, ...]:
     p.unlink()
     p.mkdir()
@@ -205,10 +233,10 @@ def directory(p: Path, where: tuple[Any, ...]) -> tuple[str, ...]:
 
 
 JSON_TAMPERS = {f.__name__: f for f in (truncated, edited, not_finite, not_finite_signed, nan_token, wrong_shape,
-                                        wrong_schema, directory)}
+                                        wrong_schema, directory, deep_nesting, long_integer, huge_integer)}
 
 #: controller.json must carry its checksum (only tbmpc export writes one): a hand-written copy is refused as such
-NEEDLE_OVERRIDE = {("controller.json", "not_finite"): ("checksum",)}
+NEEDLE_OVERRIDE = {("controller.json", "not_finite"): ("checksum",), ("controller.json", "huge_integer"): ("checksum",)}
 #: the report states an unreadable *optional* artifact in the report and goes on (tbmpc_cli.replay.report,
 #: tests/test_report.py); only sets.json and replay.json are required
 REPORT_OPTIONAL = ("model.json", "disturbance.json", "sweep.json", "controller.json")
@@ -232,7 +260,7 @@ def test_tampered_json_artifact(tmp_path: Path, artifact: str, reader: str, tamp
 #: the report checks model, disturbance and controller with their stages' loaders; of sweep.json only the
 #: schema and checksum: a hand-written (checksum-free) or re-signed sweep.json with a bad number is shown as it is
 REPORT_CASES = [(art, t) for art in REPORT_OPTIONAL for t in JSON_TAMPERS
-                if not (art == "sweep.json" and t in ("not_finite", "wrong_shape"))]
+                if not (art == "sweep.json" and t in ("not_finite", "wrong_shape", "huge_integer"))]
 
 
 @pytest.mark.parametrize("artifact,tamper", REPORT_CASES, ids=["-".join(c) for c in REPORT_CASES])
