@@ -52,34 +52,38 @@ _DAQP_STATUS = {1: "solved", 2: "solved (soft)", -1: "infeasible", -2: "cycling"
 
 
 class DaqpSolver:
-    """DAQP's persistent workspace (``daqp.Model``): set up once, updated per step."""
+    """DAQP's persistent workspace (``daqp.Model``): set up once (H factorised), updated per step."""
 
     def __init__(self, qp: CondensedQP, *, max_iter: int, primal_tol: float = 1e-9, dual_tol: float = 1e-12):
         import daqp  # deferred: importing the controller package stays cheap
 
         self._qp = qp
         self._settings = {"iter_limit": int(max_iter), "primal_tol": primal_tol, "dual_tol": dual_tol}
-        self._sense = np.zeros(qp.m, dtype=np.intc)
-        self._daqp = daqp
-        self.reset()
-
-    def reset(self) -> None:
-        """A fresh workspace: the next solve starts from the empty active set (a cold start)."""
-        qp = self._qp
-        self._model = self._daqp.Model()
+        self._model = daqp.Model()
         self._model.settings = self._settings
         lo = np.clip(qp.b_lo0, -INF, INF)
         hi = np.clip(qp.b_hi0, -INF, INF)
-        flag, _ = self._model.setup(qp.H, np.zeros(qp.nz), qp.G, hi, lo, self._sense.copy())
+        flag, _ = self._model.setup(qp.H, np.zeros(qp.nz), qp.G, hi, lo, np.zeros(qp.m, dtype=np.intc))
         if flag < 0:
             raise ValueError(f"DAQP setup failed (exit flag {flag}): H is not positive definite")
+        self._zero_sense = np.zeros(qp.m, dtype=np.intc)
+        self._cold = True
+
+    def reset(self) -> None:
+        """The next solve starts from the empty working set (a cold start): an all-zero ``sense`` is
+        passed with its update; H's factorisation is kept (no new setup, no allocation)."""
+        self._cold = True
 
     def solve(self, f: np.ndarray, lo: np.ndarray, hi: np.ndarray, time_limit: float = 0.0) -> Solution:
         m = self._model
         if time_limit != self._settings.get("time_limit", 0.0):
             self._settings["time_limit"] = time_limit
             m.settings = {"time_limit": time_limit}
-        m.update(f=f, bupper=hi, blower=lo)
+        if self._cold:
+            m.update(f=f, bupper=hi, blower=lo, sense=self._zero_sense)
+            self._cold = False
+        else:
+            m.update(f=f, bupper=hi, blower=lo)
         t = time.perf_counter()
         z, _, flag, info = m.solve()
         dt = time.perf_counter() - t

@@ -14,8 +14,8 @@
 
 /* ------------------------------------------------------------------ DAQP workspaces */
 
-/* as DaqpSolver.reset: a fresh workspace (the next solve is a cold start), set up with f = 0 and
-   the bounds b_lo,0, b_hi,0 (clipped to +-1e30), settings iter_limit, primal_tol, dual_tol */
+/* as DaqpSolver's first reset: the workspace, set up once with f = 0 and the bounds b_lo,0, b_hi,0
+   (clipped to +-1e30), settings iter_limit, primal_tol, dual_tol; the only allocation of the law */
 static int qp_setup(tbmpc_qp_t *s, double *f, double *lo, double *hi) {
     memset(s, 0, sizeof(*s));
     daqp_default_settings(&s->settings);
@@ -38,6 +38,15 @@ static int qp_setup(tbmpc_qp_t *s, double *f, double *lo, double *hi) {
         return 0;
     }
     s->ready = 1;
+    s->cold = 1;
+    return 1;
+}
+
+/* DaqpSolver.reset: the next solve is a cold start (the working set emptied through an all-zero
+   sense; H's factorisation is kept); the workspace is set up the first time only */
+static int qp_reset(tbmpc_qp_t *s, double *f, double *lo, double *hi) {
+    if (!s->ready) return qp_setup(s, f, lo, hi);
+    s->cold = 1;
     return 1;
 }
 
@@ -129,7 +138,15 @@ static int solve(tbmpc_t *c, tbmpc_qp_t *s, const double x0[3], int *exitflag, i
     s->qp.f = c->f;
     s->qp.blower = c->lo;
     s->qp.bupper = c->hi;
-    daqp_update_ldp(DAQP_UPDATE_v | DAQP_UPDATE_d, &s->work, &s->qp);
+    static int zero_sense[TBMPC_M];  /* all zero: no constraint in the working set */
+    int mask = DAQP_UPDATE_v | DAQP_UPDATE_d;
+    if (s->cold) {
+        s->qp.sense = zero_sense;
+        mask |= DAQP_UPDATE_sense;
+    }
+    daqp_update_ldp(mask, &s->work, &s->qp);
+    s->qp.sense = s->sense;
+    s->cold = 0;
     DAQPResult res;
     memset(&res, 0, sizeof(res));
     res.x = c->z;
@@ -181,8 +198,7 @@ static int paper_reference(tbmpc_t *c, double r) {
     memcpy(fr, c->fr, sizeof(fr));
     memcpy(lo_r, c->lo_r, sizeof(lo_r));
     memcpy(hi_r, c->hi_r, sizeof(hi_r));
-    qp_free(&c->probe);  /* probe.reset(): a fresh workspace (the trial is a cold start) */
-    if (!qp_setup(&c->probe, c->f, c->lo, c->hi)) return TBMPC_E_SETUP;
+    if (!qp_reset(&c->probe, c->f, c->lo, c->hi)) return TBMPC_E_SETUP;  /* the trial is a cold start */
     set_terms(c, r, lam);
     int flag, iters;
     int ok = solve(c, &c->probe, c->xbar, &flag, &iters) && check(c, c->z);
@@ -257,8 +273,7 @@ int tbmpc_reset(tbmpc_t *c, const double x0[3], double r) {
     c->fallbacks = 0;
     c->steps = 0;
     memset(&c->last, 0, sizeof(c->last));
-    qp_free(&c->solver);
-    if (!qp_setup(&c->solver, c->f, c->lo, c->hi)) return TBMPC_E_SETUP;
+    if (!qp_reset(&c->solver, c->f, c->lo, c->hi)) return TBMPC_E_SETUP;
 #if TBMPC_LAW_TRACKING
     set_terms(c, r, NAN);
     int flag, iters;

@@ -16,11 +16,11 @@
  *   tbmpc_set_reference(&c, r2);                 // new waypoint; non-zero: refused, the old one is kept
  *   tbmpc_free(&c);                              // releases DAQP's workspaces
  *
- * Memory. DAQP's setup allocates (malloc) its workspace: tbmpc_reset sets up a fresh workspace
- * (as the Python reset does), and with the paper law tbmpc_set_reference sets up a fresh probe
- * workspace for its trial solve. tbmpc_step never allocates: it updates the QP's vectors in
- * place and solves in the workspace of the last reset. tbmpc_init, tbmpc_step and the closed-form
- * waypoint test of the tracking law's tbmpc_set_reference do not allocate.
+ * Memory. DAQP's setup allocates (malloc) its workspace once: at the first tbmpc_reset (and, with
+ * the paper law, at the first trial solve of tbmpc_set_reference, for the probe). Later resets and
+ * trials only empty the working set (a cold start, as the Python runtime's DaqpSolver.reset does):
+ * H's factorisation is kept. tbmpc_init, tbmpc_step and every later reset or set_reference do not
+ * allocate: they update the QP's vectors in place and solve in the workspace.
  *
  * Guards (as the Python runtime's exceptions): a step or a new waypoint before a successful
  * reset, or after a refused one, returns TBMPC_E_NOT_RESET / TBMPC_E_RESET_FAILED; a state with a
@@ -64,12 +64,13 @@ typedef struct {
     DAQPProblem qp;
     int sense[TBMPC_M];
     int ready;
+    int cold;            /* the next solve starts from the empty working set (DaqpSolver.reset) */
 } tbmpc_qp_t;
 
 typedef struct {
     tbmpc_qp_t solver;        /* the QP of the online law */
 #if !TBMPC_LAW_TRACKING
-    tbmpc_qp_t probe;         /* a fresh copy for the trial solves of tbmpc_set_reference */
+    tbmpc_qp_t probe;         /* a second workspace for the trial solves of tbmpc_set_reference */
 #endif
     double f[TBMPC_NZ];       /* f, b_lo, b_hi of the solve (the vectors DAQP's problem points to) */
     double lo[TBMPC_M];
