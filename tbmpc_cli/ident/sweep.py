@@ -20,25 +20,25 @@ on α and only row 3 on β, so the sweep solves row 1 once, row 2 once per α an
 row 3 once per β, each on its QR-reduced p×p form (:class:`~.identify.Regression`);
 a cell then only assembles (A, B) and its residual cloud, hulls it (Qhull on the
 cloud, then only W's vertices matter) and runs Algorithm 1. Rows of the grid
-are spread over ``jobs`` worker processes. :func:`sweep_naive` is the
+are spread over ``jobs`` worker processes, which die with the sweep (Ctrl-C,
+SIGTERM, even SIGKILL of the parent: :mod:`.workers`). :func:`sweep_naive` is the
 straightforward path (every cell solves (12) on the full data, one process) that
 ``benchmarks/sweep.py`` compares against; both give the same cells.
 """
 
 from __future__ import annotations
 
-import multiprocessing
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from tbmpc_cli.config import Config
+from tbmpc_cli.config import MAX_SWEEP_CELLS, MAX_SWEEP_COUNT, Config
 from tbmpc_cli.errors import ConfigError
 from tbmpc_cli.ident.errors import IdentError, NoFeasibleCell
 from tbmpc_cli.ident.coverage import disturbance_with_coverage, pair_groups
 from tbmpc_cli.ident.hull import Disturbance, disturbance_from_points
+from tbmpc_cli.ident.workers import worker_pool
 from tbmpc_cli.ident.identify import Regression, assemble, row_data, row_upper, solve_direct, usable_pairs
 from tbmpc_cli.logs.dataset import Dataset
 from tbmpc_cli.sets.design import constraint_sets, state_scale, tighten
@@ -285,6 +285,11 @@ def grid_values(cfg: Config, alphas: Sequence[float] | None, betas: Sequence[flo
     for name, vals in (("alpha", a), ("beta", b)):
         if not vals or not all(0.0 <= v <= 1.0 for v in vals):
             raise IdentError(f"sweep grid '{name}': needs values in [0, 1], got {vals}")
+        if len(vals) > MAX_SWEEP_COUNT:
+            raise IdentError(f"sweep grid '{name}': {len(vals)} values are above {MAX_SWEEP_COUNT} (MAX_SWEEP_COUNT)")
+    if len(a) * len(b) > MAX_SWEEP_CELLS:
+        raise IdentError(f"sweep grid: {len(a)}×{len(b)} = {len(a) * len(b)} cells are above {MAX_SWEEP_CELLS} "
+                         "(MAX_SWEEP_CELLS); use a coarser grid")
     return a, b
 
 
@@ -325,13 +330,9 @@ def sweep_alpha_beta(
         finally:
             _WORKER.clear()
     else:
-        methods = multiprocessing.get_all_start_methods()
-        ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
-        with ProcessPoolExecutor(
-            max_workers=min(jobs, len(a)), mp_context=ctx, initializer=_init_worker, initargs=(rows, a, b, cfg, hull)
-        ) as pool:
-            for fut in as_completed([pool.submit(_grid_row, i) for i in range(len(a))]):
-                i, cells = fut.result()
+        # workers die with this process and are terminated however the loop ends (tbmpc_cli.ident.workers)
+        with worker_pool(min(jobs, len(a)), _init_worker, (rows, a, b, cfg, hull)) as pool:
+            for i, cells in pool.imap_unordered(_grid_row, range(len(a))):
                 grid[i] = cells
                 if progress:
                     progress(len(b))
