@@ -1,9 +1,11 @@
 """The pipeline config (``pipelines/NAME.yaml``, DESIGN.md §2).
 
-The config is parsed with ``yaml.safe_load`` (anchors/aliases refused, size
-capped) and then mapped onto frozen dataclasses: every key is checked by
-name and type, unknown keys are rejected, and every error names the file and
-the dotted key. Sections are plain dataclasses so that a stage reads
+The config is parsed with a ``yaml.SafeLoader`` (libyaml's where installed;
+anchors/aliases refused, a key given twice refused naming both lines, nesting
+and size capped) and then mapped onto frozen dataclasses: every key is checked
+by name and type, unknown keys are rejected, the values that size a
+computation are bounded (:func:`check_limits`, the ``MAX_*``/``MIN_*``
+constants below), and every error names the file and the dotted key. Sections are plain dataclasses so that a stage reads
 ``cfg.controller.K`` rather than dictionary lookups.
 
 To add a key: add a field with a default to the right dataclass below (and
