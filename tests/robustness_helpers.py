@@ -17,7 +17,7 @@ import hashlib
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import yaml
 from typer.testing import CliRunner, Result
@@ -80,14 +80,6 @@ def digest_tree(folder: Path) -> dict[str, str]:
 def temp_leftovers(folder: Path) -> list[Path]:
     """Temporary files or folders of :func:`tbmpc_cli.artifacts.atomic_path` (``.NAME.*.tmp``, ``.NAME.old``)."""
     return [p for p in folder.rglob(".*") if p.name.endswith(".tmp") or p.name.endswith(".old")]
-
-
-def copy_artifacts(dest: Path, names: Iterable[str] = ARTIFACTS) -> Path:
-    """Copy the named files of :func:`pristine_build` into ``dest`` (created)."""
-    dest.mkdir(parents=True, exist_ok=True)
-    for n in names:
-        shutil.copy2(pristine_build() / n, dest / n)
-    return dest
 
 
 def assert_user_error(r: Result, *needles: str, code: int = 2) -> str:

@@ -32,10 +32,7 @@ def load_inputs(paths: Sequence[str | Path], cfg: Config | None, warn: Callable[
     if logs:
         if cfg is None:
             raise IdentError(f"{logs[0]}: not a dataset (.npz); this command reads datasets — run `tbmpc ingest` first")
-        try:
-            from tbmpc_cli.logs.ingest import ingest_logs
-        except ImportError as err:  # pragma: no cover - the ingest stage ships with the package
-            raise IdentError(f"{logs[0]}: log ingestion is unavailable ({err}); run `tbmpc ingest` first") from err
+        from tbmpc_cli.logs.ingest import ingest_logs
         datasets.append(ingest_logs(logs, cfg, on_warning=warn))
     ds = concat_datasets(datasets)
     if cfg is not None and abs(ds.tau - cfg.tau) > 1e-9 * max(1.0, cfg.tau):

@@ -168,16 +168,6 @@ class Polytope:
         """P ⊖ Q by the support values of Q."""
         return self.pontryagin(other.support(self.H))
 
-    def scaled(self, lam: float) -> "Polytope":
-        """λ P (λ > 0)."""
-        return Polytope(self.H.copy(), lam * self.h, vertices=None if self.vertices is None else lam * self.vertices)
-
-    def translated(self, x: Any) -> "Polytope":
-        """P ⊕ {x}."""
-        x = np.asarray(x, dtype=float)
-        verts = None if self.vertices is None else self.vertices + x
-        return Polytope(self.H.copy(), self.h + self.H @ x, vertices=verts)
-
     def chebyshev(self) -> tuple[np.ndarray, float]:
         """Chebyshev centre and radius: max r s.t. H_i x + r ‖H_i‖ <= h_i (one LP).
 
