@@ -326,16 +326,19 @@ def _inside(p: Path, folder: Path) -> bool:
     return True
 
 
-def guard_outputs(outputs: Iterable[Output | None], inputs: Iterable[str | Path | None]) -> None:
+def guard_outputs(outputs: Iterable[Output | None], inputs: Iterable[str | Path | None], *,
+                  descriptions: bool = True) -> None:
     """Refuse, before anything is computed, an output that would destroy or misplace something
     (the module docstring): any input of the command (same inode, through links; a folder output
     holding an input), an existing path that is not a regular file (a folder for folder outputs),
     a file name whose suffix is not that of what is written, a folder tbmpc did not write that a
-    folder output would replace, and two outputs naming the same file. Raises :class:`ArtifactError`
-    (exit 2) naming the option and the path; nothing has been written then."""
+    folder output would replace, and two outputs naming the same file. With ``descriptions``, the
+    ``.json`` beside an input ``.npz`` (a dataset's description, read with it) is an input too. Raises
+    :class:`ArtifactError` (exit 2) naming the option and the path; nothing has been written then."""
     outs = [o for o in outputs if o is not None]
     ins = [Path(p) for p in inputs if p is not None]
-    ins += [p.with_suffix(".json") for p in ins if p.suffix == ".npz"]  # a dataset's description is read with it
+    if descriptions:
+        ins += [p.with_suffix(".json") for p in ins if p.suffix == ".npz"]
     by_id: dict[tuple[int, int], Path] = {}
     for p in ins:
         ident = _identity(p)
@@ -398,7 +401,7 @@ def write_json_artifact(
     known_sha256: Mapping[str, str] | None = None,
 ) -> dict[str, Any]:
     """Write ``payload`` with the artifact header atomically; return the document written."""
-    guard_outputs([Output(Path(path), "output", what="an artifact")], inputs)
+    guard_outputs([Output(Path(path), "output", what="an artifact")], inputs, descriptions=False)
     doc: dict[str, Any] = {"schema": schema, "created_by": CREATED_BY, "inputs": input_record(inputs, known_sha256)}
     doc.update(to_jsonable(dict(payload)))
     try:

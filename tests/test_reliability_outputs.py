@@ -283,3 +283,14 @@ def test_run_refuses_a_name_that_leaves_build(tmp_path: Path, monkeypatch: pytes
         assert_user_error(r, str(cfg), "'name'", "build/")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p.yaml"]
     assert not (tmp_path.parent / "escape").exists()
+
+
+def test_ingest_twice_into_the_same_dataset(tmp_path: Path) -> None:
+    """The second ingest replaces dataset.npz and its dataset.json (which records the .npz as its input:
+    the writer's own output is not an input of the command)."""
+    out = tmp_path / "dataset.npz"
+    for _ in range(2):
+        r = invoke("ingest", LOGS[0], "--config", CONFIG, "--out", out)
+        assert r.exit_code == 0, r.stderr
+    r = invoke("identify", out, "--config", CONFIG, "--out", tmp_path / "model.json")
+    assert r.exit_code == 0, r.stderr
