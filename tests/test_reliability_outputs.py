@@ -103,6 +103,13 @@ CASES: dict[str, Case] = {
         (), lambda d: ["ingest", _log(d), "--config", d / "ds.json", "--out", d / "ds.npz"],
         lambda d: (str(d / "ds.json"), "is the input"),
         _copy_log(lambda d: shutil.copy2(CONFIG, d / "ds.json"))),  # YAML reads the file, JSON is its subset
+    # inspect --write-config
+    "inspect-write-config-is-the-template": Case(
+        (), lambda d: ["inspect", _log(d), "--template", _cfg(d), "--write-config", _cfg(d), "--force"],
+        lambda d: ("--write-config", str(_cfg(d)), "is the input"), _copy_log()),
+    "inspect-write-config-is-the-log": Case(
+        (), lambda d: ["inspect", _log(d), "--write-config", _log(d), "--force"],
+        lambda d: ("--write-config", str(_log(d)), ".yaml"), _copy_log()),
     # identify / sweep / hull / sets
     "identify-out-is-the-dataset-description": Case(
         DS, lambda d: ["identify", d / "dataset.npz", "--config", CONFIG, "--out", d / "dataset.json"],
