@@ -35,6 +35,7 @@ Tan 1991; determination index 28, 68 rows, computed independently, DESIGN.md
 from __future__ import annotations
 
 import base64
+import dataclasses
 import html
 import os
 from dataclasses import dataclass, field
@@ -829,16 +830,15 @@ class ReportResult:
                 "replay_ok": self.ok, "design_only": self.design_only, "missing": self.missing, "stale": self.stale}
 
 
-def _terminal_sets_figure(b: Build, path: Path) -> Path:
-    """Draw the terminal sets of both laws (:func:`tbmpc_cli.replay.figures.fig_terminal_sets`)."""
-    from tbmpc_cli.replay.figures import FigureError, fig_terminal_sets, save_figure
+def _terminal_sets_figure(b: Build):
+    """The terminal sets of both laws (:func:`tbmpc_cli.replay.figures.fig_terminal_sets`)."""
+    from tbmpc_cli.replay.figures import FigureError, fig_terminal_sets
 
     d, ts = b.sets, b.sets.tracking
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        return save_figure(fig_terminal_sets(d.Xbar, d.Xf0, ts.omega, (ts.theta_lo, ts.theta_hi)), path)
-    except (OSError, FigureError) as err:
-        raise ReportError(f"{path}: cannot draw the terminal sets ({err})") from err
+        return fig_terminal_sets(d.Xbar, d.Xf0, ts.omega, (ts.theta_lo, ts.theta_hi))
+    except FigureError as err:
+        raise ReportError(f"{b.folder / 'sets.json'}: cannot draw the terminal sets ({err})") from err
 
 
 def write_report(build_dir: str | Path, out: str | Path | None = None, html_out: str | Path | None = None,
@@ -853,21 +853,30 @@ def write_report(build_dir: str | Path, out: str | Path | None = None, html_out:
         fig_dir = md_path.parent / "figures"
         redraw_figures(build_dir, fig_dir)
     b = read_build(build_dir, fig_dir)
-    b.images["terminal_sets"] = _terminal_sets_figure(b, md_path.parent / "terminal_sets.png")
+    fig_path = md_path.parent / "terminal_sets.png"
+    b.images["terminal_sets"] = fig_path
+    figure = _terminal_sets_figure(b)
     html_path = (Path(html_out) if html_out is not None else md_path.with_suffix(".html")) if html_page else None
     if html_path is not None and html_path.resolve() == md_path.resolve():
         raise ReportError(f"{md_path}: the Markdown and HTML reports cannot be the same file; give --html another name")
     blocks = compose(b)
     md_text = render_markdown(blocks, md_path.parent)
-    html_text = render_html(blocks) if html_path is not None else None
-    pages = [(path, text) for path, text in ((md_path, md_text), (html_path, html_text))
-             if path is not None and text is not None]
-    # both pages to their temporary files first, renamed only when both are complete: a failed
-    # HTML write (a full disk) leaves no new report.md beside the old report.html
-    with atomic_paths(*(path for path, _ in pages)) as tmps:
-        for (path, text), tmp in zip(pages, tmps):
+    pages = [path for path in (md_path, html_path) if path is not None]
+    # the figure and both pages to their temporary files first, renamed only when all are complete:
+    # a failed write (a full disk) leaves none of them new beside the old ones
+    with atomic_paths(fig_path, *pages) as tmps:
+        try:
+            figure.savefig(tmps[0], format="png")
+        except OSError as err:
+            raise ReportError(f"{fig_path}: cannot write the figure ({describe_os_error(err)})") from err
+        texts = {md_path: md_text}
+        if html_path is not None:  # the page embeds the figure from its temporary file
+            texts[html_path] = render_html([dataclasses.replace(blk, path=tmps[0])
+                                            if isinstance(blk, Image) and blk.path == fig_path else blk
+                                            for blk in blocks])
+        for path, tmp in zip(pages, tmps[1:]):
             try:
-                tmp.write_text(text, encoding="utf-8")
+                tmp.write_text(texts[path], encoding="utf-8")
             except OSError as err:
                 raise ReportError(f"{path}: cannot write the report ({describe_os_error(err)})") from err
     return ReportResult(markdown=md_path, html=html_path, ok=None if b.replay is None else b.replay.ok,
