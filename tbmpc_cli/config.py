@@ -480,7 +480,8 @@ class RunConfig:
     validation: ValidationRun = field(default_factory=ValidationRun)
     #: worker processes of the α/β sweep
     jobs: int = 2
-    #: also generate the embedded C controller (needs a C compiler only to build it)
+    #: also generate the embedded C controller (needs a C compiler only to build it); it exists for
+    #: controller.solver: daqp only, so with osqp it is skipped
     c_code: bool = True
 
     def _check(self, where: str) -> None:

@@ -132,8 +132,13 @@ def _sets(c: Context) -> str:
 def _export(c: Context) -> str:
     from tbmpc_cli.controller.export import export_controller
 
-    export_controller(c.p("sets.json"), c.cfg, c.p("controller.json"), c_code=c.p("c") if c.cfg.run.c_code else None)
-    return "controller.json" + (" and C code in c/" if c.cfg.run.c_code else "")
+    export_controller(c.p("sets.json"), c.cfg, c.p("controller.json"), c_code=c.p("c") if _c_code(c.cfg) else None)
+    return "controller.json" + (" and C code in c/" if _c_code(c.cfg) else "")
+
+
+def _c_code(cfg) -> bool:
+    """run.c_code, for the solver the C code is generated for (DAQP)."""
+    return cfg.run.c_code and cfg.controller.solver == "daqp"
 
 
 def _simulate(c: Context) -> str:
@@ -197,7 +202,7 @@ STAGES: list[Stage] = [
     Stage("sets", ("tau", "controller", "constraints", "sets"), _files("model.json", "disturbance.json"),
           _files("sets.json"), _sets),
     Stage("export", ("tau", "axes", "controller", "run"), _files("sets.json"),
-          lambda c: [c.p("controller.json")] + ([c.p("c")] if c.cfg.run.c_code else []), _export),
+          lambda c: [c.p("controller.json")] + ([c.p("c")] if _c_code(c.cfg) else []), _export),
     Stage("simulate", ("tau", "controller", "simulate", "run"), _files("controller.json"),
           lambda c: [c.validation_log], _simulate),
     Stage("replay", ("tau", "log", "axes"), lambda c: [c.validation_log, c.p("controller.json")],

@@ -104,3 +104,23 @@ def test_a_failed_validation_gates_every_run(built, tmp_path):
     assert replay["disturbance"]["events"] and (b / "report.md").stat().st_mtime_ns >= (b / "replay.json").stat().st_mtime_ns
     with pytest.raises(CheckFailed, match="disturbance"):
         _, status, _ = _run(cfg, b)
+
+
+def test_the_paper_law_on_osqp_runs_without_c_code(built, tmp_path):
+    """controller.law and controller.solver are read by export and after; the C code exists for DAQP
+    only, so with osqp run.c_code is skipped (not an error) and the stale c/ folder is not an output."""
+    b = tmp_path / "osqp"
+    shutil.copytree(built["build"], b)
+    shutil.rmtree(b / "c")
+    text = built["cfg_text"].replace("  R: 5.0 ", "  law: paper\n  solver: osqp\n  R: 5.0 ", 1)
+    assert text != built["cfg_text"]
+    cfg = parse_config(text, str(built["tmp"] / "cfg.yaml"))
+    lines: list[str] = []
+    try:  # the flight differs under the other law: W's stated coverage may let a residual out (exit 1)
+        run_pipeline(cfg, b, say=lines.append, warn=lambda _m: None)
+    except CheckFailed:
+        pass
+    export = [ln for ln in lines if ln.startswith("export") and "done" in ln]
+    assert export and "C code" not in export[0], lines
+    ctl = json.loads((b / "controller.json").read_text())
+    assert ctl["law"] == "paper" and ctl["solver"]["name"] == "osqp" and not (b / "c").exists()

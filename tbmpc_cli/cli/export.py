@@ -24,7 +24,7 @@ def export_cmd(
     """Write controller.json: everything the online Tube-Based MPC law needs, with provenance.
 
     Load it with `from tbmpc_cli import TubeMPC; TubeMPC.from_artifact("controller.json", axis="x")`.
-    With --c-code DIR, also OSQP's generated solver plus a C step function and a Makefile.
+    With --c-code DIR, also the embedded C controller (the same law on DAQP's C library) and a Makefile.
 
     Example: tbmpc export --sets build/sets.json --config pipelines/ardrone2.yaml --out build/controller.json
     --c-code build/controller_c

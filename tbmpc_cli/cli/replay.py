@@ -37,6 +37,12 @@ def _human(r: ReplayResult, path: Path) -> str:
             lines.append(f"    axis {e['axis']} k = {e['k']} t = {e['t']:.2f} s excess {e['excess']:.3g}")
         if len(s.events) > 5:
             lines.append(f"    ... {len(s.events) - 5} more in {path}")
+    cov = r.coverage or {}
+    if cov.get("n"):
+        pred = cov.get("predicted_outside")
+        lines.append(f"residuals outside W: observed {cov['outside']} of {cov['n']} ({100 * cov['observed_outside']:.3f} %), "
+                     + (f"predicted {100 * pred:.3f} % ({cov.get('predicted_by') or 'tbmpc hull'})" if pred is not None
+                        else "predicted: not stated (no coverage in the design's disturbance.json)"))
     for name, p in r.figures.items():
         lines.append(f"figure {name}: {p}")
     lines.append("all checks hold" if r.ok else "CHECK FAILED")
