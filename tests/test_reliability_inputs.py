@@ -4,7 +4,7 @@ The validation flights are the paper's linear model under the TBMPC written as
 real MCAP logs (tests/replay_helpers.py), then damaged: the controlled part
 outside ``log.window`` (valid samples exist, none under control), NaN rows in
 ``/tbmpc/nominal`` (the runtime's ``nominal_input`` is NaN before its first step),
-every nominal row NaN, a pose at 1e300 m. The sweep grid and the τ grid of a
+every nominal row NaN; a pose at 1e300 m is dropped like a NaN one. The sweep grid and the τ grid of a
 log are bounded by the limits of :mod:`tbmpc_cli.config`.
 """
 
@@ -101,20 +101,22 @@ def test_a_nominal_that_is_nan_throughout_is_refused(env: dict, tmp_path: Path) 
     assert not (tmp_path / "replay.json").exists()
 
 
-def test_a_pose_at_1e300_m_is_exit_2(env: dict, tmp_path: Path) -> None:
-    """A number far beyond any flight zone in one pose: exit 2 with one line (never exit 3) and no
-    stray numpy warning on stderr."""
+def test_a_pose_at_1e300_m_is_dropped_like_nan_and_named(env: dict, tmp_path: Path) -> None:
+    """A number far beyond any flight zone in one pose is no measurement: the sample is dropped like a
+    NaN one, with one warning naming the file, the topic and the bound (never exit 3, no stray numpy
+    warning); the rest of the flight is checked as usual."""
     def huge(rec) -> None:
         rec.pose.data[50, 0] = 1e300
 
     log = _variant(env, tmp_path, "huge.mcap", huge)
-    r = _replay(env, log, tmp_path / "replay.json")
-    assert_user_error(r)
-    assert "Warning" not in r.stderr, r.stderr
-    r = invoke("ingest", log, "--config", env["cfg"], "--out", tmp_path / "d.npz")
-    assert_user_error(r)
-    assert "Warning" not in r.stderr, r.stderr
-    assert not list(tmp_path.glob("*.npz")) and not (tmp_path / "replay.json").exists()
+    for r in (_replay(env, log, tmp_path / "replay.json"),
+              invoke("ingest", log, "--config", env["cfg"], "--out", tmp_path / "d.npz")):
+        assert r.exit_code == 0, r.stderr
+        warnings = [ln for ln in r.stderr.splitlines() if "dropped" in ln]
+        assert len(warnings) == 1 and str(log) in warnings[0] and "/vrpn_client_node/ardrone/pose" in warnings[0]
+        assert "dropped 1 pose(s)" in warnings[0] and "beyond 1e+06 m" in warnings[0]
+        assert "Warning" not in r.stderr, r.stderr
+    assert (tmp_path / "d.npz").is_file() and (tmp_path / "replay.json").is_file()
 
 
 def test_the_sweep_grid_of_the_command_line_is_bounded(tmp_path: Path) -> None:

@@ -14,7 +14,7 @@ Per log (several logs become separate segments, in the order given):
    topic's by more than :data:`CLOCK_OFFSET_WARN` is warned about (naming the topic, the
    offset in seconds and the key that corrects it);
 4. clean the times (:mod:`.timebase`): backwards time is an error, duplicates dropped;
-   non-finite samples dropped (counted, warned); position glitches (a step longer than
+   non-finite samples and coordinates beyond :data:`MAX_POSITION` dropped (counted, warned); position glitches (a step longer than
    ``max_speed · max(Δt, glitch_window)``) and frozen runs removed (:mod:`.flags`);
 5. the τ grid from the first time every stream has data (each stream keeps its own
    times: position, attitude, velocity and commands are resampled separately; commands
@@ -307,6 +307,10 @@ class _Attitude:
     duplicates: int
 
 
+#: a coordinate beyond this is no measurement of a flight (a corrupt field, a wrong unit): dropped like NaN [m]
+MAX_POSITION = 1.0e6
+
+
 def _limits(cfg: Config) -> tuple[float, float, int, str]:
     """(max_speed, glitch_window, frozen_samples, key) of the position stream."""
     src = cfg.log.pose if cfg.log.pose is not None else cfg.log.position
@@ -319,11 +323,13 @@ def _clean_position(path: Path, s: Stream, ref_ns: int, cfg: Config, M: np.ndarr
     """Position (and, for log.pose, the quaternion of the same message) with the checks of the module docstring."""
     max_speed, window, frozen_n, key = _limits(cfg)
     P = clean(path, s, ref_ns, key)
-    finite = np.all(np.isfinite(P.values), axis=1)
-    if with_q:
-        finite &= np.linalg.norm(np.nan_to_num(P.values[:, 3:]), axis=1) > 1e-6
+    with np.errstate(all="ignore"):  # NaN, Inf and 1e300 are what this looks for
+        finite = np.all(np.isfinite(P.values), axis=1) & np.all(np.abs(P.values[:, :3]) <= MAX_POSITION, axis=1)
+        if with_q:
+            finite &= np.linalg.norm(np.nan_to_num(P.values[:, 3:]), axis=1) > 1e-6
     n_bad = int((~finite).sum())
-    what = "pose(s) with NaN/Inf or a zero quaternion" if with_q else "position(s) with NaN/Inf"
+    what = (f"pose(s) with NaN/Inf, a coordinate beyond {MAX_POSITION:g} m or a zero quaternion" if with_q
+            else f"position(s) with NaN/Inf or a coordinate beyond {MAX_POSITION:g} m")
     if n_bad:
         warn(f"{path}: topic '{s.topic}': dropped {n_bad} {what}")
     if not finite.any():
