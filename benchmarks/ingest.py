@@ -1,4 +1,4 @@
-"""Benchmark: ``tbmpc ingest`` of a 10-minute log with a camera topic to skip (DESIGN.md §7).
+"""Benchmark: ``tbmpc ingest`` of a 10-minute log with a camera topic to skip (docs/design.md §7).
 
 The log: 120 Hz mocap (PoseStamped), 20 Hz commands (Twist), 200 Hz truth, and a
 10 Hz 640×360 rgb8 camera (sensor_msgs/Image, 691 200 bytes a frame, 4.1 GB raw),

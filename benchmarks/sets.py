@@ -1,4 +1,4 @@
-"""Benchmark: `tbmpc sets` on the paper's system with a data-driven W (DESIGN.md §7: < 5 s incl. MOAS).
+"""Benchmark: `tbmpc sets` on the paper's system with a data-driven W (docs/design.md §7: < 5 s incl. MOAS).
 
 W is the hull of the one-step residuals of the paper's published (A, B) on the
 bundled sample logs (data/*.mcap, ingested with pipelines/ardrone2.yaml), with

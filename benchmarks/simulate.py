@@ -1,4 +1,4 @@
-"""Speed of ``tbmpc simulate`` (no DESIGN.md target; `make data` and the tests depend on it).
+"""Speed of ``tbmpc simulate`` (no docs/design.md target; `make data` and the tests depend on it).
 
 Measures, in one run on one machine, an identification flight of the paper's setup:
 the closed loop (RK4 truth at ``simulate.rate``, 120 Hz mocap, 20 Hz ground station)

@@ -1,4 +1,4 @@
-"""The artifact layer: versioned JSON/NPZ files that stages exchange (DESIGN.md §2).
+"""The artifact layer: versioned JSON/NPZ files that stages exchange (docs/design.md §2).
 
 Every JSON artifact is a mapping with
 

@@ -1,4 +1,4 @@
-"""The pipeline config (``pipelines/NAME.yaml``, DESIGN.md §2).
+"""The pipeline config (``pipelines/NAME.yaml``, docs/design.md §2).
 
 The config is parsed with a ``yaml.SafeLoader`` (libyaml's where installed;
 anchors/aliases refused, a key given twice refused naming both lines, nesting
@@ -9,7 +9,7 @@ constants below), and every error names the file and the dotted key. Sections ar
 ``cfg.controller.K`` rather than dictionary lookups.
 
 To add a key: add a field with a default to the right dataclass below (and
-document it in ``pipelines/ardrone2.yaml``). Never rename a key of DESIGN.md §2.
+document it in ``pipelines/ardrone2.yaml``). Never rename a key of docs/design.md §2.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 Each package has its own subclass and wraps what it calls
 (``raise LogError(...) from err``), so the command line can turn every user
-error into one clear line and the exit code of DESIGN.md §2:
+error into one clear line and the exit code of docs/design.md §2:
 
 * exit 2 — bad input or usage (:class:`TbmpcError` and subclasses by default);
 * exit 1 — the check or the design failed (:class:`DesignError`, :class:`CheckFailed`).

@@ -1,4 +1,4 @@
-"""``tbmpc run``: every stage of DESIGN.md §1 in order into one build folder.
+"""``tbmpc run``: every stage of docs/design.md §1 in order into one build folder.
 
 A stage is skipped when nothing it depends on changed: the key of a stage is
 the sha256 of each input file (directories hashed file by file), the digest of

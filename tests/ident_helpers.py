@@ -6,7 +6,7 @@ import numpy as np
 
 from tbmpc_cli.logs.dataset import Dataset
 
-#: the paper's published model (DESIGN.md §3)
+#: the paper's published model (docs/design.md §3)
 PAPER_A = np.array([[1.0, 0.049, 0.0524], [0.0, 0.97, 0.4294], [0.0, 0.0, 0.9389]])
 PAPER_B = np.array([[0.005], [0.01], [0.0695]])
 PAPER_K = np.array([[-0.5, -0.4, -1.0]])

@@ -4,7 +4,7 @@ Not a simulator: a smooth analytic trajectory per heading axis (sums of sines), 
 true position, velocity and tilt are known exactly at any time. Poses at ~120 Hz with
 stamp jitter and receive latency, commands at 20 Hz (log time only, on a 50 ms lattice),
 truth at 200 Hz. The world pose is the heading-frame state rotated by ``yaw``; the
-quaternion is ZYX (yaw, pitch = tilt_x, roll = -tilt_y), DESIGN.md §5.
+quaternion is ZYX (yaw, pitch = tilt_x, roll = -tilt_y), docs/design.md §5.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Reference data shared by tests: the paper's published system (DESIGN.md §3)."""
+"""Reference data shared by tests: the paper's published system (docs/design.md §3)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ K = -np.array([[0.5, 0.4, 1.0]])
 TAU = 0.05
 Q = np.diag([0.8, 1.2, 1.0])
 R = np.array([[5.0]])
-#: the paper's printed X̄ and Ū (read as H = [I; −I], DESIGN.md §3)
+#: the paper's printed X̄ and Ū (read as H = [I; −I], docs/design.md §3)
 XBAR_H = np.vstack([np.eye(3), -np.eye(3)])
 XBAR_H_OFFSETS = np.array([1.3, 0.321, 0.094, 0.1, 0.321, 0.094])
 UBAR = 0.332

@@ -4,7 +4,7 @@
 on the bundled ``data/`` logs and ``pipelines/ardrone2.yaml``) once per test
 process into a temporary folder; tests copy what they need from it before they
 damage anything. The other helpers invoke the CLI in-process and check the
-contract of DESIGN.md §2 for a failed command: the exit code, exactly one
+contract of docs/design.md §2 for a failed command: the exit code, exactly one
 ``error:`` line on stderr naming the file/key, no traceback, the artifact at
 ``--out`` byte-identical, no ``.NAME.*.tmp`` left behind.
 """

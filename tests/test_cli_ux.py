@@ -1,4 +1,4 @@
-"""The command line's UX (issue 7): an example in every --help, --json summaries, --quiet,
+"""The command line's UX: an example in every --help, --json summaries, --quiet,
 --verbose, --version, and the time of each stage in `tbmpc run`.
 
 The commands run in-process on the artifacts of the real stages

@@ -1,4 +1,4 @@
-"""The pipeline-config loader: every DESIGN.md §2 key, rejections by name."""
+"""The pipeline-config loader: every docs/design.md §2 key, rejections by name."""
 
 from __future__ import annotations
 

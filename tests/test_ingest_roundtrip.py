@@ -1,6 +1,6 @@
 """Round trips: a record with known truth -> a real log (every format) -> ingest -> the truth on the τ grid.
 
-Tolerances are the acceptance of issue 3: RMS position < 2 mm, velocity < 2 cm/s,
+Tolerances (the round-trip contract of ingest): RMS position < 2 mm, velocity < 2 cm/s,
 tilt < 5 mrad over the valid samples, here with 0.5 mm mocap noise, stamp jitter,
 receive latency and header stamps; the same at yaw = 1.2 rad (heading frame).
 """

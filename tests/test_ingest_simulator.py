@@ -1,6 +1,6 @@
 """Round trip with the flight simulator: simulate -> write (every format) -> ingest -> the truth on the τ grid.
 
-Acceptance of issue 3: RMS position < 2 mm, velocity < 2 cm/s, tilt < 5 mrad for bare
+The accuracy contract of ingest on simulated flights: RMS position < 2 mm, velocity < 2 cm/s, tilt < 5 mrad for bare
 MCAP, ROS 1 bag, ROS 2 bag (sqlite3 and mcap storage), and at yaw = 1.2 rad in the
 heading frame. The simulator's truth topic (``/sim/truth``, heading frame
 [x, v_x, tilt_x, y, v_y, tilt_y]) is interpolated at the grid times.

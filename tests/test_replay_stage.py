@@ -1,4 +1,4 @@
-"""tbmpc replay on real log files (issue 6 acceptance).
+"""tbmpc replay on real log files.
 
 The flights are the paper's linear model under the TBMPC, logged with pose,
 velocity, commands, /tbmpc/reference and /tbmpc/nominal on the τ grid

@@ -1,4 +1,4 @@
-"""Tampered or mismatched artifacts for every stage input (issue 7, DESIGN.md §2).
+"""Tampered or mismatched artifacts for every stage input (docs/design.md §2).
 
 Each stage's input artifact — made by the real stages on the bundled logs
 (:func:`robustness_helpers.pristine_build`) — is damaged in one way (truncated,
@@ -117,7 +117,7 @@ def stage(tmp: Path, consumer: Consumer) -> Path:
 
 
 def _canonical_checksum(doc: dict[str, Any]) -> str:
-    """The checksum rule of DESIGN.md §2, derived independently: sha256 of the sorted, compact JSON
+    """The checksum rule of docs/design.md §2, derived independently: sha256 of the sorted, compact JSON
     of the document without its ``checksum``."""
     body = {k: v for k, v in doc.items() if k != "checksum"}
     return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()).hexdigest()

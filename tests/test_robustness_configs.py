@@ -1,4 +1,4 @@
-"""A corpus of bad pipeline configs against every command that takes one (issue 7, DESIGN.md §2).
+"""A corpus of bad pipeline configs against every command that takes one (docs/design.md §2).
 
 Every command that reads ``--config`` (and ``tbmpc run CONFIG``) is given an
 unknown key (top level and nested), a wrong type, a negative τ, a YAML syntax

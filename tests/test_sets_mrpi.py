@@ -45,7 +45,7 @@ def test_mayne_2005_example_tightening():
 
 
 def test_alpha_sequence_is_not_monotone_for_the_paper_system():
-    """DESIGN.md §4: α°(s) climbs to about 8 near s = 20 and stays above 1 until s ≈ 40–45 (W-dependent)."""
+    """docs/design.md §4: α°(s) climbs to about 8 near s = 20 and stays above 1 until s ≈ 40–45 (W-dependent)."""
     Z = mrpi_outer(PA + PB @ PK, Polytope.from_points(residual_cloud()), 1e-4, scale=[1.2, 1.0, 0.3])
     h = np.array(Z.alpha_history)
     assert 5 < h.max() < 12 and 10 <= int(h.argmax()) + 1 <= 30

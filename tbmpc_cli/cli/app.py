@@ -1,5 +1,5 @@
 """The typer application and what every command shares: global options,
-error handling (one line, the exit code of DESIGN.md §2) and output.
+error handling (one line, the exit code of docs/design.md §2) and output.
 
 A command module does::
 

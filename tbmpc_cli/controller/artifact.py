@@ -1,6 +1,6 @@
 """``controller.json`` (schema ``tbmpc.controller/2``): everything the online law needs.
 
-DESIGN.md §2: the model (A, B, τ), the feedback K and A_K = A + B K, the QP
+docs/design.md §2: the model (A, B, τ), the feedback K and A_K = A + B K, the QP
 (10) weights Q, R, P and horizon N, the constraint sets X, U, the disturbance
 set W, the tube Z (outer polytope plus the ε-outer mRPI parameters
 ``{epsilon, s, alpha}`` of Raković et al. 2005), the tightened sets
@@ -142,7 +142,7 @@ class ControllerArtifact:
         return float(self.Ubar.h[0])
 
     def terminal_lambda(self, x_r: np.ndarray) -> float:
-        """λ(X_r) of DESIGN.md §3 in closed form from the stored support values
+        """λ(X_r) of docs/design.md §3 in closed form from the stored support values
         (:func:`tbmpc_cli.sets.design.terminal_lambda`; U_r = 0); negative when X_r ∉ X̄."""
         return terminal_lambda(self, x_r)  # type: ignore[arg-type]  # same attributes as SetsDesign
 
@@ -220,7 +220,7 @@ class ControllerArtifact:
             raise fail("R", "must be > 0")
         lyap = self.AK.T @ self.P @ self.AK - self.P + self.Q + self.K.T @ self.R @ self.K
         if np.abs(lyap).max() > 1e-6 * (1 + np.abs(self.P).max()):
-            raise fail("P", "does not solve A_Kᵀ P A_K − P + Q + Kᵀ R K = 0 (DESIGN.md §3); regenerate it")
+            raise fail("P", "does not solve A_Kᵀ P A_K − P + Q + Kᵀ R K = 0 (docs/design.md §3); regenerate it")
         box3 = np.vstack([np.eye(3), -np.eye(3)])
         if self.Xbar.H.shape != (6, 3) or np.abs(self.Xbar.H - box3).max() > 1e-12:
             raise fail("Xbar", "expected a box with H = [I; −I] (upper bounds first)")

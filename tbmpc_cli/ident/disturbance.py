@@ -1,4 +1,4 @@
-"""``disturbance.json``: the disturbance set W (schema ``tbmpc.disturbance/1``, DESIGN.md §2).
+"""``disturbance.json``: the disturbance set W (schema ``tbmpc.disturbance/1``, docs/design.md §2).
 
 Keys: ``W`` (polytope ``{"H", "h", "vertices"}``: W = {w | H w <= h}), ``n_points``
 (residuals it was made from), and the hull report (``n_used``, ``n_vertices``,

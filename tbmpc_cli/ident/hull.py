@@ -1,4 +1,4 @@
-"""The disturbance set W from identification residuals (paper eq. (11), DESIGN.md §4).
+"""The disturbance set W from identification residuals (paper eq. (11), docs/design.md §4).
 
 W = conv{W_k}, W_k = X_{k+1} − A X_k − B U_k over the usable one-step pairs.
 The hull is :meth:`Polytope.from_points` of the invariant-set engine (Qhull;

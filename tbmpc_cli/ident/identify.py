@@ -8,7 +8,7 @@ Problem (12)::
 
 The cost is the sum of the squared residuals of the three state rows and every
 coefficient appears in one row only, so (12) separates into three bounded
-linear least-squares problems (DESIGN.md §3)::
+linear least-squares problems (docs/design.md §3)::
 
     row 1 (position):  x_{k+1} − x_k = a_xv v_k + a_xφ φ_k + b_x U_k
     row 2 (velocity):  v_{k+1}       = a_v  v_k + a_vφ φ_k + b_v U_k

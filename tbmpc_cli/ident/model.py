@@ -1,4 +1,4 @@
-"""``model.json``: the identified linear model (2) X⁺ = A X + B U + W (DESIGN.md §2).
+"""``model.json``: the identified linear model (2) X⁺ = A X + B U + W (docs/design.md §2).
 
 Minimal hand-written form (e.g. the paper's published model)::
 

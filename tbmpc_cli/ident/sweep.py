@@ -1,4 +1,4 @@
-"""The α/β sweep (paper §4.3, DESIGN.md §3): choose the bounds of (12) by the size of Z.
+"""The α/β sweep (paper §4.3, docs/design.md §3): choose the bounds of (12) by the size of Z.
 
 For every (α, β) of the grid: identify (A, B) by (12), W = conv{W_k} of the
 residuals (:mod:`.hull`, with the configured trimming / inflation, or the box

@@ -1,4 +1,4 @@
-"""The ingested dataset: ``dataset.npz`` (arrays) + ``dataset.json`` (metadata), DESIGN.md §2.
+"""The ingested dataset: ``dataset.npz`` (arrays) + ``dataset.json`` (metadata), docs/design.md §2.
 
 Arrays on the uniform τ grid: for each axis ``a``: ``X_a`` (K×3: position,
 velocity, tilt) and ``U_a`` (K); shared ``t`` (K, seconds from the grid start),

@@ -170,7 +170,7 @@ def near_bad(t_raw: np.ndarray, bad: np.ndarray, t: np.ndarray, h: float) -> np.
 
 
 def sign_check(X: np.ndarray, U: np.ndarray, pair: np.ndarray) -> dict:
-    """Input -> tilt and tilt -> acceleration per axis from one-step pairs (DESIGN.md §5).
+    """Input -> tilt and tilt -> acceleration per axis from one-step pairs (docs/design.md §5).
 
     Least squares on the usable pairs: Δtilt_k ≈ c0 + c1 tilt_k + c2 U_k (c2 > 0 expected: a
     positive input tilts positively) and Δv_k ≈ d0 + d1 v_k + d2 tilt_k (d2 > 0: a positive tilt

@@ -1,6 +1,6 @@
 """A defensive MCAP container reader: only the wanted channels, CRCs checked, counts declared.
 
-Why not ``mcap.reader.make_reader(...).iter_messages(topics=...)`` (DESIGN.md §5):
+Why not ``mcap.reader.make_reader(...).iter_messages(topics=...)`` (docs/design.md §5):
 
 * mcap 1.6 raises ``KeyError`` on chunk-indexed files written with
   ``repeat_channels=False`` (the summary lacks channels that only appear inside

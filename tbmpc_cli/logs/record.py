@@ -6,7 +6,7 @@ starting near 1.7e9). Frames: world is z-up (REP-103: x forward, y left); the
 heading frame is the world rotated by the constant yaw ψ:
 ``x_h = cos ψ x + sin ψ y``, ``y_h = −sin ψ x + cos ψ y``. Per axis the tilt state
 is signed so that a positive tilt accelerates along the positive heading axis
-(x uses pitch, y uses minus roll, DESIGN.md §5).
+(x uses pitch, y uses minus roll, docs/design.md §5).
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ class FlightRecord:
       ``reference_frame``: ``"heading"`` (x, y per heading axis, exactly what the controller
       tracked; the default of tbmpc's flights) or the world frame (``frame_id``);
     * ``nominal`` (optional): data (r, 8) = X̄ of x (3), X̄ of y (3), Ū of x, Ū of y —
-      std_msgs/Float64MultiArray (DESIGN.md §2);
+      std_msgs/Float64MultiArray (docs/design.md §2);
     * ``yaw``: the constant heading ψ (rad) the flight was flown at.
     """
 

@@ -4,7 +4,7 @@
   per-log integer reference (no precision lost to 1.7e9-second epochs).
 * Clean: a stream whose time goes backwards is an error (naming the topic and the
   message); exact duplicates (the same time twice) are dropped, the first kept.
-* Grid (DESIGN.md §5): starts at the first time at which every required stream has
+* Grid (docs/design.md §5): starts at the first time at which every required stream has
   data, steps by τ, ends at the last time every stream has data.
 * Gaps: consecutive samples of a stream further apart than ``log.gap``; grid
   samples strictly inside a gap are dropped and a new segment starts after them.

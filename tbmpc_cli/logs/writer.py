@@ -12,7 +12,7 @@ Formats (``fmt``):
 * ``"rosbag2"`` — ROS 2 bag directory with ``metadata.yaml`` (rosbags.rosbag2.Writer),
   ``storage`` ``"sqlite3"`` or ``"mcap"``.
 
-Topics (``record.topics``) and types (DESIGN.md §2, §5): ``pose`` as
+Topics (``record.topics``) and types (docs/design.md §2, §5): ``pose`` as
 geometry_msgs/PoseStamped (``header.stamp`` = ``record.pose.stamp``, log time =
 ``record.pose.log_time``; ``pose_type`` selects TransformStamped or
 nav_msgs/Odometry instead), ``cmd`` as geometry_msgs/Twist (no header: only its

@@ -1,4 +1,4 @@
-"""The four checks of a validation flight (paper §5.2, DESIGN.md §2 ``replay.json``).
+"""The four checks of a validation flight (paper §5.2, docs/design.md §2 ``replay.json``).
 
 * disturbance: W_k^m = X_{k+1} − A X_k − B U_k (11) ∈ W, for every usable pair
   (both samples checked and in the same segment);

@@ -14,7 +14,7 @@ import numpy as np
 
 @dataclass
 class Section:
-    """One check of DESIGN.md §2 ``replay.json``: counts, worst excess, every event."""
+    """One check of docs/design.md §2 ``replay.json``: counts, worst excess, every event."""
 
     total: int = 0
     inside: int = 0

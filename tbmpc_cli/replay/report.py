@@ -1,7 +1,7 @@
 """``tbmpc report``: the numbers a reader of the paper looks for, beside the paper's, with the
 figures — as Markdown and as a self-contained HTML page (images embedded as data URIs).
 
-It reads a build directory with fixed file names (DESIGN.md §1–2):
+It reads a build directory with fixed file names (docs/design.md §1–2):
 
 ========================  ==========================================  =========
 file                      content                                     needed
@@ -25,10 +25,10 @@ recorded in each artifact (``inputs``: path and sha256) is compared with the
 files of the build directory, and a stale artifact (made from another version
 of a file that is now in the directory) is stated too.
 
-The paper's values (AR.Drone 2.0 paper, §4–5; DESIGN.md §3) are shown where
+The paper's values (AR.Drone 2.0 paper, §4–5; docs/design.md §3) are shown where
 the paper gives them. The support values of Z implied by the paper's X̄ and
 Ū (h_Z = bound of X − bound of X̄) and the MOAS of the paper's X̄, Ū (Gilbert &
-Tan 1991; determination index 28, 68 rows, computed independently, DESIGN.md
+Tan 1991; determination index 28, 68 rows, computed independently, docs/design.md
 §4) are shown as derived references and labelled so.
 """
 
@@ -58,7 +58,7 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 #: events listed per section (all are counted)
 MAX_EVENTS_LISTED = 12
 
-#: the paper's values (§4 identification, §5.1 design; X̄ read as H = [I; −I], DESIGN.md §3)
+#: the paper's values (§4 identification, §5.1 design; X̄ read as H = [I; −I], docs/design.md §3)
 PAPER = {
     "A": np.array([[1.0, 0.049, 0.0524], [0.0, 0.97, 0.4294], [0.0, 0.0, 0.9389]]),
     "B": np.array([[0.005], [0.01], [0.0695]]),
@@ -73,7 +73,7 @@ PAPER = {
     "Xbar_hi": np.array([1.3, 0.321, 0.094]),
     "Ubar": 0.332,
 }
-#: derived from the paper's X and X̄ (bound − tightened bound; DESIGN.md §3) and computed for its X̄, Ū (§4)
+#: derived from the paper's X and X̄ (bound − tightened bound; docs/design.md §3) and computed for its X̄, Ū (§4)
 DERIVED = {"hZ": np.array([0.5, 0.679, 0.206]), "hKZ": 0.228, "moas_index": 28, "moas_rows": 68}
 STATES = ("position [m]", "velocity [m/s]", "angle [rad]")
 SECTION_TITLES = {
@@ -201,7 +201,7 @@ def _section(art: Artifact, key: str) -> Section:
 
 
 def load_replay_summary(path: str | Path) -> ReplaySummary:
-    """Read ``replay.json`` (schema ``tbmpc.replay/1``, DESIGN.md §2) strictly; errors name the file and key."""
+    """Read ``replay.json`` (schema ``tbmpc.replay/1``, docs/design.md §2) strictly; errors name the file and key."""
     art = load_json_artifact(path, REPLAY_SCHEMA)
     sections = {k: _section(art, k) for k in SECTIONS}
     tol = art.get("tolerance")

@@ -1,7 +1,7 @@
 """``tbmpc replay``: ingest a validation log, rebuild or read the nominal trajectory, run the
 four checks (:mod:`.checks`), write ``replay.json`` and the figures.
 
-``replay.json`` (schema ``tbmpc.replay/1``) holds the four sections of DESIGN.md §2
+``replay.json`` (schema ``tbmpc.replay/1``) holds the four sections of docs/design.md §2
 (``disturbance``, ``tube``, ``state_constraints``, ``input_constraints``), the
 ``tolerance``, the ``log``, the ``axes``, ``nominal`` (its source and, when the log
 has it, the largest difference between the logged and the rebuilt nominal

@@ -10,7 +10,7 @@ constraints (3):
    X̄ = X ⊖ Z = {H x <= h − h_Z(H_i)},  Ū = U ⊖ K Z = {±u <= u_max − h_Z(±Kᵀ)};
 4. condition (8), Z ⊆ X and K Z ⊆ U, i.e. h_Z(H_i) <= h_i − margin per row;
    failing it is an infeasible design (exit 1) naming the row and the excess;
-5. P from the Lyapunov equation A_Kᵀ P A_K − P + Q + Kᵀ R K = 0 (DESIGN.md §3;
+5. P from the Lyapunov equation A_Kᵀ P A_K − P + Q + Kᵀ R K = 0 (docs/design.md §3;
    the paper's text says Riccati but prints this equation);
 6. the terminal set X̄f(0): the MOAS of x⁺ = A_K x under x ∈ X̄, K x ∈ Ū
    (Gilbert & Tan 1991, :mod:`.moas`), with its support values in the rows of
@@ -251,7 +251,7 @@ def design_sets(model: LinearModel, W: Polytope, cfg: Config) -> SetsDesign:
 
 def terminal_lambda(d: SetsDesign, x_r: np.ndarray, u_r: float = 0.0) -> float:
     """λ(X_r) = min over rows of (ḡ_i − H_i X_r) / h_{X̄f(0)}(H_i) and (ū_j − H_u,j U_r) / h_{K X̄f(0)}(H_u,j),
-    the largest λ with λ X̄f(0) ⊕ {X_r} ⊆ X̄ and λ K X̄f(0) ⊆ Ū (DESIGN.md §3); rows with a
+    the largest λ with λ X̄f(0) ⊕ {X_r} ⊆ X̄ and λ K X̄f(0) ⊆ Ū (docs/design.md §3); rows with a
     non-positive support do not bound λ. Negative when X_r ∉ X̄ (not admissible)."""
     x_r = np.asarray(x_r, dtype=float)
     num = np.r_[d.Xbar.h - d.Xbar.H @ x_r, d.Ubar.h - d.Ubar.H.ravel() * u_r]
@@ -266,7 +266,7 @@ def terminal_lambda(d: SetsDesign, x_r: np.ndarray, u_r: float = 0.0) -> float:
 
 
 def save_sets(path: str | Path, d: SetsDesign, inputs: Sequence[str | Path] = ()) -> dict[str, Any]:
-    """Write ``sets.json`` (keys of DESIGN.md §2 plus what the controller and replay need)."""
+    """Write ``sets.json`` (keys of docs/design.md §2 plus what the controller and replay need)."""
     payload = {
         "tau": d.tau,
         "A": d.A,

@@ -11,7 +11,7 @@ its interior (Assumption 1 of the paper):
 * increase s until α°(s) <= ε / (ε + M(s)); α := α°(s). Then
   Z = (1 − α)⁻¹ ⊕_{i<s} A_K^i W is RPI and Z ⊆ F_∞ ⊕ B_∞(ε) (Theorem 3 there).
 
-Traps handled here (DESIGN.md §4): α°(s) is not monotone, so the loop never
+Traps handled here (docs/design.md §4): α°(s) is not monotone, so the loop never
 stops early on it; ε is absolute in the ∞-norm, so it is applied to the scaled
 state x̃ = diag(scale)⁻¹ x (the ∞-ball becomes the box Π[−ε·scale_j, ε·scale_j]:
 ε means the same fraction of every state's range); Z is never built: all that

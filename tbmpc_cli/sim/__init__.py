@@ -1,4 +1,4 @@
-"""The AR.Drone 2.0 flight simulator behind ``tbmpc simulate`` (DESIGN.md §1, issue 3).
+"""The AR.Drone 2.0 flight simulator behind ``tbmpc simulate`` (docs/design.md §1).
 
 ``simulate_flight(cfg, scenario, seed, duration, *, policy=None, yaw=None)`` returns a
 :class:`tbmpc_cli.logs.record.FlightRecord`; ``tbmpc_cli.logs.writer.write_flight``

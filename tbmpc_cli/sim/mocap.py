@@ -4,7 +4,7 @@ Frames (REP-103, z up; tbmpc_cli.logs.record): the heading frame is the world
 rotated by the constant yaw ψ, so world = R_z(ψ)·heading. The attitude is the
 ZYX Euler sequence (yaw ψ, pitch θ, roll φ): q = q_z(ψ) ⊗ q_y(θ) ⊗ q_x(φ).
 Positive pitch tilts the thrust toward +x (body), positive roll toward −y, so
-the per-axis tilt states are tilt_x = θ and tilt_y = −φ (DESIGN.md §5).
+the per-axis tilt states are tilt_x = θ and tilt_y = −φ (docs/design.md §5).
 
 Frames are exposed at the mocap rate; each is dropped independently with
 probability p_drop, and occlusion bursts of 2..n_burst frames start with

@@ -12,7 +12,7 @@ Required::
     reset(states, references) -> None       # start of an active phase (after every hover phase)
     command(t, states, references) -> {"x": U_x, "y": U_y}
 
-Optional hooks, used for logging when present (DESIGN.md §2)::
+Optional hooks, used for logging when present (docs/design.md §2)::
 
     reference() -> {"x": r_x, "y": r_y}     # the waypoint actually tracked (may lag the schedule,
                                             # e.g. while a new one is not admissible): /tbmpc/reference
