@@ -218,9 +218,9 @@ class ControllerConfig:
     #: online law: "tracking" (Limon et al. 2010: an artificial steady state with offset cost T (θ − r)²
     #: and the terminal set Ω_t; any admissible waypoint) or "paper" (QP (10) with λ X̄f(0) ⊕ {X_r})
     law: Literal["tracking", "paper"] = "tracking"
-    #: offset weight T of the tracking law's V_O = T (θ − r)² [1/m²] (about P's position weight: a larger T
-    #: settles far jumps sooner but makes the plan ride the bounds, with more active-set changes per step)
-    T: float = 30.0
+    #: offset weight T of the tracking law's V_O = T (θ − r)² [1/m²]: a large T answers a waypoint as fast
+    #: as the paper law but makes the plan ride the bounds (more active-set changes per step); see README
+    T: float = 1000.0
     #: QP solver of the online law: "daqp" (dual active set, exact) or "osqp" (ADMM)
     solver: Literal["daqp", "osqp"] = "daqp"
     #: OSQP tolerance (eps_abs = eps_rel) of the online QP (tbmpc_cli.controller.solvers; osqp only)

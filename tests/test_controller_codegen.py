@@ -42,8 +42,8 @@ OK, REF_OUTSIDE, REF_NO_TERMINAL, UNREACHABLE, E_STATE, E_NOT_RESET, E_RESET_FAI
 def law_artifact(law: str, **solver) -> ControllerArtifact:
     art = h.paper_controller()
     art.law = law
-    # a large offset weight: far jumps then ride the bounds of X̄ and Ū with many active-set changes
-    # per step, the hardest case for C and Python to agree on (the default T = 30 changes fewer)
+    # the default offset weight (1000): far jumps ride the bounds of X̄ and Ū with many active-set
+    # changes per step, the hardest case for C and Python to agree on
     art.T = 1000.0
     art.solver = dataclasses.replace(art.solver, time_limit=0.0, **solver)  # the C code has no clock
     return art

@@ -119,7 +119,7 @@ class ControllerArtifact:
     #: the online law: "tracking" (Limon et al. 2010) or "paper" (QP (10) with λ X̄f(0) ⊕ {X_r})
     law: str = "tracking"
     #: offset weight of the tracking law, V_O = T (θ − r)²
-    T: float = 30.0
+    T: float = 1000.0
     solver: SolverSettings = field(default_factory=SolverSettings)
 
     # ------------------------------------------------------------------ derived
