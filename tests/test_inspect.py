@@ -217,7 +217,7 @@ def test_write_config_refuses_to_clobber_and_bad_input_is_one_line(tmp_path: Pat
     bad = tmp_path / "notes.txt"
     bad.write_text("not a log")
     (tmp_path / "folder.yaml").mkdir()
-    for out, needle in ((bad, "must end in .yaml"), (tmp_path / "folder.yaml", "not a regular file"),
+    for out, needle in ((bad, "must end in .yaml"), (tmp_path / "folder.yaml", "is a directory"),
                         (bad / "c.yaml", "is a file, not a folder")):
         res = runner.invoke(app, ["inspect", SAMPLES[0], "--write-config", str(out)])
         assert res.exit_code == 2 and needle in res.output and len(res.output.strip().splitlines()) == 1, res.output
