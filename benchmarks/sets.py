@@ -31,7 +31,7 @@ sys.path.insert(0, str(ROOT))
 from tbmpc_cli.config import load_config  # noqa: E402
 from tbmpc_cli.ident.data import load_inputs  # noqa: E402
 from tbmpc_cli.ident.disturbance import save_disturbance  # noqa: E402
-from tbmpc_cli.ident.hull import disturbance_set  # noqa: E402
+from tbmpc_cli.ident.coverage import disturbance_set  # noqa: E402
 from tbmpc_cli.ident.model import LinearModel, save_model  # noqa: E402
 from tbmpc_cli.sets.design import constraint_sets, design_sets, state_scale, tighten  # noqa: E402
 from tbmpc_cli.sets.moas import moas  # noqa: E402
@@ -83,7 +83,8 @@ def main() -> None:
     t = time.perf_counter()
     ds = load_inputs(logs, cfg)
     model = LinearModel(tau=cfg.tau, A=A, B=B)
-    dist = disturbance_set(ds, model, ds.axes, inflate=cfg.identification.inflate)
+    ic = cfg.identification  # the pipeline's W: calibrated to the config's coverage (or its explicit inflate)
+    dist = disturbance_set(ds, model, ds.axes, inflate=ic.inflate if ic.coverage is None else None, coverage=ic.coverage)
     W = dist.W
     print(f"W: hull of {dist.n_points} residuals of the paper's (A, B) on {len(logs)} log(s): "
           f"{len(W.vertices)} vertices, {len(W.h)} facets ({time.perf_counter() - t:.2f} s to ingest and hull)")

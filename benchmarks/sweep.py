@@ -30,7 +30,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 from tbmpc_cli.config import load_config  # noqa: E402
 from tbmpc_cli.ident.data import load_inputs, select_axes  # noqa: E402
-from tbmpc_cli.ident.hull import disturbance_set  # noqa: E402
+from tbmpc_cli.ident.coverage import disturbance_set  # noqa: E402
 from tbmpc_cli.ident.identify import identify  # noqa: E402
 from tbmpc_cli.ident.sweep import sweep_alpha_beta, sweep_naive  # noqa: E402
 from tbmpc_cli.sets.design import design_sets  # noqa: E402
@@ -84,7 +84,8 @@ def main() -> int:
     t0 = time.perf_counter()
     for c in cells:
         m = identify(ds, cfg, alpha=c.alpha, beta=c.beta, axes=axes).model
-        W = disturbance_set(ds, m, axes).W
+        ic = cfg.identification  # the pipeline's W of the cell (as the sweep builds it)
+        W = disturbance_set(ds, m, axes, inflate=ic.inflate if ic.coverage is None else None, coverage=ic.coverage).W
         try:
             design_sets(m, W, cfg)
         except TbmpcError:

@@ -13,7 +13,8 @@ from tbmpc_cli.artifacts import ArtifactError
 from tbmpc_cli.errors import TbmpcError
 from tbmpc_cli.ident.disturbance import load_disturbance, save_disturbance
 from tbmpc_cli.ident.errors import IdentError
-from tbmpc_cli.ident.hull import disturbance_from_points, disturbance_set, hull, hull_candidates
+from tbmpc_cli.ident.coverage import disturbance_set
+from tbmpc_cli.ident.hull import disturbance_from_points, hull, hull_candidates
 from tbmpc_cli.ident.model import LinearModel
 from tbmpc_cli.sets.polytope import Polytope, spread_directions
 

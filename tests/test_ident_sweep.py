@@ -10,7 +10,7 @@ import pytest
 from ident_helpers import simulate_dataset
 from tbmpc_cli.config import load_config
 from tbmpc_cli.ident.errors import NoFeasibleCell
-from tbmpc_cli.ident.coverage import disturbance_set as coverage_disturbance_set
+from tbmpc_cli.ident.coverage import disturbance_set
 from tbmpc_cli.ident.identify import identify
 from tbmpc_cli.ident.sweep import HullOptions, SweepResult, evaluate_cell, sweep_alpha_beta, sweep_naive
 from tbmpc_cli.logs.dataset import Dataset
@@ -87,7 +87,7 @@ def test_sweep_cell_is_what_tbmpc_sets_computes(ds: Dataset, cfg, fast: SweepRes
     assert best is not None
     model = identify(ds, cfg, alpha=best.alpha, beta=best.beta).model
     ic = cfg.identification
-    W = coverage_disturbance_set(ds, model, ds.axes, inflate=ic.inflate if ic.coverage is None else None, coverage=ic.coverage).W
+    W = disturbance_set(ds, model, ds.axes, inflate=ic.inflate if ic.coverage is None else None, coverage=ic.coverage).W
     d = design_sets(model, W, cfg)
     assert d.feasible and d.mrpi.s == best.mrpi_s
     hz = d.z_axis_support()

@@ -30,8 +30,6 @@ from scipy.spatial import ConvexHull, QhullError
 
 from tbmpc_cli.ident.errors import IdentError
 from tbmpc_cli.ident.identify import residuals
-from tbmpc_cli.ident.model import LinearModel
-from tbmpc_cli.logs.dataset import Dataset
 from tbmpc_cli.sets.polytope import FLAT_TOL, Polytope
 
 
@@ -181,21 +179,3 @@ def disturbance_from_points(
         residual_hi=pts.max(axis=0),
         notes=notes,
     )
-
-
-def disturbance_set(
-    ds: Dataset,
-    model: LinearModel,
-    axes: Sequence[str],
-    *,
-    trim_quantile: float = 0.0,
-    inflate: float | Sequence[float] | None = None,
-) -> Disturbance:
-    """W of ``model`` on the usable pairs of ``ds`` (pooled ``axes``)."""
-    where = str(ds.path or "dataset")
-    if abs(model.tau - ds.tau) > 1e-9 * max(1.0, ds.tau):
-        raise IdentError(f"{where}: sampled at τ = {ds.tau:g} s but the model has tau = {model.tau:g} s; use matching files")
-    Wk = residuals(ds, axes, model.A, model.B)
-    if len(Wk) < 4:
-        raise IdentError(f"{where}: only {len(Wk)} usable one-step pairs; a disturbance set needs many more")
-    return disturbance_from_points(Wk, trim_quantile=trim_quantile, inflate=inflate)
