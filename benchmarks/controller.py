@@ -22,7 +22,7 @@ Targets (manoeuvre, this 2-core machine): Python median <= 60 µs, p99 <= 150 µ
 with two busy processes no admissible waypoint refused.
 
     .venv/bin/python benchmarks/controller.py [--steps 6000] [--jump-every 100] [--baseline-steps 150]
-                                              [--no-load] [--guarantee EPISODES]
+                                              [--no-load] [--guarantee EPISODES] [--offset-weights 30,40,60,1000]
 
 ``--guarantee E`` also runs the tube-guarantee check of tests/test_controller_guarantee.py with E
 episodes of 600 steps per law.
@@ -314,6 +314,42 @@ def section(args, c: dict[str, CDriver], title: str, base: bool) -> dict:
     return res
 
 
+def settle_time(art: ControllerArtifact, start: float, goal: float, tol: float) -> float:
+    """Seconds until the nominal state stays within ``tol`` of ``goal`` after a jump from rest at ``start``
+    (nominal system only: no disturbance enters it); inf when not within 60 s."""
+    ctl = TubeMPC(art, axis="x")
+    ctl.reset([start, 0.0, 0.0], reference=start)
+    ctl.set_reference(goal)
+    since = None
+    for k in range(int(60.0 / art.tau)):
+        ctl.step(ctl.nominal_state)
+        inside = abs(ctl.nominal_state[0] - goal) < tol
+        since = (since if since is not None else k * art.tau) if inside else None
+    return since if since is not None else float("inf")
+
+
+def offset_weights(args, weights: list[float], tmp: Path) -> None:
+    """The tracking law's offset weight T: its C p99 over the manoeuvre against the response."""
+    lo, hi = TubeMPC(artifact("tracking")).waypoint_range
+    print(f"\noffset weight T of the tracking law (manoeuvre as above; load {load()}):")
+    for T in weights:
+        art = artifact("tracking")
+        art.T = T
+        run = fly(art, "manoeuvre", args.steps, args.jump_every)
+        cdrv = CDriver(art, tmp / f"T{T:g}") if shutil.which("make") else None
+        c = ""
+        if cdrv is not None:
+            t, _, _ = cdrv.bench(run.cmds)
+            c = f"C p99 {np.percentile(t, 99) * 1e6:6.1f} µs, "
+        small = settle_time(art, 0.4, 0.55, 0.01)
+        far = settle_time(art, lo + 0.02, hi - 0.02, 0.001)
+        print(f"  T = {T:<6g} {c}Python p99 {np.percentile(run.times, 99) * 1e6:6.1f} µs, DAQP iterations p99 "
+              f"{np.percentile(run.iters, 99):.0f} max {run.iters.max()}; 0.15 m step to 1 cm in {small:.2f} s, "
+              f"{hi - lo - 0.04:.2f} m jump to 1 mm in {far:.2f} s")
+    paper = artifact("paper")
+    print(f"  paper law: 0.15 m step to 1 cm in {settle_time(paper, 0.4, 0.55, 0.01):.2f} s")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--steps", type=int, default=6000)
@@ -321,6 +357,8 @@ def main() -> None:
     ap.add_argument("--baseline-steps", type=int, default=150)
     ap.add_argument("--no-load", action="store_true", help="skip the runs with two busy processes")
     ap.add_argument("--guarantee", type=int, default=0, metavar="EPISODES")
+    ap.add_argument("--offset-weights", default="30,40,60,1000", metavar="T,T,...",
+                    help="offset weights of the tracking law to compare (C p99 against the response); '' skips")
     args = ap.parse_args()
 
     print(f"machine: {machine()}")
@@ -347,6 +385,8 @@ def main() -> None:
             with busy(2):
                 loaded = section(args, c, "LOADED: two busy processes beside the benchmark", base=False)
                 grid_l = {law: jump_grid(law) for law in LAWS}
+        if args.offset_weights:
+            offset_weights(args, [float(v) for v in args.offset_weights.split(",")], tmp)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
