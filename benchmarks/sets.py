@@ -91,7 +91,7 @@ def main() -> None:
 
     times = {}
     t = time.perf_counter()
-    d = design_sets(model, W, cfg)
+    d = design_sets(model, W, cfg.controller, cfg.constraints, cfg.sets)
     times["design (in-process)"] = time.perf_counter() - t
     print(f"mRPI: s = {d.mrpi.s}, alpha = {d.mrpi.alpha:.3e}, epsilon = {d.mrpi.epsilon:g}")
     for part, sec in d.timings.items():

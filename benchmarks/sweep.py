@@ -87,7 +87,7 @@ def main() -> int:
         ic = cfg.identification  # the pipeline's W of the cell (as the sweep builds it)
         W = disturbance_set(ds, m, axes, inflate=ic.inflate if ic.coverage is None else None, coverage=ic.coverage).W
         try:
-            design_sets(m, W, cfg)
+            design_sets(m, W, cfg.controller, cfg.constraints, cfg.sets)
         except TbmpcError:
             pass
     t_pipe = (time.perf_counter() - t0) / len(cells) * n * n

@@ -29,7 +29,8 @@ def paper_design() -> SetsDesign:
     (0.7) so that the tube is about the paper's (X̄ ≈ {|v| ≤ 0.3, |φ| ≤ 0.1}, Ū ≈ 0.28)."""
     model = LinearModel(tau=paper.TAU, A=paper.A, B=paper.B)
     W = Polytope.from_points(W_SCALE * paper.residual_cloud(n=400))
-    return design_sets(model, W, paper_config())
+    cfg = paper_config()
+    return design_sets(model, W, cfg.controller, cfg.constraints, cfg.sets)
 
 
 def paper_controller() -> ControllerArtifact:

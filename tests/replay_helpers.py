@@ -40,7 +40,8 @@ def replay_config(tmp: Path) -> Path:
 
 
 def controller_for(cfg: Config, tmp: Path):
-    design = design_sets(LinearModel(tau=TAU, A=A, B=B), Polytope.from_points(residual_cloud()), cfg)
+    design = design_sets(LinearModel(tau=TAU, A=A, B=B), Polytope.from_points(residual_cloud()), cfg.controller, cfg.constraints,
+                          cfg.sets)
     art = from_design(design, cfg)
     path = tmp / "controller.json"
     save_controller(path, art)

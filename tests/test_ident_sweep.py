@@ -88,7 +88,7 @@ def test_sweep_cell_is_what_tbmpc_sets_computes(ds: Dataset, cfg, fast: SweepRes
     model = identify(ds, cfg, alpha=best.alpha, beta=best.beta).model
     ic = cfg.identification
     W = disturbance_set(ds, model, ds.axes, inflate=ic.inflate if ic.coverage is None else None, coverage=ic.coverage).W
-    d = design_sets(model, W, cfg)
+    d = design_sets(model, W, cfg.controller, cfg.constraints, cfg.sets)
     assert d.feasible and d.mrpi.s == best.mrpi_s
     hz = d.z_axis_support()
     np.testing.assert_allclose(np.r_[hz[0], hz[1]], best.z_support, rtol=1e-12)

@@ -69,7 +69,7 @@ def test_moas_of_the_paper_tightened_sets(paper_moas):
 def design():
     cfg = load_config(CONFIG)
     W = Polytope.from_points(residual_cloud())
-    return design_sets(LinearModel(tau=TAU, A=A, B=B), W, cfg)
+    return design_sets(LinearModel(tau=TAU, A=A, B=B), W, cfg.controller, cfg.constraints, cfg.sets)
 
 
 def test_design_tightening_is_by_support_values_and_Z_is_rpi(design):
@@ -195,4 +195,4 @@ def test_design_error_names_rows():
     cfg = load_config(CONFIG)
     W = Polytope.from_points(residual_cloud() * 3)
     with pytest.raises(InfeasibleDesign, match="velocity"):
-        design_sets(LinearModel(tau=TAU, A=A, B=B), W, cfg)
+        design_sets(LinearModel(tau=TAU, A=A, B=B), W, cfg.controller, cfg.constraints, cfg.sets)

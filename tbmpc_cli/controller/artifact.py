@@ -30,12 +30,12 @@ from typing import Any, Sequence
 import numpy as np
 
 from tbmpc_cli.artifacts import Artifact, load_json_artifact, write_json_artifact
-from tbmpc_cli.config import Config
+from tbmpc_cli.config import Config, ControllerConfig
 from tbmpc_cli.controller import ControllerError
 from tbmpc_cli.errors import DesignError, TbmpcError
 from tbmpc_cli.controller.condensed import LAWS, CondensedQP, condense
 from tbmpc_cli.controller.solvers import SOLVERS
-from tbmpc_cli.sets.design import terminal_lambda
+from tbmpc_cli.sets.design import SetsDesign, terminal_lambda
 from tbmpc_cli.sets.errors import SetsError
 from tbmpc_cli.sets.mrpi import MRPI
 from tbmpc_cli.sets.polytope import Polytope
@@ -271,7 +271,7 @@ def _same(a: Any, b: Any, tol: float = 1e-9) -> bool:
     return a.size == b.size and bool(np.all(np.abs(a.ravel() - b.ravel()) <= tol * (1 + np.abs(b.ravel()))))
 
 
-def from_design(design: Any, cfg: Config, where: str = "sets.json") -> ControllerArtifact:
+def from_design(design: SetsDesign, cfg: Config, where: str = "sets.json") -> ControllerArtifact:
     """Assemble the controller from a :class:`tbmpc_cli.sets.design.SetsDesign` and the
     pipeline config (N, τ, axes and the OSQP settings come from ``cfg.controller``).
 
@@ -300,10 +300,21 @@ def from_design(design: Any, cfg: Config, where: str = "sets.json") -> Controlle
         raise ControllerError(
             f"{where}: its constraint sets X, U differ from {cfg_name} key 'constraints'; rerun tbmpc sets with this config"
         )
+    return controller_artifact(design, c, tuple(cfg.axes), where)
+
+
+def controller_artifact(design: SetsDesign, controller: ControllerConfig, axes: Sequence[str] = ("x", "y"),
+                        where: str = "design") -> ControllerArtifact:
+    """The controller of ``design`` with the online law's settings of ``controller`` (law, T, N, solver),
+    for ``axes``: no file and no pipeline config needed (docs/design.md §3). The design's τ, K, Q, R and
+    sets are taken as they are; :func:`from_design` first checks them against a config."""
+    c = controller
+    if not design.feasible:
+        raise DesignError(f"{where}: condition (8) fails (Z ⊄ X or K Z ⊄ U); there is no controller to export")
     mrpi = design.mrpi
     art = ControllerArtifact(
-        tau=float(cfg.tau),
-        axes=tuple(cfg.axes),
+        tau=float(design.tau),
+        axes=tuple(axes),
         N=int(c.N),
         A=np.asarray(design.A, dtype=float).reshape(3, 3),
         B=np.asarray(design.B, dtype=float).reshape(3, 1),

@@ -33,7 +33,7 @@ import numpy as np
 from scipy.linalg import solve_discrete_lyapunov
 
 from tbmpc_cli.artifacts import load_json_artifact, sha256_file, write_json_artifact
-from tbmpc_cli.config import Config, ConstraintsConfig
+from tbmpc_cli.config import Config, ConstraintsConfig, ControllerConfig, SetsConfig
 from tbmpc_cli.ident.model import LinearModel, load_model
 from tbmpc_cli.sets.errors import InfeasibleDesign, SetsError
 from tbmpc_cli.sets.moas import moas
@@ -177,49 +177,52 @@ class SetsDesign:
         }
 
 
-def design_sets(model: LinearModel, W: Polytope, cfg: Config) -> SetsDesign:
+def design_sets(
+    model: LinearModel, W: Polytope, controller: ControllerConfig, constraints: ConstraintsConfig,
+    sets: SetsConfig = SetsConfig(),
+) -> SetsDesign:
     """The full offline design (module docstring). Raises :class:`SetsError` (exit 2) for bad
     input (non-Schur A_K, W without the origin inside) and :class:`InfeasibleDesign` (exit 1) when
     condition (8) fails."""
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     A, B = model.A, model.B.reshape(3, 1)
-    K = np.asarray(cfg.controller.K, dtype=float).reshape(1, 3)
+    K = np.asarray(controller.K, dtype=float).reshape(1, 3)
     if W.dim != 3:
         raise SetsError(f"W lives in R^{W.dim}; the model's state has 3 components")
     AK = A + B @ K
     require_schur(AK, "A_K = A + B K (controller.K with the model's A, B)")
-    X, U, x_names, u_names = constraint_sets(cfg.constraints)
+    X, U, x_names, u_names = constraint_sets(constraints)
 
     Z = mrpi_outer(
         AK,
         W,
-        cfg.sets.epsilon,
-        scale=state_scale(cfg.constraints),
-        max_s=cfg.sets.max_s,
+        sets.epsilon,
+        scale=state_scale(constraints),
+        max_s=sets.max_s,
         extra_directions=K,
-        n_directions=cfg.sets.directions,
+        n_directions=sets.directions,
     )
     timings["mrpi"] = time.perf_counter() - t0
     t = time.perf_counter()
-    tight = tighten(Z, K, X, U, x_names, u_names, cfg.sets.margin)
+    tight = tighten(Z, K, X, U, x_names, u_names, sets.margin)
     Zo = Z.outer
     timings["tightening"] = time.perf_counter() - t
     if not tight.feasible:
         raise InfeasibleDesign(tight.failure())
 
-    Q = np.diag(cfg.controller.Q)
-    R = np.array([[cfg.controller.R]])
+    Q = np.diag(controller.Q)
+    R = np.array([[controller.R]])
     P = lyapunov_P(AK, Q, K, R)
 
     t = time.perf_counter()
     C = np.vstack([tight.Xbar.H, tight.Ubar.H @ K])
     c = np.concatenate([tight.Xbar.h, tight.Ubar.h])
-    mo = moas(AK, C, c, max_iter=cfg.sets.moas_max_iter)
+    mo = moas(AK, C, c, max_iter=sets.moas_max_iter)
     timings["moas"] = time.perf_counter() - t
     Xf0 = mo.set
     t = time.perf_counter()
-    track = tracking_set(A, B, K, tight.Xbar, tight.Ubar, cfg.sets.lambda_t, max_iter=cfg.sets.moas_max_iter)
+    track = tracking_set(A, B, K, tight.Xbar, tight.Ubar, sets.lambda_t, max_iter=sets.moas_max_iter)
     timings["omega_t"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t0
     return SetsDesign(
@@ -230,7 +233,7 @@ def design_sets(model: LinearModel, W: Polytope, cfg: Config) -> SetsDesign:
         AK=AK,
         Q=Q,
         R=R,
-        N=cfg.controller.N,
+        N=controller.N,
         P=P,
         X=X,
         U=U,
@@ -382,7 +385,7 @@ def build_sets(model_path: str | Path, disturbance_path: str | Path, cfg: Config
         raise SetsError(f"{model_path}: key 'tau' is {model.tau:g} s but the config's tau is {cfg.tau:g} s; re-identify")
     W = load_disturbance(disturbance_path)
     _require_same_model(model_path, disturbance_path)
-    design = design_sets(model, W, cfg)
+    design = design_sets(model, W, cfg.controller, cfg.constraints, cfg.sets)
     inputs = [model_path, disturbance_path] + ([cfg.path] if cfg.path else [])
     save_sets(out_path, design, inputs)
     return design
