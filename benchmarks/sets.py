@@ -37,10 +37,10 @@ from tbmpc_cli.sets.design import constraint_sets, design_sets, state_scale, tig
 from tbmpc_cli.sets.moas import moas  # noqa: E402
 from tbmpc_cli.sets.mrpi import mrpi_outer  # noqa: E402
 from tbmpc_cli.sets.polytope import Polytope  # noqa: E402
+from tbmpc_cli import paper  # noqa: E402
 
 CONFIG = ROOT / "pipelines" / "ardrone2.yaml"
-A = np.array([[1.0, 0.049, 0.0524], [0.0, 0.97, 0.4294], [0.0, 0.0, 0.9389]])
-B = np.array([[0.005], [0.01], [0.0695]])
+A, B = paper.A, paper.B  # the paper's published model
 
 
 def naive_support(AK: np.ndarray, V: np.ndarray, D: np.ndarray, s: int, alpha: float) -> np.ndarray:

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from tbmpc_cli import paper
 from tbmpc_cli.logs.dataset import Dataset
 
-#: the paper's published model (docs/design.md §3)
-PAPER_A = np.array([[1.0, 0.049, 0.0524], [0.0, 0.97, 0.4294], [0.0, 0.0, 0.9389]])
-PAPER_B = np.array([[0.005], [0.01], [0.0695]])
-PAPER_K = np.array([[-0.5, -0.4, -1.0]])
+#: the paper's published model (tbmpc_cli.paper)
+PAPER_A, PAPER_B, PAPER_K = paper.A, paper.B, paper.K
 
 
 def simulate_dataset(

@@ -1,19 +1,17 @@
-"""Reference data shared by tests: the paper's published system (docs/design.md §3)."""
+"""Reference data shared by tests: the paper's published system (tbmpc_cli.paper) and a residual-like cloud."""
 
 from __future__ import annotations
 
 import numpy as np
 
-A = np.array([[1.0, 0.049, 0.0524], [0.0, 0.97, 0.4294], [0.0, 0.0, 0.9389]])
-B = np.array([[0.005], [0.01], [0.0695]])
-K = -np.array([[0.5, 0.4, 1.0]])
-TAU = 0.05
-Q = np.diag([0.8, 1.2, 1.0])
-R = np.array([[5.0]])
+from tbmpc_cli import paper as _paper
+
+A, B, K, TAU, Q = _paper.A, _paper.B, _paper.K, _paper.TAU, _paper.Q
+R = np.array([[_paper.R]])
 #: the paper's printed X̄ and Ū (read as H = [I; −I], docs/design.md §3)
 XBAR_H = np.vstack([np.eye(3), -np.eye(3)])
-XBAR_H_OFFSETS = np.array([1.3, 0.321, 0.094, 0.1, 0.321, 0.094])
-UBAR = 0.332
+XBAR_H_OFFSETS = np.r_[_paper.XBAR_HI, -_paper.XBAR_LO]
+UBAR = _paper.UBAR
 CONFIG = "pipelines/ardrone2.yaml"
 
 

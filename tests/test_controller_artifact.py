@@ -13,6 +13,7 @@ import pytest
 import controller_helpers as h
 import paper
 from tbmpc_cli import TubeMPC
+from tbmpc_cli import paper as paper_values
 from tbmpc_cli.artifacts import sha256_file
 from tbmpc_cli.controller import ControllerError
 from tbmpc_cli.controller.artifact import SCHEMA, from_design, load_controller
@@ -57,7 +58,7 @@ def test_round_trip_holds_every_quantity_of_the_law(files):
         np.testing.assert_allclose(getattr(art, key).h, getattr(d, key).h, rtol=1e-14, atol=1e-15)
     assert art.N == paper_N() and art.tau == paper.TAU and art.axes == ("x", "y")
     # P of docs/design.md §3 (published to 3 decimals) and λ(0) = 1 (X̄f(0) touches X̄ or Ū)
-    np.testing.assert_allclose(art.P, [[34.452, 13.561, 28.335], [13.561, 17.490, 40.902], [28.335, 40.902, 171.441]], atol=2e-3)
+    np.testing.assert_allclose(art.P, paper_values.P, atol=2e-3)
     assert art.terminal_lambda(np.zeros(3)) == pytest.approx(1.0, abs=1e-9)
     # the tube rebuilt from the artifact is the design's: same exact support values
     D = np.vstack([np.eye(3), -np.eye(3), art.K])

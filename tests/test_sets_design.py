@@ -10,6 +10,7 @@ import pytest
 from scipy.optimize import linprog
 from typer.testing import CliRunner
 
+from tbmpc_cli import paper
 from tbmpc_cli.artifacts import write_json_artifact
 from tbmpc_cli.cli import app
 from tbmpc_cli.config import load_config
@@ -33,13 +34,11 @@ def lp_max(c, H, h):
 
 def test_paper_closed_loop_eigenvalues_and_P():
     eig = np.linalg.eigvals(AK)
-    ref = np.array([0.93066, 0.95112 + 0.09605j, 0.95112 - 0.09605j])
-    for e in ref:
+    for e in paper.AK_EIGENVALUES:
         assert np.min(np.abs(eig - e)) <= 1e-3 * abs(e)
     assert max(abs(eig)) == pytest.approx(0.95596, rel=1e-3)
     P = lyapunov_P(AK, Q, K, R)
-    P_ref = np.array([[34.452, 13.561, 28.335], [13.561, 17.490, 40.902], [28.335, 40.902, 171.441]])
-    np.testing.assert_allclose(P, P_ref, rtol=1e-3)
+    np.testing.assert_allclose(P, paper.P, rtol=1e-3)
     np.testing.assert_allclose(AK.T @ P @ AK - P + Q + K.T @ R @ K, 0, atol=1e-9)
 
 

@@ -44,6 +44,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from tbmpc_cli import paper
 from tbmpc_cli.artifacts import Artifact, atomic_paths, describe_os_error, load_json_artifact, sha256_file
 from tbmpc_cli.errors import TbmpcError
 from tbmpc_cli.replay.data import SECTIONS, AxisTrace, Section
@@ -58,23 +59,13 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 #: events listed per section (all are counted)
 MAX_EVENTS_LISTED = 12
 
-#: the paper's values (§4 identification, §5.1 design; X̄ read as H = [I; −I], docs/design.md §3)
-PAPER = {
-    "A": np.array([[1.0, 0.049, 0.0524], [0.0, 0.97, 0.4294], [0.0, 0.0, 0.9389]]),
-    "B": np.array([[0.005], [0.01], [0.0695]]),
-    "alpha": 0.97,
-    "beta": 0.97,
-    "tau": 0.05,
-    "K": np.array([[-0.5, -0.4, -1.0]]),
-    "Q": np.diag([0.8, 1.2, 1.0]),
-    "R": 5.0,
-    "N": 30,
-    "Xbar_lo": np.array([-0.1, -0.321, -0.094]),
-    "Xbar_hi": np.array([1.3, 0.321, 0.094]),
-    "Ubar": 0.332,
-}
-#: derived from the paper's X and X̄ (bound − tightened bound; docs/design.md §3) and computed for its X̄, Ū (§4)
-DERIVED = {"hZ": np.array([0.5, 0.679, 0.206]), "hKZ": 0.228, "moas_index": 28, "moas_rows": 68}
+#: the paper's values (tbmpc_cli.paper), under the names of the report's rows
+PAPER = {"A": paper.A, "B": paper.B, "alpha": paper.ALPHA, "beta": paper.BETA, "tau": paper.TAU, "K": paper.K,
+         "Q": paper.Q, "R": paper.R, "N": paper.N, "Xbar_lo": paper.XBAR_LO, "Xbar_hi": paper.XBAR_HI,
+         "Ubar": paper.UBAR}
+#: derived from the paper's X and X̄ and computed for its X̄, Ū (tbmpc_cli.paper)
+DERIVED = {"hZ": paper.HZ_IMPLIED, "hKZ": paper.HKZ_IMPLIED, "moas_index": paper.MOAS_INDEX,
+           "moas_rows": paper.MOAS_ROWS}
 STATES = ("position [m]", "velocity [m/s]", "angle [rad]")
 SECTION_TITLES = {
     "disturbance": "disturbance W_k^m ∈ W",
