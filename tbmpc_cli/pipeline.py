@@ -87,7 +87,8 @@ def _ingest(c: Context) -> str:
     from tbmpc_cli.logs.dataset import save_dataset
     from tbmpc_cli.logs.ingest import ingest_logs
 
-    ds = ingest_logs(c.logs, c.cfg, on_warning=c.warn, progress=c.progress)
+    with progress_bar("reading logs", 1.0, c.progress) as bar:
+        ds = ingest_logs(c.logs, c.cfg, on_warning=c.warn, progress=bar.set if bar else None)
     save_dataset(c.p("dataset.npz"), ds, inputs=c.logs)
     return f"{len(ds.t)} samples, {int(ds.valid.sum())} valid, from {len(c.logs)} log(s)"
 

@@ -9,6 +9,7 @@ import typer
 
 from tbmpc_cli.artifacts import guard_outputs, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
+from tbmpc_cli.progress import progress_bar
 from tbmpc_cli.config import load_config
 from tbmpc_cli.logs.dataset import json_path, save_dataset
 from tbmpc_cli.logs.ingest import ingest_logs
@@ -33,8 +34,9 @@ def ingest_cmd(
     guard_outputs([out_file(out_path, "--out", ".npz", "the dataset"),
                    out_file(json_path(out_path), "--out", ".json", "the dataset's description")], [config, *logs])
     cfg = load_config(config)
-    ds = ingest_logs(logs, cfg, recover=recover, progress=out.progress, on_warning=out.warn,
-                     estimate_delay=estimate_delay)
+    with progress_bar("reading logs", 1.0, out.progress) as bar:
+        ds = ingest_logs(logs, cfg, recover=recover, progress=bar.set if bar else None, on_warning=out.warn,
+                         estimate_delay=estimate_delay)
     save_dataset(out_path, ds, inputs=[config, *logs])
     c = ds.meta["counts"]
     summary = {"dataset": str(out_path), "meta": str(json_path(out_path)), "samples": c["samples"],

@@ -9,6 +9,7 @@ import typer
 
 from tbmpc_cli.artifacts import guard_outputs, out_dir, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
+from tbmpc_cli.progress import progress_bar
 from tbmpc_cli.config import load_config
 from tbmpc_cli.errors import CheckFailed
 from tbmpc_cli.replay.data import SECTIONS
@@ -70,8 +71,9 @@ def replay_cmd(
     fmt = "svg" if svg else "png"
     guard_outputs([out_file(out_path, "--out", ".json", "replay.json"),
                    out_dir(figures, "--figures", "the figures", files=figure_names(fmt))], [log, controller, config])
-    result = run_replay(log, controller, load_config(config), out_path, figures=figures,
-                        fmt=fmt, on_warning=out.warn, progress=out.progress)
+    with progress_bar("reading the log", 1.0, out.progress) as bar:
+        result = run_replay(log, controller, load_config(config), out_path, figures=figures,
+                            fmt=fmt, on_warning=out.warn, progress=bar.set if bar else None)
     out.result({"out": str(out_path), **result.summary()}, _human(result, out_path))
     if not result.ok:
         failed = [n for n in SECTIONS if not result.sections[n].ok]

@@ -36,7 +36,7 @@ Per log (several logs become separate segments, in the order given):
    removed most samples.
 
 Warnings are returned in ``Dataset.meta["warnings"]`` and passed to ``on_warning``;
-library code never prints (a progress bar is drawn only with ``progress=True``).
+library code never prints (progress goes to the ``progress`` callback).
 """
 
 from __future__ import annotations
@@ -74,10 +74,13 @@ _HASH_CHUNK = 1 << 20
 Warn = Optional[Callable[[str], None]]
 
 
-def ingest_logs(paths: Sequence[str | Path], cfg: Config, *, recover: bool = False, progress: bool = False,
-                on_warning: Warn = None, estimate_delay: bool = False) -> Dataset:
+def ingest_logs(paths: Sequence[str | Path], cfg: Config, *, recover: bool = False,
+                progress: Optional[Callable[[float], None]] = None, on_warning: Warn = None,
+                estimate_delay: bool = False) -> Dataset:
     """Ingest ``paths`` (MCAP files, ULog files, ROS 1 bags, ROS 2 bag directories) with ``cfg.log`` into a
-    Dataset. ``estimate_delay``: estimate the input delay from the tilt row and apply it (``meta["input_delay"]``)."""
+    Dataset. ``estimate_delay``: estimate the input delay from the tilt row and apply it (``meta["input_delay"]``).
+    ``progress`` is called with the fraction of the logs' bytes read (the progress protocol of every
+    long stage, :mod:`tbmpc_cli.progress`)."""
     if not paths:
         raise LogError("no log given; pass one or more .mcap/.ulg/.bag files or ROS 2 bag directories")
     warnings: list[str] = []
@@ -88,9 +91,14 @@ def ingest_logs(paths: Sequence[str | Path], cfg: Config, *, recover: bool = Fal
             on_warning(msg)
 
     logs = []
-    with _Progress(progress) as bar:
-        for i, path in enumerate(paths):
-            logs.append(_extract_one(Path(path), cfg, recover, warn, bar.callback(Path(path).name, i, len(paths))))
+    for i, path in enumerate(paths):
+        done = None
+        if progress is not None:  # fraction over the logs: log i counts from i/n to (i + 1)/n
+            def done(read: int, total: int, i: int = i) -> None:
+                progress((i + (read / total if total else 1.0)) / len(paths))
+        logs.append(_extract_one(Path(path), cfg, recover, warn, done))
+    if progress is not None:
+        progress(1.0)
     configured = cfg.log.command.delay
     buffered: list[str] = []
     parts = [_resample(e, cfg, configured, buffered.append) for e in logs]
@@ -108,34 +116,6 @@ def ingest_logs(paths: Sequence[str | Path], cfg: Config, *, recover: bool = Fal
     for w in buffered:
         warn(w)
     return _concatenate(parts, cfg, warnings, warn, delay_meta)
-
-
-class _Progress:
-    """A rich progress bar over the bytes of each log (only when asked for)."""
-
-    def __init__(self, enabled: bool):
-        self.enabled = enabled
-        self._bar: Any = None
-
-    def __enter__(self) -> "_Progress":
-        if self.enabled:
-            from rich.progress import BarColumn, DownloadColumn, Progress, TextColumn, TimeRemainingColumn
-            from rich.console import Console
-
-            self._bar = Progress(TextColumn("reading {task.description}"), BarColumn(), DownloadColumn(),
-                                 TimeRemainingColumn(), console=Console(stderr=True), transient=True)
-            self._bar.__enter__()
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        if self._bar is not None:
-            self._bar.__exit__(*exc)
-
-    def callback(self, name: str, i: int, n: int) -> Optional[Callable[[int, int], None]]:
-        if self._bar is None:
-            return None
-        task = self._bar.add_task(f"{name} ({i + 1}/{n})", total=None)
-        return lambda done, total: self._bar.update(task, completed=done, total=total)
 
 
 # --------------------------------------------------------------------------- hashing beside the reader

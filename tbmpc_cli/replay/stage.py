@@ -183,9 +183,10 @@ def run_replay(
     fmt: str = "png",
     tol: float = TOLERANCE,
     on_warning: Warn = None,
-    progress: bool = False,
+    progress: Optional[Callable[[float], None]] = None,
 ) -> ReplayResult:
-    """Replay ``log`` against ``controller`` and write ``replay.json`` (and figures)."""
+    """Replay ``log`` against ``controller`` and write ``replay.json`` (and figures); ``progress`` gets the
+    fraction of the log read."""
     log = Path(log)
     art = load_controller(controller)
     if abs(art.tau - cfg.tau) > 1e-12:
