@@ -208,30 +208,10 @@ class CDriver:
 # --------------------------------------------------------------------------- the baseline
 
 
-def tracking_problem(a: ControllerArtifact, x0: np.ndarray, r: float):
-    """The tracking law's nominal QP (Limon et al. 2010, problem (13)) written with cvxpy from
-    the paper, independently of the condensed matrices: (problem, U)."""
-    import cvxpy as cp
-
-    N, tr = a.N, a.tracking
-    X = cp.Variable((N + 1, 3))
-    U = cp.Variable(N)
-    th = cp.Variable()
-    xs, us = tr.Mtheta[:3] * th, tr.Mtheta[3] * th
-    cost = sum(cp.quad_form(X[i] - xs, a.Q) + a.R[0, 0] * cp.square(U[i] - us) for i in range(N))
-    cost += cp.quad_form(X[N] - xs, a.P) + a.T * cp.square(th - r)
-    cons = [X[0] == x0]
-    cons += [X[i + 1] == a.A @ X[i] + a.B[:, 0] * U[i] for i in range(N)]
-    cons += [X[1:N] <= np.tile(a.x_hi, (N - 1, 1)), X[1:N] >= np.tile(a.x_lo, (N - 1, 1))]
-    cons += [U <= a.u_hi, U >= a.u_lo]
-    cons += [tr.omega.H @ cp.hstack([X[N], th]) <= tr.omega.h]
-    return cp.Problem(cp.Minimize(cost), cons), U
-
-
 def baseline(art: ControllerArtifact, run: Run, n: int) -> tuple[np.ndarray, float]:
     """cvxpy re-build + solve (Clarabel, an interior-point method, default tolerances) at ``n``
     states of the run: times and the largest difference of Ū_0 from the runtime's (a check that
-    both solve the same problem; the runtime's QP is tightened by solver.margin = 1e-5)."""
+    both solve the same problem: tests/controller_helpers.py writes it with the runtime's tightening)."""
     import cvxpy as cp
 
     pick = np.linspace(0, len(run.states) - 1, min(n, len(run.states))).astype(int)
@@ -239,7 +219,7 @@ def baseline(art: ControllerArtifact, run: Run, n: int) -> tuple[np.ndarray, flo
     for j, k in enumerate(pick):
         x0, r = run.states[k]
         t0 = time.perf_counter()
-        prob, U = tracking_problem(art, x0, r) if art.law == "tracking" else h.qp10_problem(art, x0, r)
+        prob, U = h.tracking_problem(art, x0, r)[:2] if art.law == "tracking" else h.qp10_problem(art, x0, r)
         prob.solve(solver=cp.CLARABEL)
         u0 = float(U.value[0])
         times[j] = time.perf_counter() - t0
@@ -262,21 +242,12 @@ def line(name: str, t: np.ndarray, iters: np.ndarray | None = None, extra: str =
 
 
 def jump_grid(law: str) -> tuple[int, int]:
-    """From rest at 13 interior points of the admissible range, a jump to each of the 13: accepted."""
-    art = artifact(law)
-    ctl = TubeMPC(art, axis="x")
-    lo, hi = TubeMPC(artifact("tracking")).waypoint_range
-    pts = np.linspace(lo, hi, 15)[1:-1]
-    ok = 0
-    for a in pts:
-        for b in pts:
-            try:
-                ctl.reset([a, 0.0, 0.0], reference=float(a))
-                ctl.set_reference(float(b))
-                ok += 1
-            except ValueError:
-                pass
-    return ok, len(pts) ** 2
+    """From rest at 13 interior points of the admissible range, a jump to each of the 13: accepted
+    (tbmpc_cli.controller.compare, as the report counts them)."""
+    from tbmpc_cli.controller.compare import law_acceptance
+
+    a = law_acceptance(artifact("tracking"), law)
+    return a.accepted, a.asked
 
 
 def section(args, c: dict[str, CDriver], title: str, base: bool) -> dict:
@@ -303,9 +274,8 @@ def section(args, c: dict[str, CDriver], title: str, base: bool) -> dict:
             for law in LAWS:
                 run = res[(scenario, law, "daqp", "run")]
                 t, diff = baseline(artifact(law), run, args.baseline_steps)
-                art_margin = artifact(law).solver.margin
                 s = line(f"baseline cvxpy {law:<8}", t, extra=f"   ({len(t)} states; max |Ū − runtime| {diff:.1e}, "
-                         f"the runtime's QP tightened by {art_margin:g})")
+                         "the same QP with the runtime's tightening)")
                 for solver in SOLVERS:
                     ratio = s["median"] / res[(scenario, law, solver)]["median"]
                     print(f"    Python {law} {solver}: {ratio:6.0f}x faster than the baseline (medians)")
