@@ -1,12 +1,11 @@
-# tbmpc — make demo | test | bench | clean | install | run | data
+# tbmpc — make demo | test | bench | clean | install | data
 #
-#   make demo   the whole pipeline on the sample logs of data/ (stage targets below, chained on
-#               their artifacts: only what is out of date is rebuilt), then prints where the report is
+#   make demo   the whole pipeline on the sample logs of data/ through `tbmpc run` into build/demo
+#               (only the stages whose inputs changed run again), then prints where the report is
 #   make test   the test suite (the command CI runs)
 #   make bench  every benchmark of benchmarks/ (prints figures and the machine)
-#   make run    the same pipeline through `tbmpc run` (its own stage cache) into build/ardrone2
 #   make clean  remove build outputs
-# `demo`, `test`, `bench` and `run` create .venv (make install) when it is missing.
+# `demo`, `test` and `bench` create .venv (make install) when it is missing.
 
 PYTHON ?= python3
 VENV   := .venv
@@ -16,12 +15,8 @@ TBMPC  := $(BIN)/tbmpc
 
 CONFIG ?= pipelines/ardrone2.yaml
 BUILD  ?= build/demo
-LOGS   := $(sort $(wildcard data/*.mcap))
-# the validation flight flown with the controller (as run.validation in the config)
-VALIDATION_SEED     ?= 7
-VALIDATION_DURATION ?= 60
 
-.PHONY: install demo test bench run clean data
+.PHONY: install demo test bench clean data
 
 install: $(STAMP)
 
@@ -38,43 +33,16 @@ test: $(STAMP)
 bench: $(STAMP)
 	@for b in benchmarks/*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
-run: $(STAMP)
-	$(TBMPC) run $(CONFIG) --build build/ardrone2
-
 clean:
 	rm -rf build .pytest_cache .hypothesis
 
-# --------------------------------------------------------------------------- the demo, stage by stage
+# --------------------------------------------------------------------------- the demo
 
-demo: $(BUILD)/report.md
+# one orchestrator: tbmpc run reads every parameter (logs, validation seed and duration, jobs) from
+# the config and skips the stages whose inputs did not change
+demo: $(STAMP)
+	$(TBMPC) run $(CONFIG) --build $(BUILD)
 	@echo "report: $(BUILD)/report.md (self-contained HTML: $(BUILD)/report.html)"
-
-$(BUILD)/dataset.npz: $(LOGS) $(CONFIG) | $(STAMP)
-	@mkdir -p $(BUILD)
-	$(TBMPC) ingest $(LOGS) --config $(CONFIG) --out $@
-
-$(BUILD)/sweep.json $(BUILD)/model.json &: $(BUILD)/dataset.npz $(CONFIG)
-	$(TBMPC) sweep-alpha-beta $< --config $(CONFIG) --out $(BUILD)/sweep.json --model-out $(BUILD)/model.json \
-	    --plot $(BUILD)/heatmap.png --jobs 2
-
-$(BUILD)/disturbance.json: $(BUILD)/dataset.npz $(BUILD)/model.json $(CONFIG)
-	$(TBMPC) hull $< --model $(BUILD)/model.json --config $(CONFIG) --out $@
-
-$(BUILD)/sets.json: $(BUILD)/model.json $(BUILD)/disturbance.json $(CONFIG)
-	$(TBMPC) sets --model $(BUILD)/model.json --disturbance $(BUILD)/disturbance.json --config $(CONFIG) --out $@
-
-$(BUILD)/controller.json: $(BUILD)/sets.json $(CONFIG)
-	$(TBMPC) export --sets $< --config $(CONFIG) --out $@ --c-code $(BUILD)/c
-
-$(BUILD)/validation.mcap: $(BUILD)/controller.json $(CONFIG)
-	$(TBMPC) simulate --config $(CONFIG) --scenario validation --controller $< \
-	    --seed $(VALIDATION_SEED) --duration $(VALIDATION_DURATION) --out $@
-
-$(BUILD)/replay.json: $(BUILD)/validation.mcap $(BUILD)/controller.json $(CONFIG)
-	$(TBMPC) replay $< --controller $(BUILD)/controller.json --config $(CONFIG) --out $@ --figures $(BUILD)/figures
-
-$(BUILD)/report.md: $(BUILD)/replay.json $(BUILD)/sweep.json $(BUILD)/sets.json
-	$(TBMPC) report $(BUILD) --out $@
 
 # --------------------------------------------------------------------------- sample data
 
