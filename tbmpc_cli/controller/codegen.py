@@ -78,10 +78,7 @@ def data_header(art: ControllerArtifact, qp: CondensedQP) -> str:
     N = art.N
     PhiN = qp.Phi[3 * (N - 2) : 3 * (N - 1)] if N > 1 else np.eye(3)
     GamN = qp.Gam[3 * (N - 2) : 3 * (N - 1), : N - 1] if N > 1 else np.zeros((3, 0))
-    if art.law == "tracking":  # the terminal rows of G: [H_x Γ_N, H_θ] (Ω_t) or H_f Γ_N (X̄f(0))
-        Hterm, Htheta = art.tracking.omega.H[:, :3], art.tracking.omega.H[:, 3]
-    else:
-        Hterm, Htheta = art.Xf0.H, np.zeros(len(art.Xf0.h))
+    Hterm, Htheta = qp.Hterm, qp.Htheta  # the terminal rows of G: [H_x Γ_N, H_θ] (Ω_t) or H_f Γ_N (X̄f(0))
     # the C plan check forms G z by the propagation these rows stand for (tbmpc_controller.c: check)
     G_prop = np.zeros_like(qp.G)
     G_prop[: 3 * (N - 1), :N] = qp.Gam[: 3 * (N - 1)]

@@ -68,6 +68,10 @@ class CondensedQP:
     Mtheta: np.ndarray
     #: rows of the terminal constraint in the bound vectors: m − n_term .. m
     n_term: int
+    #: the terminal rows in state form: lo ≤ Hterm X̄_N + Htheta θ ≤ hi (two-sided where Ω_t has both
+    #: a row and its opposite; X̄f(0)'s rows of the paper law one-sided)
+    Hterm: np.ndarray
+    Htheta: np.ndarray
 
     @property
     def m(self) -> int:
@@ -181,24 +185,26 @@ def condense(
         hi0.append(np.tile(x_hi - margin, N - 1))
     GN, PhiN = Gam[3 * (N - 1) :], Phi[3 * (N - 1) :]
     if track:
-        Hw = np.asarray(Homega, dtype=float)
-        hw = np.asarray(homega, dtype=float)
-        Hx, Ht = Hw[:, :3], Hw[:, 3:]
-        rows_G.append(np.hstack([Hx @ GN, Ht]))
-        rows_S.append(-Hx @ PhiN)
-        rows_Sr.append(np.zeros(len(hw)))
-        rows_L.append(np.zeros(len(hw)))
-        hi0.append(hw - margin)
-        n_term = len(hw)
+        # Ω_t's rows come largely in opposite pairs (H_j = −H_i): each pair is one two-sided row
+        # h_j ≥ −H_i w, H_i w ≤ h_i, which halves the rows the solver scans per iteration
+        Hw, lo_w, hi_w = two_sided(np.asarray(Homega, dtype=float), np.asarray(homega, dtype=float))
+        Hterm, Htheta = Hw[:, :3], Hw[:, 3]
+        rows_G.append(np.hstack([Hterm @ GN, Htheta[:, None]]))
+        rows_S.append(-Hterm @ PhiN)
+        rows_Sr.append(np.zeros(len(hi_w)))
+        rows_L.append(np.zeros(len(hi_w)))
+        hi0.append(hi_w - margin)
+        lo0.append(np.where(np.isfinite(lo_w), lo_w + margin, -INF))
     else:
-        Hf_, hf_ = np.asarray(Hf, dtype=float), np.asarray(hf, dtype=float)
-        rows_G.append(Hf_ @ GN)
-        rows_S.append(-Hf_ @ PhiN)
-        rows_Sr.append(Hf_[:, 0].copy())  # + H_f X_r
+        Hterm, hf_ = np.asarray(Hf, dtype=float), np.asarray(hf, dtype=float)
+        Htheta = np.zeros(len(hf_))
+        rows_G.append(Hterm @ GN)
+        rows_S.append(-Hterm @ PhiN)
+        rows_Sr.append(Hterm[:, 0].copy())  # + H_f X_r
         rows_L.append(hf_.copy())  # + λ h_f
         hi0.append(np.full(len(hf_), -margin))
-        n_term = len(hf_)
-    lo0.append(np.full(n_term, -INF))
+        lo0.append(np.full(len(hf_), -INF))
+    n_term = len(Htheta)
     G = np.vstack(rows_G)
     S = np.vstack([np.zeros((N, 3)), *rows_S])
     Sr = np.concatenate([np.zeros(N), *rows_Sr])
@@ -207,5 +213,27 @@ def condense(
     b_hi0 = np.concatenate([np.full(N, u_hi - margin), *hi0])
     return CondensedQP(
         law=law, N=N, nz=nz, ms=N, H=H, F=F, Fr=Fr, G=G, S=S, Sr=Sr, Llam=Llam, b_lo0=b_lo0, b_hi0=b_hi0,
-        margin=float(margin), Phi=Phi, Gam=Gam, Mtheta=Mt, n_term=n_term,
+        margin=float(margin), Phi=Phi, Gam=Gam, Mtheta=Mt, n_term=n_term, Hterm=Hterm, Htheta=Htheta,
     )
+
+
+def two_sided(H: np.ndarray, h: np.ndarray, tol: float = 1e-12) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """{w | H w ≤ h} as rows lo ≤ H' w ≤ hi: a row whose opposite (−H_i, unit rows) is also in H
+    becomes one two-sided row (lo = −h_j), the others keep lo = −∞. The set is the same."""
+    H = np.asarray(H, dtype=float)
+    used = np.zeros(len(h), dtype=bool)
+    rows, lo, hi = [], [], []
+    D = H @ H.T
+    for i in range(len(h)):
+        if used[i]:
+            continue
+        used[i] = True
+        opp = np.flatnonzero(~used & (np.abs(D[i] + 1.0) <= tol) & np.all(np.abs(H + H[i]) <= 1e-12, axis=1))
+        rows.append(H[i])
+        hi.append(h[i])
+        if len(opp):
+            used[opp[0]] = True
+            lo.append(-h[opp[0]])
+        else:
+            lo.append(-np.inf)
+    return np.array(rows), np.array(lo), np.array(hi)
