@@ -54,7 +54,7 @@ POLYTOPES: dict[str, int] = {"X": 3, "U": 1, "W": 3, "Z": 3, "Xbar": 3, "Ubar": 
 class SolverSettings:
     """The online QP's solver (:mod:`.solvers`): ``name`` is ``daqp`` (exact dual active set, the
     default) or ``osqp``; ``eps``, ``rho``, ``sigma``, ``alpha``, ``scaling`` and ``check_termination``
-    are OSQP's (Stellato et al. 2020; fixed ρ, no polishing), ``max_iter``, ``time_limit`` and
+    are OSQP's (Stellato et al. 2020; ρ adapted, no polishing), ``max_iter``, ``time_limit`` and
     ``margin`` apply to both."""
 
     name: str = "daqp"
@@ -70,24 +70,6 @@ class SolverSettings:
     alpha: float = 1.6
     scaling: int = 10
     check_termination: int = 5
-
-    def osqp(self) -> dict[str, Any]:
-        """Keyword settings for ``osqp.OSQP.setup``."""
-        return dict(
-            eps_abs=self.eps,
-            eps_rel=self.eps,
-            max_iter=self.max_iter,
-            time_limit=self.time_limit if self.time_limit > 0 else 1e10,  # OSQP's "no limit"
-            rho=self.rho,
-            sigma=self.sigma,
-            alpha=self.alpha,
-            scaling=self.scaling,
-            check_termination=self.check_termination,
-            adaptive_rho=False,
-            polishing=False,
-            warm_starting=True,
-            verbose=False,
-        )
 
 
 @dataclass

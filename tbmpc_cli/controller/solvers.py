@@ -10,9 +10,10 @@
   generated C code (:mod:`.codegen`), so C and Python run the same iterations.
 * ``osqp`` — OSQP, ADMM (Stellato et al., Math. Prog. Comp. 2020), on the same
   condensed QP, kept selectable for comparison (``controller.solver: osqp``):
-  fixed ρ, no polishing, warm-started from its last iterate; its answers meet
-  ``eps`` rather than being exact, and its iteration count grows while the
-  nominal state moves.
+  ρ adapted (fixed ρ hit the iteration cap on a quarter of the steps after far
+  jumps of the tracking law), no polishing, warm-started from its last iterate;
+  its answers meet ``eps`` rather than being exact, and its iteration count
+  grows while the nominal state moves. Python only: the C code is DAQP's.
 
 ``solve(f, lo, hi)`` returns a :class:`Solution`; ``ok`` only when the solver
 reports an optimal solution.
@@ -104,7 +105,7 @@ class OsqpSolver:
         self._P = sp.triu(sp.csc_matrix(qp.H), format="csc")
         self._A = sp.csc_matrix(A)
         self._kw = dict(eps_abs=eps, eps_rel=eps, max_iter=max_iter, rho=rho, sigma=sigma, alpha=alpha,
-                        scaling=scaling, check_termination=check_termination, adaptive_rho=False,
+                        scaling=scaling, check_termination=check_termination, adaptive_rho=True,
                         polishing=False, warm_starting=True, verbose=False)
         self._osqp = osqp
         self._time_limit = 0.0
