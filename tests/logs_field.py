@@ -22,28 +22,12 @@ from scipy.spatial.transform import Rotation
 from logs_synth import T0, quat_zyx, truth_at
 from tbmpc_cli.logs.record import FlightRecord, TimedArray
 from tbmpc_cli.logs.writer import ExtraTopic
+from tbmpc_cli.sim.px4_msgs import px4_type
 
 BOOT_S = 50.0
 N = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 FB = np.diag([1.0, -1.0, -1.0])
 
-PX4_DEFS = {
-    "px4_msgs/msg/VehicleLocalPosition": (
-        "uint64 timestamp\nuint64 timestamp_sample\nbool xy_valid\nbool z_valid\nbool v_xy_valid\nbool v_z_valid\n"
-        "float32 x\nfloat32 y\nfloat32 z\nfloat32[2] delta_xy\nuint8 xy_reset_counter\nfloat32 delta_z\n"
-        "uint8 z_reset_counter\nfloat32 vx\nfloat32 vy\nfloat32 vz\nfloat32 z_deriv\nfloat32[2] delta_vxy\n"
-        "uint8 vxy_reset_counter\nfloat32 delta_vz\nuint8 vz_reset_counter\nfloat32 ax\nfloat32 ay\nfloat32 az\n"
-        "float32 heading\nfloat32 delta_heading\nuint8 heading_reset_counter\nbool heading_good_for_control\n"
-        "bool xy_global\nbool z_global\nuint64 ref_timestamp\nfloat64 ref_lat\nfloat64 ref_lon\nfloat32 ref_alt\n"
-        "float32 dist_bottom\nbool dist_bottom_valid\nuint8 dist_bottom_sensor_bitfield\nfloat32 eph\nfloat32 epv\n"
-        "float32 evh\nfloat32 evv\nbool dead_reckoning\nfloat32 vxy_max\nfloat32 vz_max\nfloat32 hagl_min\n"
-        "float32 hagl_max\n"),
-    "px4_msgs/msg/VehicleAttitude": (
-        "uint64 timestamp\nuint64 timestamp_sample\nfloat32[4] q\nfloat32[4] delta_q_reset\nuint8 quat_reset_counter\n"),
-    "px4_msgs/msg/VehicleAttitudeSetpoint": (
-        "uint64 timestamp\nfloat32 roll_body\nfloat32 pitch_body\nfloat32 yaw_body\nfloat32 yaw_sp_move_rate\n"
-        "float32[4] q_d\nfloat32[3] thrust_body\nbool reset_integral\nbool fw_control_yaw_wheel\n"),
-}
 ROS2_TOPICS = {"position": "/fmu/out/vehicle_local_position", "attitude": "/fmu/out/vehicle_attitude",
                "setpoint": "/fmu/out/vehicle_attitude_setpoint"}
 
@@ -157,13 +141,12 @@ def px4_ros2_extra(rec: FlightRecord, topics: dict[str, dict[str, np.ndarray]]) 
                 for i in range(len(at["q"]))]
     sp_msgs = [{"timestamp": int(sp["timestamp"][i]), "roll_body": float(sp["roll_body"][i]),
                 "pitch_body": float(sp["pitch_body"][i]), "q_d": sp["q_d"][i]} for i in range(len(sp["roll_body"]))]
-    d = PX4_DEFS
-    return [ExtraTopic(ROS2_TOPICS["position"], "px4_msgs/msg/VehicleLocalPosition", rec.pose.log_time, pos_msgs,
-                       d["px4_msgs/msg/VehicleLocalPosition"]),
-            ExtraTopic(ROS2_TOPICS["attitude"], "px4_msgs/msg/VehicleAttitude", rec.pose.log_time, att_msgs,
-                       d["px4_msgs/msg/VehicleAttitude"]),
-            ExtraTopic(ROS2_TOPICS["setpoint"], "px4_msgs/msg/VehicleAttitudeSetpoint", rec.cmd.log_time, sp_msgs,
-                       d["px4_msgs/msg/VehicleAttitudeSetpoint"])]
+    def topic(role: str, log_time: np.ndarray, msgs: list[dict]) -> ExtraTopic:
+        msgtype, msgdef = px4_type(ROS2_TOPICS[role])  # the px4_msgs definitions simulate writes with
+        return ExtraTopic(ROS2_TOPICS[role], msgtype, log_time, msgs, msgdef)
+
+    return [topic("position", rec.pose.log_time, pos_msgs), topic("attitude", rec.pose.log_time, att_msgs),
+            topic("setpoint", rec.cmd.log_time, sp_msgs)]
 
 
 def bursty_stamps(t_capture: np.ndarray, rng: np.random.Generator) -> np.ndarray:
