@@ -14,6 +14,7 @@ import pytest
 import controller_helpers as h
 from tbmpc_cli import TubeMPC
 from tbmpc_cli.controller.artifact import ControllerArtifact
+from tbmpc_cli.controller.compare import jump_grid
 from tbmpc_cli.controller.solvers import Solution
 
 
@@ -167,17 +168,12 @@ def test_paper_law_refuses_far_waypoints_and_a_refusal_leaves_no_trace(base):
     assert steps_a == steps_b  # bit for bit
 
 
-def interior_points(art: ControllerArtifact, n: int = 13) -> np.ndarray:
-    lo, hi = art.waypoint_range
-    return np.linspace(lo, hi, n + 2)[1:-1]
-
-
 def test_all_169_jumps_are_accepted_and_far_jumps_converge_to_1_mm_in_30_s(base):
     """From rest at 13 interior points of the admissible range, every jump to every other point is
     accepted; with disturbances from W (vertices), the nominal state is within 1 mm of the waypoint
     after 30 s for the far jumps (more than half the range), and the flight stays in X and the tube."""
     art = variant(base, "tracking")
-    pts = interior_points(art)
+    pts = jump_grid(art)
     lo, hi = art.waypoint_range
     steps = int(round(30.0 / art.tau))
     V = art.W.vertices
@@ -212,7 +208,7 @@ def test_no_admissible_waypoint_is_refused_beside_two_busy_processes(base):
     art = dataclasses.replace(art, solver=dataclasses.replace(art.solver, time_limit=0.004))
     busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
     try:
-        pts = interior_points(art)
+        pts = jump_grid(art)
         ctl = TubeMPC(art, axis="x")
         for p in pts:
             for q in pts:

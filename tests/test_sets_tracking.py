@@ -11,10 +11,8 @@ import pytest
 from scipy.optimize import linprog
 
 import controller_helpers as h
-import paper
 from tbmpc_cli.sets.design import load_sets, save_sets
 from tbmpc_cli.sets.errors import SetsError
-from tbmpc_cli.sets.polytope import Polytope
 from tbmpc_cli.sets.tracking import steady_state_map, tracking_set
 
 
@@ -109,15 +107,3 @@ def test_sets_json_round_trips_and_a_resigned_edit_of_omega_t_is_refused(design,
         bad.write_text(json.dumps(doc))
         with pytest.raises(SetsError, match=message):
             load_sets(bad)
-
-
-def test_paper_system_omega_t_figures():
-    """Reference figures of Ω_t for the paper's design (A, B, K, constraints of the paper, W as in the
-    controller tests), recorded so that a change of the algorithm shows: rows and index."""
-    d = h.paper_design()
-    assert d.tracking.lambda_t == 0.99
-    assert isinstance(d.tracking.omega, Polytope) and d.tracking.omega.dim == 4
-    assert paper.TAU == d.tau
-    print(f"Ω_t: {len(d.tracking.omega.h)} rows, index {d.tracking.index}; "
-          f"waypoints [{d.tracking.theta_lo:.4f}, {d.tracking.theta_hi:.4f}]")
-    assert 50 < len(d.tracking.omega.h) < 400

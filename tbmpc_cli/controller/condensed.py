@@ -223,12 +223,11 @@ def two_sided(H: np.ndarray, h: np.ndarray, tol: float = 1e-12) -> tuple[np.ndar
     H = np.asarray(H, dtype=float)
     used = np.zeros(len(h), dtype=bool)
     rows, lo, hi = [], [], []
-    D = H @ H.T
     for i in range(len(h)):
         if used[i]:
             continue
         used[i] = True
-        opp = np.flatnonzero(~used & (np.abs(D[i] + 1.0) <= tol) & np.all(np.abs(H + H[i]) <= 1e-12, axis=1))
+        opp = np.flatnonzero(~used & np.all(np.abs(H + H[i]) <= tol, axis=1))
         rows.append(H[i])
         hi.append(h[i])
         if len(opp):

@@ -636,7 +636,7 @@ def laws_blocks(b: Build) -> list[Block]:
             rows.append(["jumps accepted from rest", f"not computed ({err})", ""])
         else:
             acc = {name: law_acceptance(art, name) for name in ("tracking", "paper")}
-            rows.append([f"jumps accepted from rest (13 × 13 points of the range)",
+            rows.append(["jumps accepted from rest (13 × 13 points of the range)",
                          *(f"{a.accepted}/{a.asked} (longest {fnum(a.longest, 3)} m)" for a in acc.values())])
     out: list[Block] = [
         Heading(2, "Online law: tube MPC for tracking beside the paper law"),
