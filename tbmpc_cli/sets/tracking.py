@@ -104,15 +104,15 @@ def theta_range(Mtheta: np.ndarray, Xbar: Polytope, Ubar: Polytope, lambda_t: fl
 
 
 def augmented(
-    A: np.ndarray, B: np.ndarray, K: np.ndarray, Xbar: Polytope, Ubar: Polytope, lambda_t: float
+    A: np.ndarray, B: np.ndarray, K: np.ndarray, Mt: np.ndarray, Xbar: Polytope, Ubar: Polytope, lambda_t: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """A_w and the constraints C_w w ≤ c_w of the augmented system (module docstring); rows that
-    vanish (e.g. the input's steady-state rows when M_u = 0) are dropped."""
+    """A_w and the constraints C_w w ≤ c_w of the augmented system (module docstring) for the
+    steady-state map M_θ = ``Mt``; rows that vanish (e.g. the input's steady-state rows when M_u = 0)
+    are dropped."""
     A = np.asarray(A, dtype=float)
     n = A.shape[0]
     B = np.asarray(B, dtype=float).reshape(n, 1)
     K = np.asarray(K, dtype=float).reshape(1, n)
-    Mt = steady_state_map(A, B)
     Mx, Mu = Mt[:-1].reshape(n, 1), float(Mt[-1])
     AK = A + B @ K
     g = Mu - (K @ Mx).item()  # the input's dependence on θ under the terminal law
@@ -137,9 +137,9 @@ def tracking_set(
     """Ω_t of the module docstring (Limon et al. 2008 §4; Gilbert & Tan 1991 Alg. 3.2)."""
     if not 0 < lambda_t < 1:
         raise SetsError(f"lambda_t must lie in (0, 1) for Ω_t to be finitely determined, got {lambda_t:g}")
-    Aw, C, c = augmented(A, B, K, Xbar, Ubar, lambda_t)
-    mo = moas(Aw, C, c, max_iter=max_iter)
     Mt = steady_state_map(A, B)
+    Aw, C, c = augmented(A, B, K, Mt, Xbar, Ubar, lambda_t)
+    mo = moas(Aw, C, c, max_iter=max_iter)
     lo, hi = theta_range(Mt, Xbar, Ubar, lambda_t)
     return TrackingSet(Mtheta=Mt, lambda_t=float(lambda_t), omega=mo.set, index=mo.index, theta_lo=lo, theta_hi=hi)
 

@@ -72,7 +72,7 @@ def verify_tracking(A: np.ndarray, B: np.ndarray, K: np.ndarray, Xbar: Polytope,
     if not (np.isclose(lo, ts.theta_lo, rtol=1e-9, atol=1e-12) and np.isclose(hi, ts.theta_hi, rtol=1e-9, atol=1e-12)):
         raise SetsError(f"{where}: key '{key}': the admissible waypoint range [{ts.theta_lo:g}, {ts.theta_hi:g}] is not "
                         f"the one of λ_t (X̄ × Ū), [{lo:g}, {hi:g}]; regenerate the file")
-    Aw, C, c = augmented(A, B, K, Xbar, Ubar, ts.lambda_t)
+    Aw, C, c = augmented(A, B, K, Mt, Xbar, Ubar, ts.lambda_t)
     V = _vertices(ts.omega, where, key)
     for what, e in (("inside the constraints", _excess(V @ C.T, c)),
                     ("invariant under the terminal law", _excess(V @ (ts.omega.H @ Aw).T, ts.omega.h))):
