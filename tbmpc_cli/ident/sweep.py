@@ -28,8 +28,9 @@ straightforward path (every cell solves (12) on the full data, one process) that
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -277,6 +278,22 @@ def _grid_row(i: int) -> tuple[int, list[SweepCell]]:
     return i, out
 
 
+@contextmanager
+def _row_map(jobs: int, n_rows: int, initargs: tuple[Any, ...]) -> Iterator[Callable[..., Iterator[Any]]]:
+    """A ``map`` over the grid rows: in this process (``jobs <= 1`` or one row) or, results in any
+    order, over a pool of workers that die with this process and are terminated however the block
+    ends (:mod:`.workers`)."""
+    if jobs <= 1 or n_rows == 1:
+        _init_worker(*initargs)
+        try:
+            yield map
+        finally:
+            _WORKER.clear()
+    else:
+        with worker_pool(min(jobs, n_rows), _init_worker, initargs) as pool:
+            yield pool.imap_unordered
+
+
 def grid_values(cfg: Config, alphas: Sequence[float] | None, betas: Sequence[float] | None) -> tuple[list[float], list[float]]:
     sw = cfg.identification.sweep
     # rounded to 12 digits so that 0.9 + 0.01·4 is written as 0.94 (a change of the bound below 1e-12)
@@ -320,22 +337,11 @@ def sweep_alpha_beta(
         r3=[reg.rows[2].residual(t) for t in t3],
     )
     grid: list[list[SweepCell] | None] = [None] * len(a)
-    if jobs <= 1 or len(a) == 1:
-        _init_worker(rows, a, b, cfg, hull)
-        try:
-            for i in range(len(a)):
-                grid[i] = _grid_row(i)[1]
-                if progress:
-                    progress(len(b))
-        finally:
-            _WORKER.clear()
-    else:
-        # workers die with this process and are terminated however the loop ends (tbmpc_cli.ident.workers)
-        with worker_pool(min(jobs, len(a)), _init_worker, (rows, a, b, cfg, hull)) as pool:
-            for i, cells in pool.imap_unordered(_grid_row, range(len(a))):
-                grid[i] = cells
-                if progress:
-                    progress(len(b))
+    with _row_map(jobs, len(a), (rows, a, b, cfg, hull)) as row_map:
+        for i, cells in row_map(_grid_row, range(len(a))):
+            grid[i] = cells
+            if progress:
+                progress(len(b))
     cells = [c for row in grid for c in (row or [])]
     return SweepResult(alphas=a, betas=b, cells=cells, axes=list(axes), n_pairs=reg.n_pairs, hull=hull, epsilon=cfg.sets.epsilon)
 
