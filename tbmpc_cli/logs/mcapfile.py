@@ -315,14 +315,18 @@ def _keep(out: McapContent, msgs: list[tuple[int, int, bytes]]) -> None:
         out.data.setdefault(cid, []).append(data)
 
 
-def _chunk(buf: memoryview, at: int, end: int, wanted_ids: frozenset[int], known_ids: frozenset[int]) -> _ChunkResult:
-    """Decompress and CRC-check one chunk; keep the messages of ``wanted_ids`` (and of channels
-    not known yet, resolved by :func:`_merge_chunk`). All or nothing: a corrupt chunk raises."""
+def _chunk_header(buf: memoryview, at: int) -> tuple[int, int, str, int]:
+    """(uncompressed size, CRC, compression, offset of the records' u64 length) of the chunk body at ``at``."""
     _start, _stop, usize, crc = _CHUNK.unpack_from(buf, at)
     q = at + _CHUNK.size
     (clen,) = struct.unpack_from("<I", buf, q)
-    compression = bytes(buf[q + 4: q + 4 + clen]).decode()
-    q += 4 + clen
+    return usize, crc, bytes(buf[q + 4: q + 4 + clen]).decode(), q + 4 + clen
+
+
+def _chunk(buf: memoryview, at: int, end: int, wanted_ids: frozenset[int], known_ids: frozenset[int]) -> _ChunkResult:
+    """Decompress and CRC-check one chunk; keep the messages of ``wanted_ids`` (and of channels
+    not known yet, resolved by :func:`_merge_chunk`). All or nothing: a corrupt chunk raises."""
+    usize, crc, compression, q = _chunk_header(buf, at)
     (rlen,) = struct.unpack_from("<Q", buf, q)
     q += 8
     if q + rlen > end or usize > MAX_CHUNK_BYTES:
@@ -347,11 +351,8 @@ def _partial_chunk(buf: memoryview, at: int, stop: int, wanted_ids: frozenset[in
                    known_ids: frozenset[int]) -> tuple[_ChunkResult, int, int]:
     """A chunk cut at ``stop`` (the file end): (its complete records, bytes decompressed, uncompressed size).
     Stream decoders return the output of every complete block before the cut."""
-    _start, _stop, usize, _crc = _CHUNK.unpack_from(buf, at)
-    q = at + _CHUNK.size
-    (clen,) = struct.unpack_from("<I", buf, q)
-    compression = bytes(buf[q + 4: q + 4 + clen]).decode()
-    q += 4 + clen + 8
+    usize, _crc, compression, q = _chunk_header(buf, at)
+    q += 8
     if q > stop or usize > MAX_CHUNK_BYTES:
         raise _Corrupt("the chunk header is cut")
     raw = bytes(buf[q:stop])
