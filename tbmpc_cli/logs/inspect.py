@@ -40,6 +40,7 @@ from tbmpc_cli.logs.fastdecode import decode_fixed
 from tbmpc_cli.logs.inspect_motion import (MIN_COMMAND_CORR, MIN_SUPPORT, FieldCorr, FrameScore, Motion,
                                            assign_axes, choose_frame, command_correlations, grid_times, on_grid)
 from tbmpc_cli.logs.reader import RawLog, TopicMessages, read_log
+from tbmpc_cli.logs.states import wxyz_to_xyzw
 
 #: types listed but never read (their payloads are large and carry no state)
 BULKY_TYPES = frozenset({
@@ -140,8 +141,8 @@ def _columns_of_messages(msgs: list[Any]) -> tuple[dict[str, np.ndarray], dict[s
 
 def topic_data(path: Path, tm: TopicMessages, ref_ns: int) -> TopicData:
     """Decode (at most :data:`MAX_DECODE` messages of) one topic into numeric columns."""
-    n = int(tm.count) if hasattr(tm, "count") else len(tm.data)
-    if getattr(tm, "columns", None) is not None:  # ULog: columns already
+    n = tm.count
+    if tm.columns is not None:  # ULog: columns already
         cols = {k: np.asarray(v) for k, v in tm.columns.items()}
         kinds = {k: ("f" if v.dtype.kind == "f" else "i") for k, v in cols.items()}
         t = (np.asarray(tm.log_ns, dtype=np.int64) - ref_ns) * 1e-9
@@ -262,11 +263,9 @@ def _by_role(topics: list[TopicData], role: str) -> list[TopicData]:
 def _quat_xyzw(td: TopicData, role: dict[str, str]) -> np.ndarray:
     c = td.columns
     if "q" in role:
-        q = np.stack([c["q[1]"], c["q[2]"], c["q[3]"], c["q[0]"]], axis=1)
-    else:
-        pre = POSE_FIELDS[td.msgtype][1] + "."
-        q = np.stack([c[pre + k] for k in "xyzw"], axis=1)
-    return q
+        return wxyz_to_xyzw(np.stack([c[f"q[{i}]"] for i in range(4)], axis=1))
+    pre = POSE_FIELDS[td.msgtype][1] + "."
+    return np.stack([c[pre + k] for k in "xyzw"], axis=1)
 
 
 def _motion(pos: TopicData, pos_role: dict[str, str], att: TopicData, att_role: dict[str, str],
