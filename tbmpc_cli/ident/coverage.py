@@ -61,11 +61,11 @@ from tbmpc_cli.ident.errors import IdentError
 from tbmpc_cli.ident.hull import (
     Disturbance,
     _margin,
-    box_corners,
     check_cloud,
     disturbance_from_points,
     hull,
     hull_candidates,
+    plus_box,
     trim,
     vertex_index,
 )
@@ -145,8 +145,7 @@ def box_distance(V: np.ndarray, points: np.ndarray, shape: np.ndarray) -> np.nda
         return d
     half = 0.5 * (V.max(axis=0) - V.min(axis=0))
     c = float(np.mean(half / shape)) or 1.0  # a box of W's size: a well-conditioned hull for Qhull
-    S = (V[:, None, :] + c * box_corners(shape)[None, :, :]).reshape(-1, V.shape[1])
-    H = Polytope.from_points(S).H
+    H = Polytope.from_points(plus_box(V, c * shape)).H
     hW = (H @ V.T).max(axis=1)
     hB = np.abs(H) @ shape
     d[out] = np.maximum(0.0, ((_dot(pts[out], H) - hW) / hB).max(axis=1))
@@ -157,7 +156,7 @@ def construct(points: np.ndarray, trim_quantile: float, margin: np.ndarray) -> P
     """W made from ``points`` as :func:`disturbance_from_points` makes it (without its report)."""
     V = hull_candidates(trim(points, trim_quantile))
     if np.any(margin > 0):
-        V = (V[:, None, :] + box_corners(margin)[None, :, :]).reshape(-1, V.shape[1])
+        V = plus_box(V, margin)
     return hull(V)
 
 
@@ -182,11 +181,10 @@ def loo_outside_count(points: np.ndarray, margin: np.ndarray | None = None) -> i
         return int(np.sum(counts[inverse.ravel()[v1]] == 1))
     rest = np.delete(pts, v1, axis=0)
     layer2 = rest[vertex_index(rest)] if len(rest) else rest[:0]
-    corners = box_corners(m)
     n_out = 0
     for i in range(len(v1)):
         others = np.vstack([pts[np.delete(v1, i)], layer2])
-        W = hull((others[:, None, :] + corners[None, :, :]).reshape(-1, pts.shape[1]))
+        W = hull(plus_box(others, m))
         n_out += int(outside(W, pts[v1[i]])[0])
     return n_out
 
@@ -278,7 +276,7 @@ def disturbance_with_coverage(
         out_W = out_plain = 0
         for f, V in zip(folds, train):
             plain_f = hull(V)
-            W_f = hull((V[:, None, :] + box_corners(margin)[None, :, :]).reshape(-1, 3)) if np.any(margin > 0) else plain_f
+            W_f = hull(plus_box(V, margin)) if np.any(margin > 0) else plain_f
             out_W += int(outside(W_f, pts[f]).sum())
             out_plain += int(outside(plain_f, pts[f]).sum())
         rep["block"] = {"by": by, "folds": len(folds), **_counts(len(pts), out_W, out_plain)}

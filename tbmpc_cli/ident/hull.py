@@ -142,6 +142,12 @@ def box_corners(margin: np.ndarray) -> np.ndarray:
     return np.array(list(product((-1.0, 1.0), repeat=len(m)))) * m
 
 
+def plus_box(points: np.ndarray, margin: np.ndarray) -> np.ndarray:
+    """Every point plus every corner of the box {|w_j| <= m_j}: conv of these is conv(points) ⊕ box."""
+    V = np.asarray(points, dtype=float)
+    return (V[:, None, :] + box_corners(margin)[None, :, :]).reshape(-1, V.shape[1])
+
+
 def disturbance_from_points(
     points: np.ndarray,
     *,
@@ -162,7 +168,7 @@ def disturbance_from_points(
         notes.append(str(W.note))
     if np.any(m > 0):
         V = W.vertices if W.vertices is not None else used
-        W = hull((V[:, None, :] + box_corners(m)[None, :, :]).reshape(-1, 3))
+        W = hull(plus_box(V, m))
         notes.append(f"inflated by the box |w_j| <= [{', '.join(f'{v:.4g}' for v in m)}]")
     if trim_quantile > 0:
         notes.append(f"trimmed: {len(pts) - len(used)} of {len(pts)} residuals outside W (quantile {trim_quantile:g})")
