@@ -186,7 +186,7 @@ def _guard(c: Context, stages: list["Stage"]) -> None:
                 outs.append(out_dir(p, "build", "the figures", files=figure_names("png")))
             else:
                 outs.append(out_file(p, "build", p.suffix, _KINDS.get(p.suffix, "an output")))
-    inputs = [*c.logs, *([c.validation_log] if c.cfg.run.validation.log else []), c.cfg.path]
+    inputs = [*c.logs, *_holdout(c), c.cfg.path]
     guard_outputs(outs, inputs)
 
 
