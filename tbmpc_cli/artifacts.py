@@ -155,14 +155,29 @@ def _remove_stale_temps(target: Path) -> None:
                 if not target.exists() and not target.is_symlink():
                     q.rename(target)
                 else:
-                    shutil.rmtree(q) if q.is_dir() and not q.is_symlink() else q.unlink()
+                    _remove(q)
             continue
         if not rest.endswith(".tmp"):
             continue
         pid = rest.split("-", 1)[0]
         if pid.isdigit() and not _pid_alive(int(pid)) and int(pid) != os.getpid():
             with contextlib.suppress(OSError):
-                shutil.rmtree(q) if q.is_dir() and not q.is_symlink() else q.unlink()
+                _remove(q)
+
+
+def _remove(q: Path) -> None:
+    """Remove a file, a link or a whole folder."""
+    if q.is_dir() and not q.is_symlink():
+        shutil.rmtree(q)
+    else:
+        q.unlink()
+
+
+def _cannot_write_here(name: str, target: Path, err: OSError) -> ArtifactError:
+    """The error for a ``target`` that cannot be made: names the parent that is a file, if one is."""
+    blocker = next((q for q in target.parents if q.exists() and not q.is_dir()), None)
+    why = f"{blocker} is a file, not a folder" if blocker is not None else describe_os_error(err)
+    return ArtifactError(f"{name}: cannot write here ({why}); give another output path")
 
 
 def _refuse_non_regular(target: Path, directory: bool, option: str = "") -> None:
@@ -177,9 +192,7 @@ def _refuse_non_regular(target: Path, directory: bool, option: str = "") -> None
                                 "(nothing was written)") from None
         return
     except OSError as err:  # ENOTDIR: a parent is a file
-        blocker = next((q for q in target.parents if q.exists() and not q.is_dir()), None)
-        why = f"{blocker} is a file, not a folder" if blocker is not None else describe_os_error(err)
-        raise ArtifactError(f"{name}: cannot write here ({why}); give another output path") from err
+        raise _cannot_write_here(name, target, err) from err
     if stat.S_ISDIR(st.st_mode):
         if not directory:
             raise ArtifactError(f"{name}: is a directory; give another output path, a file name (nothing was written)")
@@ -206,11 +219,11 @@ def atomic_path(path: str | Path, *, directory: bool = False) -> Iterator[Path]:
     """
     target = Path(path)
     _refuse_non_regular(target, directory)
-    created: list[Path] = []  # folders made here, deepest last
+    created: list[Path] = []  # folders made here, deepest first
     try:
         missing = [q for q in [target.parent, *target.parent.parents] if not q.exists()]
         target.parent.mkdir(parents=True, exist_ok=True)
-        created = list(reversed(missing))
+        created = missing
         _remove_stale_temps(target)
         prefix = f".{target.name}.{os.getpid()}-"
         if directory:
@@ -223,9 +236,7 @@ def atomic_path(path: str | Path, *, directory: bool = False) -> Iterator[Path]:
             os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; artifacts get the usual mode
     except OSError as err:  # a parent that is a file, no permission, a full disk ...
         _remove_created(created)
-        blocker = next((q for q in target.parents if q.exists() and not q.is_dir()), None)
-        why = f"{blocker} is a file, not a folder" if blocker is not None else describe_os_error(err)
-        raise ArtifactError(f"{target}: cannot write here ({why}); give another output path") from err
+        raise _cannot_write_here(str(target), target, err) from err
     try:
         yield tmp
         if directory:
@@ -254,8 +265,8 @@ def atomic_path(path: str | Path, *, directory: bool = False) -> Iterator[Path]:
 
 
 def _remove_created(created: Sequence[Path]) -> None:
-    """Remove the folders a failed write made (deepest first; only while empty)."""
-    for q in reversed(created):
+    """Remove the folders a failed write made (``created`` deepest first; only while empty)."""
+    for q in created:
         try:
             q.rmdir()
         except OSError:
