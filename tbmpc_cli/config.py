@@ -70,9 +70,14 @@ class PoseTopic:
 
     def _check(self, where: str) -> None:
         _require(all(s in (-1.0, 1.0) for s in self.signs), f"{where}.signs", "each sign must be 1 or -1")
-        _require(self.max_speed > 0, f"{where}.max_speed", "must be > 0")
-        _require(0 < self.glitch_window <= 1.0, f"{where}.glitch_window", "must be > 0 and <= 1 s")
-        _require(self.frozen_samples >= 2, f"{where}.frozen_samples", "must be >= 2")
+        _check_position_stream(self, where)
+
+
+def _check_position_stream(t: "PoseTopic | PositionTopic", where: str) -> None:
+    """The glitch and frozen-stream keys that log.pose and log.position share."""
+    _require(t.max_speed > 0, f"{where}.max_speed", "must be > 0")
+    _require(0 < t.glitch_window <= 1.0, f"{where}.glitch_window", "must be > 0 and <= 1 s")
+    _require(t.frozen_samples >= 2, f"{where}.frozen_samples", "must be >= 2")
 
 
 @dataclass(frozen=True)
@@ -91,9 +96,7 @@ class PositionTopic:
     clock_offset: float = 0.0
 
     def _check(self, where: str) -> None:
-        _require(self.max_speed > 0, f"{where}.max_speed", "must be > 0")
-        _require(0 < self.glitch_window <= 1.0, f"{where}.glitch_window", "must be > 0 and <= 1 s")
-        _require(self.frozen_samples >= 2, f"{where}.frozen_samples", "must be >= 2")
+        _check_position_stream(self, where)
 
 
 @dataclass(frozen=True)
