@@ -191,11 +191,28 @@ CASES: dict[str, Case] = {
 }
 
 
-def _stage(d: Path, case: Case) -> None:
+def _copy_from_build(d: Path, names: tuple[str, ...]) -> None:
     src = pristine_build()
-    for n in case.needs:
+    for n in names:
         (shutil.copytree if (src / n).is_dir() else shutil.copy2)(src / n, d / n)
+
+
+def _stage(d: Path, case: Case) -> None:
+    _copy_from_build(d, case.needs)
     case.setup(d)
+
+
+@pytest.fixture
+def ds_work(tmp_path: Path) -> Path:
+    """A work folder holding the pristine build's dataset.npz and dataset.json."""
+    d = tmp_path / "work"
+    d.mkdir()
+    _copy_from_build(d, DS)
+    return d
+
+
+def _identify(d: Path, out: Path):
+    return invoke("identify", d / "dataset.npz", "--config", CONFIG, "--out", out)
 
 
 @pytest.mark.parametrize("name", CASES)
@@ -213,54 +230,46 @@ def test_output_that_would_destroy_an_input_is_refused(tmp_path: Path, name: str
     assert not temp_leftovers(d)
 
 
-def test_a_fifo_is_never_replaced_nor_opened(tmp_path: Path) -> None:
+def test_a_fifo_is_never_replaced_nor_opened(ds_work: Path) -> None:
     """--out naming a FIFO: refused before anything is read from or written to it (no hang), still a FIFO."""
-    d = tmp_path / "work"
-    d.mkdir()
-    _stage(d, Case(DS, lambda d: [], lambda d: ()))
+    d = ds_work
     fifo = d / "model.json"
     os.mkfifo(fifo)
-    r = invoke("identify", d / "dataset.npz", "--config", CONFIG, "--out", fifo)
+    r = _identify(d, fifo)
     assert_user_error(r, "--out", str(fifo), "a FIFO", "only regular files")
     assert stat.S_ISFIFO(os.lstat(fifo).st_mode)
     assert not temp_leftovers(d)
 
 
-def test_a_device_node_is_never_replaced(tmp_path: Path) -> None:
+def test_a_device_node_is_never_replaced(ds_work: Path) -> None:
     """--out a link to /dev/null (as root, a rename would replace the device for the whole machine)."""
-    d = tmp_path / "work"
-    d.mkdir()
-    _stage(d, Case(DS, lambda d: [], lambda d: ()))
+    d = ds_work
     link = d / "model.json"
     link.symlink_to("/dev/null")
-    r = invoke("identify", d / "dataset.npz", "--config", CONFIG, "--out", link)
+    r = _identify(d, link)
     assert_user_error(r, "--out", str(link), "a device node")
     assert link.is_symlink() and stat.S_ISCHR(os.stat("/dev/null").st_mode)
 
 
-def test_a_broken_link_is_not_replaced(tmp_path: Path) -> None:
-    d = tmp_path / "work"
-    d.mkdir()
-    _stage(d, Case(DS, lambda d: [], lambda d: ()))
+def test_a_broken_link_is_not_replaced(ds_work: Path) -> None:
+    d = ds_work
     link = d / "model.json"
     link.symlink_to(d / "nowhere.json")
-    r = invoke("identify", d / "dataset.npz", "--config", CONFIG, "--out", link)
+    r = _identify(d, link)
     assert_user_error(r, "--out", str(link), "broken symbolic link")
     assert link.is_symlink()
 
 
-def test_an_ordinary_output_is_still_replaced(tmp_path: Path) -> None:
+def test_an_ordinary_output_is_still_replaced(ds_work: Path) -> None:
     """The control: an existing regular --out that is no input is replaced (atomically), and a symbolic
     link to a regular file that is no input is replaced by the new file (its target kept)."""
-    d = tmp_path / "work"
-    d.mkdir()
-    _stage(d, Case(DS, lambda d: [], lambda d: ()))
+    d = ds_work
     (d / "model.json").write_text("old")
     keep = d / "elsewhere.json"
     keep.write_text("target")
     (d / "m2.json").symlink_to(keep)
     for out in (d / "model.json", d / "m2.json"):
-        r = invoke("identify", d / "dataset.npz", "--config", CONFIG, "--out", out)
+        r = _identify(d, out)
         assert r.exit_code == 0, r.stderr
         assert out.is_file() and not out.is_symlink() and out.read_text().startswith("{")
     assert keep.read_text() == "target"
