@@ -38,7 +38,8 @@ from typing import Optional
 
 import numpy as np
 
-from tbmpc_cli.logs.states import frame_matrix, local_quadratic, nlerp, quat_to_matrix, rot_z
+from tbmpc_cli.logs.states import (FRD_TO_FLU, NED_TO_ENU, frame_matrix, heading_tilts, local_quadratic, nlerp,
+                                   rotate_to_heading, world_attitude, yaw_of)
 from tbmpc_cli.logs.timebase import hold_index
 
 GRID_DT = 0.05
@@ -57,8 +58,6 @@ MAX_LAG = 1.0
 MIN_COMMAND_CORR = 0.3
 GRAVITY = 9.81
 
-NED_M = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-FRD_B = np.diag([1.0, -1.0, -1.0])
 
 
 @dataclass(frozen=True)
@@ -78,7 +77,7 @@ def _enu(up: str) -> Candidate:
     return Candidate("enu", up, M, M.T.copy())
 
 
-CANDIDATES = (_enu("z"), _enu("y"), _enu("x"), Candidate("ned", "z", NED_M, FRD_B))
+CANDIDATES = (_enu("z"), _enu("y"), _enu("x"), Candidate("ned", "z", NED_TO_ENU, FRD_TO_FLU))
 
 
 @dataclass
@@ -154,16 +153,9 @@ def on_grid(m: Motion, c: Candidate, tg: np.ndarray) -> Grid:
         _, vw, used = local_quadratic(m.t_p, p, tg, VELOCITY_HALF_WIDTH)
         vw[used < 3] = np.nan
     _, aw, _ = local_quadratic(tg, np.nan_to_num(vw), tg, ACCEL_HALF_WIDTH)
-    R = c.M @ quat_to_matrix(nlerp(m.q, m.t_q, tg)) @ c.B
-    psi = np.arctan2(R[:, 1, 0], R[:, 0, 0])
-    cs, sn = np.cos(psi), np.sin(psi)
-    Rz = np.zeros((len(tg), 3, 3))
-    Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1], Rz[:, 2, 2] = cs, sn, -sn, cs, 1.0  # Rz(−ψ)
-    Rh = Rz @ R
-    pitch = np.arcsin(np.clip(-Rh[:, 2, 0], -1.0, 1.0))
-    roll = np.arctan2(Rh[:, 2, 1], Rh[:, 2, 2])
-    ah = np.einsum("nij,nj->ni", Rz, aw)
-    return Grid(tg, np.stack([pitch, -roll], axis=1), ah[:, :2], np.hypot(vw[:, 0], vw[:, 1]), vw[:, 2],
+    R = world_attitude(nlerp(m.q, m.t_q, tg), c.M, c.B)
+    ah = rotate_to_heading(aw, yaw_of(R))
+    return Grid(tg, heading_tilts(R), ah[:, :2], np.hypot(vw[:, 0], vw[:, 1]), vw[:, 2],
                 np.clip(R[:, 2, 2], -1.0, 1.0))
 
 
