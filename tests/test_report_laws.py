@@ -37,7 +37,7 @@ def accepted_jumps(law: str) -> int:
     art = ch.paper_controller()
     art.law = law
     art = art.without_time_limit()
-    lo, hi = art.waypoint_range
+    lo, hi = art.tracking.theta_lo, art.tracking.theta_hi  # the tracking law's range, for both laws
     pts = np.linspace(lo, hi, 15)[1:-1]
     ctl = TubeMPC(art, axis="x")
     n = 0

@@ -130,8 +130,11 @@ class ControllerArtifact:
 
     @property
     def waypoint_range(self) -> tuple[float, float]:
-        """The admissible waypoints [θ_lo, θ_hi] of the tracking law (steady states in λ_t (X̄ × Ū))."""
-        return self.tracking.theta_lo, self.tracking.theta_hi
+        """Admissible waypoints of the law: [θ_lo, θ_hi] (tracking: steady states in λ_t (X̄ × Ū)) or the
+        position range of X̄ (paper, where a waypoint must also be reachable within N steps)."""
+        if self.law == "tracking":
+            return self.tracking.theta_lo, self.tracking.theta_hi
+        return float(self.x_lo[0]), float(self.x_hi[0])
 
     def condensed(self) -> CondensedQP:
         """The nominal QP of this artifact's law in condensed form (:mod:`.condensed`)."""

@@ -31,8 +31,9 @@ class LawAcceptance:
 
 
 def jump_grid(art: ControllerArtifact, n: int = 13) -> np.ndarray:
-    """n points spread over the interior of the admissible range (its ends excluded)."""
-    lo, hi = art.waypoint_range
+    """n points spread over the interior of the tracking law's admissible range (its ends excluded),
+    whichever law ``art`` flies."""
+    lo, hi = art.tracking.theta_lo, art.tracking.theta_hi
     return np.linspace(lo, hi, n + 2)[1:-1]
 
 

@@ -141,11 +141,8 @@ class TubeMPC:
 
     @property
     def waypoint_range(self) -> tuple[float, float]:
-        """Admissible waypoints: [θ_lo, θ_hi] (tracking) or the position range of X̄ (paper, where a
-        waypoint must also be reachable within N steps)."""
-        if self.law == "tracking":
-            return self.art.waypoint_range
-        return float(self.art.x_lo[0]), float(self.art.x_hi[0])
+        """Admissible waypoints of the law (:attr:`ControllerArtifact.waypoint_range`)."""
+        return self.art.waypoint_range
 
     # ------------------------------------------------------------------ API
 
