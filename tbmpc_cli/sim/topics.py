@@ -36,18 +36,16 @@ from dataclasses import dataclass, field
 from typing import Any, Optional
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from tbmpc_cli.config import Config
 from tbmpc_cli.logs.messages import typestore
 from tbmpc_cli.logs.record import FlightRecord
-from tbmpc_cli.logs.states import frame_matrix, quat_to_matrix
+from tbmpc_cli.logs.states import FRD_TO_FLU, NED_TO_ENU, frame_matrix, quat_to_matrix
 from tbmpc_cli.logs.writer import ExtraTopic, POSE_TYPES
 from tbmpc_cli.sim.errors import SimError
 from tbmpc_cli.sim.px4_msgs import px4_type
 
-#: NED <-> ENU (symmetric and its own inverse) and FRD <-> FLU
-NED_TO_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
-FRD_TO_FLU = np.diag([1.0, -1.0, -1.0])
 #: the boot time of the simulated PX4 (its ``timestamp`` fields count µs from boot)
 BOOT_OFFSET_S = 10.0
 _PATH = re.compile(r"^-?[A-Za-z_][A-Za-z0-9_]*(\[\d+\])?(\.[A-Za-z_][A-Za-z0-9_]*(\[\d+\])?)*$")
@@ -236,30 +234,11 @@ def ingest_frame(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
 
 
 def matrix_to_quat_wxyz(R: np.ndarray) -> np.ndarray:
-    """(n, 3, 3) rotation matrices -> (n, 4) unit quaternions (w, x, y, z), w ≥ 0 (Shepperd 1978:
-    the largest of 1 + tr R, 1 + 2R_ii − tr R picks the well-conditioned formula)."""
-    R = np.asarray(R, dtype=float).reshape(-1, 3, 3)
-    tr = np.trace(R, axis1=1, axis2=2)
-    cand = np.stack([1 + tr, 1 + 2 * R[:, 0, 0] - tr, 1 + 2 * R[:, 1, 1] - tr, 1 + 2 * R[:, 2, 2] - tr], axis=1)
-    k = np.argmax(cand, axis=1)
-    q = np.empty((len(R), 4))
-    for i in range(4):
-        m = k == i
-        if not m.any():
-            continue
-        Rm, s = R[m], 2.0 * np.sqrt(cand[m, i])
-        a01, a02, a12 = Rm[:, 0, 1], Rm[:, 0, 2], Rm[:, 1, 2]
-        b10, b20, b21 = Rm[:, 1, 0], Rm[:, 2, 0], Rm[:, 2, 1]
-        if i == 0:
-            q[m] = np.stack([s / 4, (b21 - a12) / s, (a02 - b20) / s, (b10 - a01) / s], axis=1)
-        elif i == 1:
-            q[m] = np.stack([(b21 - a12) / s, s / 4, (a01 + b10) / s, (a02 + b20) / s], axis=1)
-        elif i == 2:
-            q[m] = np.stack([(a02 - b20) / s, (a01 + b10) / s, s / 4, (a12 + b21) / s], axis=1)
-        else:
-            q[m] = np.stack([(b10 - a01) / s, (a02 + b20) / s, (a12 + b21) / s, s / 4], axis=1)
-    q *= np.where(q[:, :1] < 0, -1.0, 1.0)
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
+    """(n, 3, 3) rotation matrices -> (n, 4) unit quaternions (w, x, y, z), w ≥ 0
+    (:meth:`scipy.spatial.transform.Rotation.from_matrix`)."""
+    xyzw = Rotation.from_matrix(np.asarray(R, dtype=float).reshape(-1, 3, 3)).as_quat()
+    q = np.column_stack([xyzw[:, 3], xyzw[:, :3]])
+    return q * np.where(q[:, :1] < 0, -1.0, 1.0)
 
 
 # --------------------------------------------------------------------------- the layout
