@@ -32,7 +32,7 @@ from tbmpc_cli.config import load_config  # noqa: E402
 from tbmpc_cli.ident.data import load_inputs, select_axes  # noqa: E402
 from tbmpc_cli.ident.coverage import disturbance_set  # noqa: E402
 from tbmpc_cli.ident.identify import identify  # noqa: E402
-from tbmpc_cli.ident.sweep import sweep_alpha_beta, sweep_naive  # noqa: E402
+from tbmpc_cli.ident.sweep import HullOptions, sweep_alpha_beta, sweep_naive  # noqa: E402
 from tbmpc_cli.sets.design import design_sets  # noqa: E402
 from tbmpc_cli.errors import TbmpcError  # noqa: E402
 
@@ -82,10 +82,10 @@ def main() -> int:
 
     cells = fast2.cells[:: max(1, len(fast2.cells) // args.cells_pipeline)][: args.cells_pipeline]
     t0 = time.perf_counter()
+    hull = HullOptions.from_config(cfg)  # the pipeline's W of a cell, as the sweep builds it
     for c in cells:
         m = identify(ds, cfg, alpha=c.alpha, beta=c.beta, axes=axes).model
-        ic = cfg.identification  # the pipeline's W of the cell (as the sweep builds it)
-        W = disturbance_set(ds, m, axes, inflate=ic.inflate if ic.coverage is None else None, coverage=ic.coverage).W
+        W = disturbance_set(ds, m, axes, trim_quantile=hull.trim_quantile, inflate=hull.inflate, coverage=hull.coverage).W
         try:
             design_sets(m, W, cfg.controller, cfg.constraints, cfg.sets)
         except TbmpcError:
