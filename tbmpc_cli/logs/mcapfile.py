@@ -357,15 +357,33 @@ def _partial_chunk(buf: memoryview, at: int, stop: int, wanted_ids: frozenset[in
         raise _Corrupt("the chunk header is cut")
     raw = bytes(buf[q:stop])
     if compression == "zstd":
-        data = zstandard.ZstdDecompressor().decompressobj().decompress(raw)
+        data = _zstd_prefix(raw, usize)
     elif compression == "lz4":
-        data = lz4.frame.LZ4FrameDecompressor().decompress(raw)
+        data = lz4.frame.LZ4FrameDecompressor().decompress(raw, max_length=usize)
     elif compression == "":
         data = raw
     else:
         raise _Corrupt(f"unsupported chunk compression '{compression}'")
     data = data[:usize]
     return _records(memoryview(data), wanted_ids, known_ids, partial=True), len(data), usize
+
+
+#: compressed bytes fed to the zstd stream decoder at a time: one piece expands to at most
+#: 256 zstd blocks (RLE blocks of 4 bytes each), 32 MiB, so a crafted chunk cannot make the salvage
+#: allocate much beyond the chunk's declared size
+_ZSTD_PIECE = 1024
+
+
+def _zstd_prefix(raw: bytes, usize: int) -> bytes:
+    """The decompressed prefix of a cut zstd stream, stopped once ``usize`` bytes (the chunk's declared
+    size) are out."""
+    d = zstandard.ZstdDecompressor().decompressobj()
+    out = bytearray()
+    for i in range(0, len(raw), _ZSTD_PIECE):
+        out += d.decompress(raw[i : i + _ZSTD_PIECE])
+        if len(out) >= usize:
+            break
+    return bytes(out)
 
 
 def _records(view: memoryview, wanted_ids: frozenset[int], known_ids: frozenset[int], partial: bool) -> _ChunkResult:
