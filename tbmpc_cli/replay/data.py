@@ -62,3 +62,6 @@ class AxisTrace:
 
 
 SECTIONS = ("disturbance", "tube", "state_constraints", "input_constraints")
+#: file stems of the replay's figures (tbmpc_cli.replay.figures.draw_figures; Fig. 3 needs both axes), here so
+#: that naming them does not import matplotlib
+FIGURES = ("fig1_disturbance", "fig2_tube", "fig3_trajectory", "fig4_x", "fig4_y")

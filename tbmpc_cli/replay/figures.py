@@ -38,13 +38,11 @@ from tbmpc_cli.artifacts import atomic_path
 from tbmpc_cli.controller.artifact import ControllerArtifact
 from tbmpc_cli.errors import TbmpcError
 from tbmpc_cli.replay.checks import TOLERANCE, polytope_distance
-from tbmpc_cli.replay.data import AxisTrace
+from tbmpc_cli.replay.data import FIGURES, AxisTrace
 from tbmpc_cli.sets.mrpi import MRPI
 from tbmpc_cli.sets.polytope import Polytope
 
 FORMATS = ("png", "svg")
-#: file stems written by :func:`draw_figures`
-FIGURES = ("fig1_disturbance", "fig2_tube", "fig3_trajectory", "fig4_x", "fig4_y")
 STATE_LABELS = ("position [m]", "speed [m/s]", "angle [rad]")
 AXIS_STYLE = {"x": {"color": "tab:blue", "marker": "o"}, "y": {"color": "tab:orange", "marker": "^"}}
 DPI = 110

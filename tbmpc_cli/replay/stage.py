@@ -37,7 +37,7 @@ from tbmpc_cli.logs.dataset import Dataset
 from tbmpc_cli.logs.ingest import ingest_logs
 from tbmpc_cli.logs.reader import read_log
 from tbmpc_cli.replay.checks import TOLERANCE, check_flight, disturbances
-from tbmpc_cli.replay.data import SECTIONS, AxisTrace, Section
+from tbmpc_cli.replay.data import FIGURES, SECTIONS, AxisTrace, Section
 from tbmpc_cli.replay.errors import ReplayError
 from tbmpc_cli.replay.nominal import (
     HEADING_FRAME,
@@ -52,8 +52,6 @@ from tbmpc_cli.replay.nominal import (
 )
 
 SCHEMA = "tbmpc.replay/1"
-#: the figures of :func:`tbmpc_cli.replay.figures.draw_figures` (Fig. 3 needs both axes)
-FIGURE_STEMS = ("fig1_disturbance", "fig2_tube", "fig3_trajectory", "fig4_x", "fig4_y")
 SERIES_KEYS = ("t", "X", "U", "Xbar", "Ubar", "reference", "controlled", "checked", "W_meas", "W_k")
 Warn = Optional[Callable[[str], None]]
 
@@ -85,7 +83,7 @@ class ReplayResult:
 
 def figure_names(fmt: str = "png") -> tuple[str, ...]:
     """The file names the figures of a replay may take in the figures folder."""
-    return tuple(f"{stem}.{fmt}" for stem in FIGURE_STEMS)
+    return tuple(f"{stem}.{fmt}" for stem in FIGURES)
 
 
 def _decode(raw, topic: str) -> tuple[np.ndarray, list[Any]]:
