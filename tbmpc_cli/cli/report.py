@@ -8,17 +8,7 @@ from typing import Optional
 import typer
 
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
-from tbmpc_cli.artifacts import guard_outputs, out_dir, out_file
-from tbmpc_cli.replay.report import OPTIONAL_JSON, ReportError, ReportResult, write_report
-from tbmpc_cli.replay.stage import figure_names
-
-
-def _inputs(build_dir: Path, redraw: bool) -> list[Path]:
-    """What the report reads from the build directory (the figures only when they are not redrawn)."""
-    found = [build_dir / n for n in ("sets.json", "replay.json", *OPTIONAL_JSON, "heatmap.png")]
-    if not redraw and (build_dir / "figures").is_dir():
-        found += sorted(q for q in (build_dir / "figures").iterdir() if q.suffix in (".png", ".svg"))
-    return found
+from tbmpc_cli.replay.report import ReportError, ReportResult, write_report
 
 
 def _human(r: ReportResult) -> str:
@@ -53,12 +43,5 @@ def report_cmd(
     """
     if no_html and html_path is not None:
         raise ReportError("--html and --no-html exclude each other; give one of them")
-    md = out_path if out_path is not None else build_dir / "report.md"
-    html = None if no_html else (html_path if html_path is not None else md.with_suffix(".html"))
-    guard_outputs([out_file(md, "--out", (".md", ".markdown"), "the Markdown report"),
-                   out_file(html, "--html", (".html", ".htm"), "the HTML report"),
-                   out_file(md.parent / "terminal_sets.png", "--out", ".png", "the terminal-sets figure"),
-                   out_dir(md.parent / "figures", "--redraw", "the figures", files=figure_names("png")) if redraw else None],
-                  _inputs(build_dir, redraw))
     result = write_report(build_dir, out_path, html_path, html_page=not no_html, redraw=redraw)
     out.result(result.summary(), _human(result))

@@ -45,7 +45,8 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from tbmpc_cli import paper
-from tbmpc_cli.artifacts import Artifact, atomic_paths, describe_os_error, load_json_artifact, sha256_file
+from tbmpc_cli.artifacts import (Artifact, atomic_paths, describe_os_error, guard_outputs, load_json_artifact, out_dir,
+                                 out_file, sha256_file)
 from tbmpc_cli.errors import TbmpcError
 from tbmpc_cli.replay.data import SECTIONS, AxisTrace, Section
 from tbmpc_cli.controller.artifact import SCHEMA as CONTROLLER_SCHEMA
@@ -832,24 +833,37 @@ def _terminal_sets_figure(b: Build):
         raise ReportError(f"{b.folder / 'sets.json'}: cannot draw the terminal sets ({err})") from err
 
 
+def report_inputs(build_dir: Path, redraw: bool) -> list[Path]:
+    """What the report reads from the build directory (the figures only when they are not redrawn)."""
+    found = [build_dir / n for n in ("sets.json", "replay.json", *OPTIONAL_JSON, "heatmap.png")]
+    if not redraw and (build_dir / "figures").is_dir():
+        found += sorted(q for q in (build_dir / "figures").iterdir() if q.suffix in (".png", ".svg"))
+    return found
+
+
 def write_report(build_dir: str | Path, out: str | Path | None = None, html_out: str | Path | None = None,
                  *, html_page: bool = True, redraw: bool = False) -> ReportResult:
     """``tbmpc report``: read ``build_dir``, write ``out`` (default ``build_dir/report.md``) and, unless
     ``html_page`` is False, ``html_out`` (default: ``out`` with ``.html``). Both are rendered before
     either is written, and each is written atomically. With ``redraw``, Figs. 1–4 are first drawn
-    again from replay.json's series into ``figures/`` beside ``out`` and the report shows those."""
+    again from replay.json's series into ``figures/`` beside ``out`` and the report shows those.
+    Every output goes through :func:`tbmpc_cli.artifacts.guard_outputs` before anything is read."""
+    from tbmpc_cli.replay.stage import figure_names
+
     md_path = Path(out) if out is not None else Path(build_dir) / "report.md"
-    fig_dir = None
-    if redraw:
-        fig_dir = md_path.parent / "figures"
+    html_path = (Path(html_out) if html_out is not None else md_path.with_suffix(".html")) if html_page else None
+    fig_path = md_path.parent / "terminal_sets.png"
+    fig_dir = md_path.parent / "figures" if redraw else None
+    guard_outputs([out_file(md_path, "--out", (".md", ".markdown"), "the Markdown report"),
+                   out_file(html_path, "--html", (".html", ".htm"), "the HTML report"),
+                   out_file(fig_path, "--out", ".png", "the terminal-sets figure"),
+                   out_dir(fig_dir, "--redraw", "the figures", files=figure_names("png"))],
+                  report_inputs(Path(build_dir), redraw))  # also refuses the two pages being one file
+    if fig_dir is not None:
         redraw_figures(build_dir, fig_dir)
     b = read_build(build_dir, fig_dir)
-    fig_path = md_path.parent / "terminal_sets.png"
     b.images["terminal_sets"] = fig_path
     figure = _terminal_sets_figure(b)
-    html_path = (Path(html_out) if html_out is not None else md_path.with_suffix(".html")) if html_page else None
-    if html_path is not None and html_path.resolve() == md_path.resolve():
-        raise ReportError(f"{md_path}: the Markdown and HTML reports cannot be the same file; give --html another name")
     blocks = compose(b)
     md_text = render_markdown(blocks, md_path.parent)
     pages = [path for path in (md_path, html_path) if path is not None]
