@@ -343,12 +343,11 @@ def _mime(path: Path) -> str:
     return "image/svg+xml" if path.suffix == ".svg" else "image/png"
 
 
-def _stale(folder: Path, name: str, doc: Artifact | None) -> list[str]:
-    """Inputs recorded in ``doc`` that are files of this build directory with another sha256 now."""
-    if doc is None:
-        return []
+def _stale(folder: Path, name: str, inputs: Any) -> list[str]:
+    """Of the ``inputs`` recorded in artifact ``name``, those that are files of this build directory
+    with another sha256 now."""
     notes = []
-    for rec in doc.get("inputs") or []:
+    for rec in inputs if isinstance(inputs, list) else []:
         if not isinstance(rec, dict) or not isinstance(rec.get("path"), str):
             continue
         local = folder / Path(rec["path"]).name
@@ -402,11 +401,11 @@ def read_build(folder: str | Path, figures: str | Path | None = None) -> Build:
             b.missing[name] = why
         else:
             b.images[stem] = p
-    b.stale = _stale(root, "sets.json", sets_doc)
-    if replay is not None:
-        b.stale += _stale(root, "replay.json", load_json_artifact(replay_path, REPLAY_SCHEMA))
+    b.stale = _stale(root, "sets.json", sets_doc.get("inputs"))
+    if replay is not None:  # its recorded inputs, not the file parsed a second time
+        b.stale += _stale(root, "replay.json", replay.inputs)
     for name, doc in b.optional.items():
-        b.stale += _stale(root, name, doc)
+        b.stale += _stale(root, name, doc.get("inputs") if doc is not None else None)
     return b
 
 
