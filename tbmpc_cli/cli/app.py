@@ -185,15 +185,13 @@ def command(fn: Callable[..., Any]) -> Callable[..., Any]:
         except KeyboardInterrupt:
             typer.echo("interrupted; earlier artifacts are untouched", err=True)
             raise typer.Exit(130) from None
-        except Exception as err:  # a bug: say so in one line
-            line = _input_error(err)
-            if line is not None:
-                if out.debug:
-                    traceback.print_exc()
-                typer.echo(f"error: {line}", err=True)
-                raise typer.Exit(2) from None
+        except Exception as err:  # an input or machine error (exit 2), else a bug: one line either way
             if out.debug:
                 traceback.print_exc()
+            line = _input_error(err)
+            if line is not None:
+                typer.echo(f"error: {line}", err=True)
+                raise typer.Exit(2) from None
             typer.echo(
                 f"internal error: {type(err).__name__}: {err} (a bug in tbmpc; rerun with --debug for the traceback)",
                 err=True,
