@@ -127,12 +127,13 @@ def is_disk_error(err: BaseException) -> bool:
 
 
 def _pid_alive(pid: int) -> bool:
+    """False only when no process ``pid`` exists (another user's process, or a pid out of range, counts as alive)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except (PermissionError, OverflowError, ValueError):
-        return True
+        pass
     return True
 
 
