@@ -49,6 +49,11 @@ def _doc(change: Callable[[dict[str, Any]], None]) -> dict[str, Any]:
     return doc
 
 
+def _edit_text(edit: Callable[[str], str]) -> Callable[[Path], Any]:
+    """Write the valid config, then ``edit`` its YAML text (for what a document cannot express)."""
+    return lambda p: p.write_text(edit(write_config(p, _doc(lambda d: None)).read_text()))
+
+
 def _set(path: str, value: Any) -> Callable[[dict[str, Any]], None]:
     def change(doc: dict[str, Any]) -> None:
         *parents, last = path.split(".")
@@ -74,10 +79,9 @@ BAD: dict[str, tuple[Callable[[Path], Any], tuple[str, ...]]] = {
     "missing": (lambda p: None, ("not found",)),
     "directory": (lambda p: p.mkdir(), ("directory",)),
     # limits up front (tbmpc_cli.config.check_limits and the loader), each message naming its bound
-    "duplicate_key": (lambda p: p.write_text(write_config(p, _doc(lambda d: None)).read_text() + "tau: 0.02\n"),
-                      ("key 'tau' is given twice", "lines 2 and")),
-    "duplicate_nested_key": (lambda p: p.write_text(write_config(p, _doc(lambda d: None)).read_text().replace(
-        "controller:\n", "controller:\n  N: 20\n", 1)), ("key 'controller.N' is given twice", "lines")),
+    "duplicate_key": (_edit_text(lambda t: t + "tau: 0.02\n"), ("key 'tau' is given twice", "lines 2 and")),
+    "duplicate_nested_key": (_edit_text(lambda t: t.replace("controller:\n", "controller:\n  N: 20\n", 1)),
+                             ("key 'controller.N' is given twice", "lines")),
     "huge_horizon": (lambda p: write_config(p, _doc(_set("controller.N", 100_000_000))), ("'controller.N'", "MAX_HORIZON")),
     "tiny_tau": (lambda p: write_config(p, _doc(_set("tau", 1.0e-7))), ("'tau'", "MIN_TAU")),
     "sweep_grid": (lambda p: write_config(p, _doc(_set("identification.sweep.alpha", [0.9, 0.99, 100_000]))),
@@ -85,8 +89,7 @@ BAD: dict[str, tuple[Callable[[Path], Any], tuple[str, ...]]] = {
     "directions": (lambda p: write_config(p, _doc(_set("sets.directions", 10_000_000))),
                    ("'sets.directions'", "MAX_DIRECTIONS")),
     "deep_nesting": (lambda p: p.write_text("name: " + "[" * 50_000 + "]" * 50_000 + "\n"), ("nested too deeply",)),
-    "long_integer": (lambda p: p.write_text(write_config(p, _doc(lambda d: None)).read_text().replace(
-        "tau: 0.05", "tau: " + "9" * 5000, 1)), ("5000 digits", "line 2")),
+    "long_integer": (_edit_text(lambda t: t.replace("tau: 0.05", "tau: " + "9" * 5000, 1)), ("5000 digits", "line 2")),
     "huge_integer": (lambda p: write_config(p, _doc(_set("tau", 10 ** 400))), ("'tau'", "finite number")),
     "name_escapes_build": (lambda p: write_config(p, _doc(_set("name", "../../escape"))), ("'name'", "build/")),
 }
