@@ -190,7 +190,7 @@ def test_report_without_replay_is_a_design_only_report(build, tmp_path):
     assert "check" not in rows and "No validation flight: replay.json is not in the build directory." in md
     assert "No figures: Figs. 1–4 show a validation flight" in md
     html = (root / "report.html").read_text()
-    assert "Design only: no validation flight" in html and html.count("data:image/png;base64,") == 2  # heat-map and terminal sets  # the heat-map
+    assert "Design only: no validation flight" in html and html.count("data:image/png;base64,") == 2  # heat-map and terminal sets
     res = runner.invoke(app, ["report", str(root), "--no-html"])
     assert res.exit_code == 0 and "validation flight: none (design only" in res.output
     assert "replay.json" not in res.output.split("not in the report:")[-1]
