@@ -52,51 +52,45 @@ MAX_GRID_SAMPLES = 2_000_000
 
 
 @dataclass(frozen=True)
-class PoseTopic:
-    """Motion-capture pose: geometry_msgs PoseStamped, TransformStamped or nav_msgs/Odometry."""
+class _PositionStream:
+    """What log.pose and log.position share: the topic, the glitch and frozen-stream checks, the clock offset."""
 
     topic: str
-    up_axis: Literal["x", "y", "z"] = "z"
-    #: sign of each world axis after the up-axis permutation (x, y, z), e.g. [1, -1, 1]
-    signs: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    #: a position step longer than max_speed · max(Δt, glitch_window) (m/s) is a mocap glitch
+    #: a position step longer than max_speed · max(Δt, glitch_window) (m/s) is a glitch
     max_speed: float = 5.0
     #: the shortest time (s) over which a position step is judged (bursts of stamps µs apart are not jumps)
     glitch_window: float = 0.02
-    #: this many identical consecutive poses count as a frozen mocap
+    #: this many identical consecutive positions count as a frozen stream (a frozen mocap)
     frozen_samples: int = 12
     #: added to this topic's times (s): corrects a clock offset between header stamps and receive times
     clock_offset: float = 0.0
 
     def _check(self, where: str) -> None:
-        _require(all(s in (-1.0, 1.0) for s in self.signs), f"{where}.signs", "each sign must be 1 or -1")
-        _check_position_stream(self, where)
-
-
-def _check_position_stream(t: "PoseTopic | PositionTopic", where: str) -> None:
-    """The glitch and frozen-stream keys that log.pose and log.position share."""
-    _require(t.max_speed > 0, f"{where}.max_speed", "must be > 0")
-    _require(0 < t.glitch_window <= 1.0, f"{where}.glitch_window", "must be > 0 and <= 1 s")
-    _require(t.frozen_samples >= 2, f"{where}.frozen_samples", "must be >= 2")
+        _require(self.max_speed > 0, f"{where}.max_speed", "must be > 0")
+        _require(0 < self.glitch_window <= 1.0, f"{where}.glitch_window", "must be > 0 and <= 1 s")
+        _require(self.frozen_samples >= 2, f"{where}.frozen_samples", "must be >= 2")
 
 
 @dataclass(frozen=True)
-class PositionTopic:
+class PoseTopic(_PositionStream):
+    """Motion-capture pose: geometry_msgs PoseStamped, TransformStamped or nav_msgs/Odometry."""
+
+    up_axis: Literal["x", "y", "z"] = "z"
+    #: sign of each world axis after the up-axis permutation (x, y, z), e.g. [1, -1, 1]
+    signs: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+    def _check(self, where: str) -> None:
+        _require(all(s in (-1.0, 1.0) for s in self.signs), f"{where}.signs", "each sign must be 1 or -1")
+        super()._check(where)
+
+
+@dataclass(frozen=True)
+class PositionTopic(_PositionStream):
     """Split topics: the position alone (x, y, z field paths, any message type; ULog vehicle_local_position)."""
 
-    topic: str
     x: str = "x"
     y: str = "y"
     z: str = "z"
-    #: a position step longer than max_speed · max(Δt, glitch_window) (m/s) is a glitch
-    max_speed: float = 5.0
-    glitch_window: float = 0.02
-    #: this many identical consecutive positions count as a frozen stream
-    frozen_samples: int = 12
-    clock_offset: float = 0.0
-
-    def _check(self, where: str) -> None:
-        _check_position_stream(self, where)
 
 
 @dataclass(frozen=True)
