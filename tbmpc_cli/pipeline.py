@@ -137,7 +137,7 @@ def _export(c: Context) -> str:
     return "controller.json" + (" and C code in c/" if _c_code(c.cfg) else "")
 
 
-def _c_code(cfg) -> bool:
+def _c_code(cfg: Config) -> bool:
     """run.c_code, for the solver the C code is generated for (DAQP)."""
     return cfg.run.c_code and cfg.controller.solver == "daqp"
 
