@@ -32,6 +32,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import hashlib
+import threading
 import json
 import os
 import shutil
@@ -56,17 +57,23 @@ DISK_ERRNOS = frozenset(e for e in (errno.ENOSPC, getattr(errno, "EDQUOT", None)
 # --------------------------------------------------------------------------- hashing
 
 
-def sha256_file(path: str | Path) -> str:
-    """sha256 of a file, or of a directory (e.g. a ROS 2 bag): every file by sorted relative path."""
+def sha256_file(path: str | Path, stop: threading.Event | None = None) -> str:
+    """sha256 of a file, or of a directory (e.g. a ROS 2 bag): every file by sorted relative path.
+    With ``stop`` (hashing beside a reader, in a thread): "" as soon as it is set."""
     p = Path(path)
     h = hashlib.sha256()
     if p.is_dir():
         for f in sorted(q for q in p.rglob("*") if q.is_file()):
             h.update(str(f.relative_to(p)).encode() + b"\0")
-            h.update(bytes.fromhex(sha256_file(f)))
+            sub = sha256_file(f, stop)
+            if not sub:
+                return ""
+            h.update(bytes.fromhex(sub))
         return h.hexdigest()
     with open(p, "rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
+            if stop is not None and stop.is_set():
+                return ""
             h.update(chunk)
     return h.hexdigest()
 

@@ -41,7 +41,6 @@ library code never prints (progress goes to the ``progress`` callback).
 
 from __future__ import annotations
 
-import hashlib
 import math
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -51,6 +50,7 @@ from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
+from tbmpc_cli.artifacts import sha256_file
 from tbmpc_cli.config import Config
 from tbmpc_cli.logs import delay as D
 from tbmpc_cli.logs import flags as F
@@ -69,7 +69,6 @@ MIN_WINDOW_SAMPLES = 5
 LOG_SEPARATION = 10.0
 #: a topic whose receive-minus-stamp offset differs from the command topic's by more than this (s) is warned
 CLOCK_OFFSET_WARN = 0.05
-_HASH_CHUNK = 1 << 20
 
 Warn = Optional[Callable[[str], None]]
 
@@ -121,27 +120,6 @@ def ingest_logs(paths: Sequence[str | Path], cfg: Config, *, recover: bool = Fal
 # --------------------------------------------------------------------------- hashing beside the reader
 
 
-def _hash_file(p: Path, stop: threading.Event) -> str:
-    """sha256 of a file, or of a directory as :func:`tbmpc_cli.artifacts.sha256_file` computes it
-    (every file by sorted relative path); returns "" as soon as ``stop`` is set."""
-    h = hashlib.sha256()
-    if p.is_dir():
-        for f in sorted(q for q in p.rglob("*") if q.is_file()):
-            h.update(str(f.relative_to(p)).encode() + b"\0")
-            sub = _hash_file(f, stop)
-            if stop.is_set():
-                return ""
-            h.update(bytes.fromhex(sub))
-        return h.hexdigest()
-    with open(p, "rb") as fh:
-        while not stop.is_set():
-            chunk = fh.read(_HASH_CHUNK)
-            if not chunk:
-                return h.hexdigest()
-            h.update(chunk)
-    return ""
-
-
 # --------------------------------------------------------------------------- one log: read and extract
 
 
@@ -188,7 +166,7 @@ def _extract_one(path: Path, cfg: Config, recover: bool, warn: Callable[[str], N
     require_regular(path)
     stop = threading.Event()
     with ThreadPoolExecutor(max_workers=1) as pool:  # sha256 of the log on the other core while reading it
-        digest = pool.submit(_hash_file, path, stop)
+        digest = pool.submit(sha256_file, path, stop)
         try:
             raw = read_log(path, {t for t, _ in roles.values()}, recover=recover, progress=progress)
         except BaseException:
