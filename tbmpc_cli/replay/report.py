@@ -48,13 +48,11 @@ from tbmpc_cli import paper
 from tbmpc_cli.artifacts import (Artifact, atomic_paths, describe_os_error, guard_outputs, load_json_artifact, out_dir,
                                  out_file, sha256_file)
 from tbmpc_cli.errors import TbmpcError
-from tbmpc_cli.replay.data import SECTIONS, AxisTrace, Section
+from tbmpc_cli.replay.data import SECTIONS, SERIES_KEYS, AxisTrace, Section
 from tbmpc_cli.controller.artifact import SCHEMA as CONTROLLER_SCHEMA
 from tbmpc_cli.sets.design import SCHEMA as SETS_SCHEMA, SetsDesign, load_sets
 
 REPLAY_SCHEMA = "tbmpc.replay/1"
-#: the per-axis arrays of ``series`` in replay.json (tbmpc_cli.replay.stage)
-SERIES_KEYS = ("t", "X", "U", "Xbar", "Ubar", "reference", "controlled", "checked", "W_meas", "W_k")
 MAX_IMAGE_BYTES = 32 << 20
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 #: events listed per section (all are counted)

@@ -37,7 +37,7 @@ from tbmpc_cli.logs.dataset import Dataset
 from tbmpc_cli.logs.ingest import ingest_logs
 from tbmpc_cli.logs.reader import read_log
 from tbmpc_cli.replay.checks import TOLERANCE, check_flight, disturbances
-from tbmpc_cli.replay.data import FIGURES, SECTIONS, AxisTrace, Section
+from tbmpc_cli.replay.data import FIGURES, SECTIONS, SERIES_KEYS, AxisTrace, Section
 from tbmpc_cli.replay.errors import ReplayError
 from tbmpc_cli.replay.nominal import (
     HEADING_FRAME,
@@ -52,7 +52,6 @@ from tbmpc_cli.replay.nominal import (
 )
 
 SCHEMA = "tbmpc.replay/1"
-SERIES_KEYS = ("t", "X", "U", "Xbar", "Ubar", "reference", "controlled", "checked", "W_meas", "W_k")
 Warn = Optional[Callable[[str], None]]
 
 
