@@ -3,6 +3,7 @@ a truncated single-chunk MCAP with --recover, --estimate-delay."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import threading
@@ -17,7 +18,6 @@ from logs_synth import synth_record
 from test_ingest_roundtrip import CFG
 from tbmpc_cli.artifacts import sha256_file
 from tbmpc_cli.cli import app
-from tbmpc_cli.logs.ingest import _hash_file
 from tbmpc_cli.logs.writer import write_flight
 from ulog_writer import write_ulog
 
@@ -75,9 +75,10 @@ def test_hashing_matches_sha256_file_and_stops(tmp_path):
     f = tmp_path / "x.bin"
     f.write_bytes(np.random.default_rng(0).bytes(3 << 20))
     go = threading.Event()
-    assert _hash_file(f, go) == sha256_file(f) and _hash_file(tmp_path / "bag", go) == sha256_file(tmp_path / "bag")
+    assert sha256_file(f, go) == hashlib.sha256(f.read_bytes()).hexdigest()  # an independent digest
+    assert sha256_file(tmp_path / "bag", go) == sha256_file(tmp_path / "bag")
     go.set()
-    assert _hash_file(f, go) == ""
+    assert sha256_file(f, go) == "" and sha256_file(tmp_path / "bag", go) == ""
 
 
 def test_nothing_usable_is_refused(tmp_path, cfg_file):
