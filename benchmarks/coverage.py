@@ -26,7 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tbmpc_cli.config import load_config  # noqa: E402
+from tbmpc_cli.core.config import load_config  # noqa: E402
 from tbmpc_cli.ident.coverage import disturbance_set  # noqa: E402
 from tbmpc_cli.ident.data import load_inputs, select_axes  # noqa: E402
 from tbmpc_cli.ident.identify import identify  # noqa: E402

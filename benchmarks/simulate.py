@@ -17,7 +17,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from tbmpc_cli.config import load_config
+from tbmpc_cli.core.config import load_config
 from tbmpc_cli.logs.writer import write_flight
 from tbmpc_cli.sim import simulate_flight
 from tbmpc_cli.sim.vehicle import AxisParams, rk4_step

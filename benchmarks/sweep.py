@@ -28,13 +28,13 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from tbmpc_cli.config import load_config  # noqa: E402
+from tbmpc_cli.core.config import load_config  # noqa: E402
 from tbmpc_cli.ident.data import load_inputs, select_axes  # noqa: E402
 from tbmpc_cli.ident.coverage import disturbance_set  # noqa: E402
 from tbmpc_cli.ident.identify import identify  # noqa: E402
 from tbmpc_cli.ident.sweep import HullOptions, sweep_alpha_beta, sweep_naive  # noqa: E402
 from tbmpc_cli.sets.design import design_sets  # noqa: E402
-from tbmpc_cli.errors import TbmpcError  # noqa: E402
+from tbmpc_cli.core.errors import TbmpcError  # noqa: E402
 
 TARGET_S = 10.0
 

@@ -12,7 +12,7 @@ the middle of a stage leaves the earlier artifacts valid and the next run
 resumes at that stage.
 
 Before any stage runs, every output of every stage goes through the output
-guard (:func:`tbmpc_cli.artifacts.guard_outputs`): no log or config the run
+guard (:func:`tbmpc_cli.core.artifacts.guard_outputs`): no log or config the run
 reads may be one of them (e.g. a ``run.validation.log`` pointing at
 ``BUILD/replay.json``), and each must be a regular file or absent. The default
 build folder ``build/NAME`` needs a ``name`` without a path separator or
@@ -30,10 +30,10 @@ from pathlib import Path
 from typing import Callable
 
 from tbmpc_cli import __version__
-from tbmpc_cli.artifacts import Output, atomic_path, guard_outputs, out_dir, out_file, sha256_file
-from tbmpc_cli.config import Config, check_name
-from tbmpc_cli.errors import CheckFailed, ConfigError
-from tbmpc_cli.progress import progress_bar
+from tbmpc_cli.core.artifacts import Output, atomic_path, guard_outputs, out_dir, out_file, sha256_file
+from tbmpc_cli.core.config import Config, check_name
+from tbmpc_cli.core.errors import CheckFailed, ConfigError
+from tbmpc_cli.stages.progress import progress_bar
 from tbmpc_cli.replay.data import SECTIONS
 
 Say = Callable[[str], None]

@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 
 import paper
-from tbmpc_cli.config import Config, load_config
+from tbmpc_cli.core.config import Config, load_config
 from tbmpc_cli.controller.artifact import ControllerArtifact, from_design
-from tbmpc_cli.ident.model import LinearModel
+from tbmpc_cli.core.model import LinearModel
 from tbmpc_cli.sets.design import SetsDesign, design_sets
-from tbmpc_cli.sets.polytope import Polytope
+from tbmpc_cli.core.polytope import Polytope
 
 ROOT = Path(__file__).resolve().parents[1]
 W_SCALE = 0.7

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from tbmpc_cli import paper
+from tbmpc_cli.core import paper
 from tbmpc_cli.logs.dataset import Dataset
 
-#: the paper's published model (tbmpc_cli.paper)
+#: the paper's published model (tbmpc_cli.core.paper)
 PAPER_A, PAPER_B, PAPER_K = paper.A, paper.B, paper.K
 
 

@@ -1,10 +1,10 @@
-"""Reference data shared by tests: the paper's published system (tbmpc_cli.paper) and a residual-like cloud."""
+"""Reference data shared by tests: the paper's published system (tbmpc_cli.core.paper) and a residual-like cloud."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from tbmpc_cli import paper as _paper
+from tbmpc_cli.core import paper as _paper
 
 A, B, K, TAU, Q = _paper.A, _paper.B, _paper.K, _paper.TAU, _paper.Q
 R = np.array([[_paper.R]])

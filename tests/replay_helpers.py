@@ -13,14 +13,14 @@ from pathlib import Path
 
 import numpy as np
 
-from tbmpc_cli.config import Config, load_config
+from tbmpc_cli.core.config import Config, load_config
 from tbmpc_cli.controller.artifact import from_design, save_controller
 from tbmpc_cli.controller.policy import TubePolicy
-from tbmpc_cli.ident.model import LinearModel
+from tbmpc_cli.core.model import LinearModel
 from tbmpc_cli.logs.record import FlightRecord, TimedArray
 from tbmpc_cli.logs.writer import ExtraTopic, write_flight
 from tbmpc_cli.sets.design import design_sets
-from tbmpc_cli.sets.polytope import Polytope
+from tbmpc_cli.core.polytope import Polytope
 
 from paper import A, B, CONFIG, TAU, residual_cloud
 

@@ -111,10 +111,10 @@ def write_build(folder, *, kick: dict[int, np.ndarray] | None = None, optional: 
     from pathlib import Path
 
     import paper
-    from tbmpc_cli.artifacts import write_json_artifact
+    from tbmpc_cli.core.artifacts import write_json_artifact
     from tbmpc_cli.controller.artifact import save_controller
     from tbmpc_cli.ident.disturbance import save_disturbance
-    from tbmpc_cli.ident.model import LinearModel, save_model
+    from tbmpc_cli.core.model import LinearModel, save_model
     from tbmpc_cli.replay.figures import draw_figures, save_figure, _new_figure
     from tbmpc_cli.sets.design import save_sets
 

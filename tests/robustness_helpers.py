@@ -23,7 +23,7 @@ import yaml
 from typer.testing import CliRunner, Result
 
 from tbmpc_cli.cli import app
-from tbmpc_cli.config import load_config
+from tbmpc_cli.core.config import load_config
 from tbmpc_cli.pipeline import run_pipeline
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -78,7 +78,7 @@ def digest_tree(folder: Path) -> dict[str, str]:
 
 
 def temp_leftovers(folder: Path) -> list[Path]:
-    """Temporary files or folders of :func:`tbmpc_cli.artifacts.atomic_path` (``.NAME.*.tmp``, ``.NAME.old``)."""
+    """Temporary files or folders of :func:`tbmpc_cli.core.artifacts.atomic_path` (``.NAME.*.tmp``, ``.NAME.old``)."""
     return [p for p in folder.rglob(".*") if p.name.endswith(".tmp") or p.name.endswith(".old")]
 
 

@@ -27,7 +27,7 @@ from robustness_helpers import (
     write_config,
 )
 from tbmpc_cli import __version__
-from tbmpc_cli.artifacts import load_json_artifact
+from tbmpc_cli.core.artifacts import load_json_artifact
 from tbmpc_cli.cli import app
 
 COMMANDS = sorted(c.name or c.callback.__name__ for c in app.registered_commands)

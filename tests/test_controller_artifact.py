@@ -13,8 +13,8 @@ import pytest
 import controller_helpers as h
 import paper
 from tbmpc_cli import TubeMPC
-from tbmpc_cli import paper as paper_values
-from tbmpc_cli.artifacts import sha256_file
+from tbmpc_cli.core import paper as paper_values
+from tbmpc_cli.core.artifacts import sha256_file
 from tbmpc_cli.controller import ControllerError
 from tbmpc_cli.controller.artifact import SCHEMA, from_design, load_controller
 from tbmpc_cli.controller.export import export_controller
@@ -37,7 +37,7 @@ def _tbmpc(*args: str) -> subprocess.CompletedProcess:
 
 def _rewrite(src: Path, dst: Path, edit) -> Path:
     """Edit the document and re-seal its checksum (so that only ``edit`` is what is wrong)."""
-    from tbmpc_cli.artifacts import _canonical  # the frame's canonical form
+    from tbmpc_cli.core.artifacts import _canonical  # the frame's canonical form
     import hashlib
 
     doc = json.loads(src.read_text())

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from tbmpc_cli.artifacts import (
+from tbmpc_cli.core.artifacts import (
     atomic_path,
     load_json_artifact,
     load_npz,
@@ -15,7 +15,7 @@ from tbmpc_cli.artifacts import (
     write_json_artifact,
     write_npz_artifact,
 )
-from tbmpc_cli.errors import ArtifactError
+from tbmpc_cli.core.errors import ArtifactError
 
 
 def test_header_checksum_and_typed_getters(tmp_path):

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from tbmpc_cli.config import load_config, parse_config
-from tbmpc_cli.errors import ConfigError
+from tbmpc_cli.core.config import load_config, parse_config
+from tbmpc_cli.core.errors import ConfigError
 
 from paper import CONFIG
 

@@ -12,7 +12,7 @@ from typer.testing import CliRunner
 from ident_helpers import simulate_dataset
 from tbmpc_cli.cli import app
 from tbmpc_cli.ident.disturbance import load_disturbance
-from tbmpc_cli.ident.model import load_model
+from tbmpc_cli.core.model import load_model
 from tbmpc_cli.logs.dataset import save_dataset
 
 CONFIG = Path("pipelines/ardrone2.yaml")
@@ -126,7 +126,7 @@ def test_hull_options_and_errors(data: Path, tmp_path: Path) -> None:
 
 
 def test_identify_and_hull_read_a_flight_log_directly(tmp_path: Path) -> None:
-    from tbmpc_cli.config import load_config
+    from tbmpc_cli.core.config import load_config
     from tbmpc_cli.ident.data import load_inputs
     from tbmpc_cli.ident.identify import identify
     from tbmpc_cli.sim.run import simulate_to_log

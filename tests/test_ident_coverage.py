@@ -16,10 +16,10 @@ from scipy.spatial import ConvexHull, Delaunay
 from typer.testing import CliRunner
 
 from ident_helpers import PAPER_A, PAPER_B, simulate_dataset
-from tbmpc_cli.artifacts import write_json_artifact
+from tbmpc_cli.core.artifacts import write_json_artifact
 from tbmpc_cli.cli import app
-from tbmpc_cli.config import load_config
-from tbmpc_cli.errors import ConfigError
+from tbmpc_cli.core.config import load_config
+from tbmpc_cli.core.errors import ConfigError
 from tbmpc_cli.ident.coverage import (
     box_distance,
     box_shape,
@@ -32,13 +32,13 @@ from tbmpc_cli.ident.coverage import (
 from tbmpc_cli.ident.disturbance import load_disturbance, save_disturbance, stated_coverage
 from tbmpc_cli.ident.errors import IdentError
 from tbmpc_cli.ident.identify import identify
-from tbmpc_cli.ident.model import LinearModel, save_model
+from tbmpc_cli.core.model import LinearModel, save_model
 from tbmpc_cli.ident.sweep import HullOptions, sweep_alpha_beta
 from tbmpc_cli.logs.dataset import Dataset, save_dataset
 from tbmpc_cli.replay.data import Section
 from tbmpc_cli.replay.report import _coverage_sentence, coverage_rows
 from tbmpc_cli.replay.stage import coverage_summary
-from tbmpc_cli.sets.mrpi import sum_of_hulls_distance
+from tbmpc_cli.core.tube import sum_of_hulls_distance
 
 CONFIG = Path("pipelines/ardrone2.yaml")
 runner = CliRunner()

@@ -9,14 +9,14 @@ import pytest
 from scipy.spatial import ConvexHull
 
 from ident_helpers import PAPER_A, PAPER_B, simulate_dataset
-from tbmpc_cli.artifacts import ArtifactError
-from tbmpc_cli.errors import TbmpcError
+from tbmpc_cli.core.artifacts import ArtifactError
+from tbmpc_cli.core.errors import TbmpcError
 from tbmpc_cli.ident.disturbance import load_disturbance, save_disturbance
 from tbmpc_cli.ident.errors import IdentError
 from tbmpc_cli.ident.coverage import disturbance_set
 from tbmpc_cli.ident.hull import disturbance_from_points, hull, hull_candidates
-from tbmpc_cli.ident.model import LinearModel
-from tbmpc_cli.sets.polytope import Polytope, spread_directions
+from tbmpc_cli.core.model import LinearModel
+from tbmpc_cli.core.polytope import Polytope, spread_directions
 
 DIRS = spread_directions(3, 300)
 

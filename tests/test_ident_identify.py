@@ -75,7 +75,7 @@ def test_recovers_known_model_from_simulated_linear_data() -> None:
 
 
 def test_bounds_from_config_and_structure(noisy: Dataset) -> None:
-    from tbmpc_cli.config import load_config
+    from tbmpc_cli.core.config import load_config
 
     cfg = load_config("pipelines/ardrone2.yaml")
     r = identify(noisy, cfg)

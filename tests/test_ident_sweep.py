@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from ident_helpers import simulate_dataset
-from tbmpc_cli.config import load_config
+from tbmpc_cli.core.config import load_config
 from tbmpc_cli.ident.errors import NoFeasibleCell
 from tbmpc_cli.ident.coverage import disturbance_set
 from tbmpc_cli.ident.identify import identify

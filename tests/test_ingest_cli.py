@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 
 from logs_synth import synth_record
 from test_ingest_roundtrip import CFG
-from tbmpc_cli.artifacts import sha256_file
+from tbmpc_cli.core.artifacts import sha256_file
 from tbmpc_cli.cli import app
 from tbmpc_cli.logs.dataset import load_dataset
 from tbmpc_cli.logs.writer import write_flight

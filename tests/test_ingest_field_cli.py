@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 from logs_field import Motion, px4_log_yaml, px4_topics, record
 from logs_synth import synth_record
 from test_ingest_roundtrip import CFG
-from tbmpc_cli.artifacts import sha256_file
+from tbmpc_cli.core.artifacts import sha256_file
 from tbmpc_cli.cli import app
 from tbmpc_cli.logs.writer import write_flight
 from ulog_writer import write_ulog

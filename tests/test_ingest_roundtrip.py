@@ -14,7 +14,7 @@ import pytest
 import yaml
 
 from logs_synth import T0, synth_record, truth_at
-from tbmpc_cli.config import parse_config
+from tbmpc_cli.core.config import parse_config
 from tbmpc_cli.logs.ingest import ingest_logs
 from tbmpc_cli.logs.record import TimedArray
 from tbmpc_cli.logs.writer import ExtraTopic, write_flight

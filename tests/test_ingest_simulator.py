@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tbmpc_cli.config import load_config
+from tbmpc_cli.core.config import load_config
 from tbmpc_cli.logs.ingest import ingest_logs
 from tbmpc_cli.logs.writer import write_flight
 

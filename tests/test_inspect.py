@@ -13,7 +13,7 @@ import yaml
 from typer.testing import CliRunner
 
 from tbmpc_cli.cli import app
-from tbmpc_cli.config import load_config
+from tbmpc_cli.core.config import load_config
 from tbmpc_cli.logs.dataset import load_dataset
 from tbmpc_cli.sim.flight import simulate_flight
 from tbmpc_cli.sim.topics import _world_velocity

@@ -21,7 +21,7 @@ from logs_field import (BOOT_S, ROS2_TOPICS, Motion, bursty_stamps, px4_log_yaml
                         record)
 from logs_synth import T0, synth_record
 from test_ingest_roundtrip import assert_recovers, cfg_with
-from tbmpc_cli.config import parse_config
+from tbmpc_cli.core.config import parse_config
 from tbmpc_cli.logs import flags as F
 from tbmpc_cli.logs.errors import LogError
 from tbmpc_cli.logs.ingest import ingest_logs

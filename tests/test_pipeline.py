@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from tbmpc_cli.config import load_config, parse_config
-from tbmpc_cli.errors import CheckFailed
+from tbmpc_cli.core.config import load_config, parse_config
+from tbmpc_cli.core.errors import CheckFailed
 from tbmpc_cli.pipeline import STAGE_NAMES, run_pipeline
 
 from paper import CONFIG

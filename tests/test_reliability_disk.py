@@ -24,7 +24,7 @@ import pytest
 
 from robustness_helpers import CONFIG, assert_user_error, digest_tree, invoke, pristine_build, temp_leftovers
 
-from tbmpc_cli.artifacts import atomic_path
+from tbmpc_cli.core.artifacts import atomic_path
 
 DS = ("dataset.npz", "dataset.json")
 
@@ -84,7 +84,7 @@ def test_full_disk_on_the_c_code_is_one_short_line(tmp_path: Path, monkeypatch: 
 def test_a_copy_error_of_many_files_is_summarised() -> None:
     """shutil.copytree gathers every failed file into one shutil.Error (kilobytes as text): the reason of
     the first file and how many more."""
-    from tbmpc_cli.artifacts import describe_os_error, is_disk_error
+    from tbmpc_cli.core.artifacts import describe_os_error, is_disk_error
 
     err = shutil.Error([(f"/src/f{i}.c", f"/dst/f{i}.c", f"[Errno 28] No space left on device: '/dst/f{i}.c'")
                         for i in range(120)])
@@ -175,7 +175,7 @@ def test_a_real_full_disk(tmp_path: Path) -> None:
 
 KILLED_WRITER = """
 import os, signal, sys
-from tbmpc_cli.artifacts import atomic_path
+from tbmpc_cli.core.artifacts import atomic_path
 cm = atomic_path(sys.argv[1])
 tmp = cm.__enter__()
 tmp.write_text("half of an artifact")

@@ -5,7 +5,7 @@ real MCAP logs (tests/replay_helpers.py), then damaged: the controlled part
 outside ``log.window`` (valid samples exist, none under control), NaN rows in
 ``/tbmpc/nominal`` (the runtime's ``nominal_input`` is NaN before its first step),
 every nominal row NaN; a pose at 1e300 m is dropped like a NaN one. The sweep grid and the τ grid of a
-log are bounded by the limits of :mod:`tbmpc_cli.config`.
+log are bounded by the limits of :mod:`tbmpc_cli.core.config`.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import pytest
 import replay_helpers as rh
 from robustness_helpers import CONFIG, LOGS, assert_user_error, invoke, pristine_build, temp_leftovers
 
-from tbmpc_cli.config import load_config
+from tbmpc_cli.core.config import load_config
 from tbmpc_cli.logs.record import TimedArray
 
 N_STEPS = 200
@@ -132,7 +132,7 @@ def test_the_sweep_grid_of_the_command_line_is_bounded(tmp_path: Path) -> None:
 def test_the_tau_grid_of_a_log_is_bounded(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """duration / tau above MAX_GRID_SAMPLES: refused before the grid is allocated, naming the bound (the
     bound lowered to 1000 samples so that a 90 s log at tau = 0.05 s exceeds it)."""
-    import tbmpc_cli.config as config
+    import tbmpc_cli.core.config as config
 
     monkeypatch.setattr(config, "MAX_GRID_SAMPLES", 1000)
     r = invoke("ingest", LOGS[0], "--config", CONFIG, "--out", tmp_path / "d.npz")

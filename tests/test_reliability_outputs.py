@@ -8,7 +8,7 @@ device node (through a link to ``/dev/null``), at a folder where a file is
 written, or at a name whose suffix is not what is written. Each must exit 2
 with one ``error:`` line naming the option and the path, before anything is
 computed, and leave the work folder byte-identical with no temporary file
-(:func:`tbmpc_cli.artifacts.guard_outputs`).
+(:func:`tbmpc_cli.core.artifacts.guard_outputs`).
 """
 
 from __future__ import annotations

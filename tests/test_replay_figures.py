@@ -254,7 +254,7 @@ def test_fig3_labels_revisited_waypoints_once_with_their_order(flight):
 
 def test_hull_triangles_of_a_cube_and_of_a_flat_cloud():
     from tbmpc_cli.replay.figures import hull_triangles
-    from tbmpc_cli.sets.polytope import Polytope
+    from tbmpc_cli.core.polytope import Polytope
 
     cube = Polytope.from_box([-1, -2, -3], [1, 2, 3]).vertices
     tri = hull_triangles(cube)

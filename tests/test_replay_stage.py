@@ -16,7 +16,7 @@ import pytest
 from typer.testing import CliRunner
 
 from tbmpc_cli.cli import app
-from tbmpc_cli.config import load_config
+from tbmpc_cli.core.config import load_config
 from tbmpc_cli.replay.stage import load_replay, run_replay
 
 import replay_helpers as rh

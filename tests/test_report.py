@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 
 import controller_helpers as ch
 import report_helpers as rh
-from tbmpc_cli.artifacts import write_json_artifact
+from tbmpc_cli.core.artifacts import write_json_artifact
 from tbmpc_cli.cli import app
 from tbmpc_cli.replay.figures import fig_time
 from tbmpc_cli.replay.report import ReportError, load_replay_summary, traces_from_replay, write_report

@@ -474,12 +474,12 @@ def _load_typed(path: Path) -> None:
     """Load an artifact with the loader its consumers use (schema, checksum, shapes, finiteness)."""
     from tbmpc_cli.controller.artifact import load_controller
     from tbmpc_cli.ident.disturbance import load_disturbance
-    from tbmpc_cli.ident.model import load_model
+    from tbmpc_cli.core.model import load_model
     from tbmpc_cli.logs.dataset import load_dataset
     from tbmpc_cli.replay.stage import load_replay
     from tbmpc_cli.sets.design import load_sets
 
-    from tbmpc_cli.artifacts import load_json_artifact
+    from tbmpc_cli.core.artifacts import load_json_artifact
 
     loaders: dict[str, Callable[[Path], Any]] = {
         "dataset.npz": load_dataset, "dataset.json": lambda p: load_json_artifact(p, "tbmpc.dataset/1"),
@@ -501,7 +501,7 @@ def test_killed_run_leaves_valid_artifacts_and_resumes(tmp_path: Path) -> None:
     import time
 
     from robustness_helpers import ARTIFACTS, ROOT, build_config_doc, write_config
-    from tbmpc_cli.artifacts import sha256_file
+    from tbmpc_cli.core.artifacts import sha256_file
     from tbmpc_cli.pipeline import STAGE_NAMES
 
     doc = build_config_doc()

@@ -5,7 +5,7 @@ unknown key (top level and nested), a wrong type, a negative τ, a YAML syntax
 error, a YAML alias bomb ("billion laughs"), an empty file, a binary file, a
 missing file and a directory, a key given twice (top level and nested), a
 horizon, τ, sweep grid or direction count beyond the limits of
-:func:`tbmpc_cli.config.check_limits`, YAML nested 50 000 levels deep, a
+:func:`tbmpc_cli.core.config.check_limits`, YAML nested 50 000 levels deep, a
 5000-digit and a 400-digit integer and a ``name`` that leaves ``build/``; the
 commands that use ``controller.K`` also get the non-Schur K = [0.5, 0.4, 1.0]. Each must exit 2 with exactly one
 ``error:`` line naming the file or the key, without a traceback, leaving the
@@ -78,7 +78,7 @@ BAD: dict[str, tuple[Callable[[Path], Any], tuple[str, ...]]] = {
     "too_large": (lambda p: p.write_text("name: ardrone2\n" + "# padding\n" * 110_000), ("larger than",)),
     "missing": (lambda p: None, ("not found",)),
     "directory": (lambda p: p.mkdir(), ("directory",)),
-    # limits up front (tbmpc_cli.config.check_limits and the loader), each message naming its bound
+    # limits up front (tbmpc_cli.core.config.check_limits and the loader), each message naming its bound
     "duplicate_key": (_edit_text(lambda t: t + "tau: 0.02\n"), ("key 'tau' is given twice", "lines 2 and")),
     "duplicate_nested_key": (_edit_text(lambda t: t.replace("controller:\n", "controller:\n  N: 20\n", 1)),
                              ("key 'controller.N' is given twice", "lines")),
@@ -197,8 +197,8 @@ def test_alias_bomb_is_refused_before_expansion(tmp_path: Path) -> None:
     """The bomb expands to ~3.9e8 strings: refused from the event stream, so memory never grows."""
     import resource
 
-    from tbmpc_cli.config import load_config
-    from tbmpc_cli.errors import ConfigError
+    from tbmpc_cli.core.config import load_config
+    from tbmpc_cli.core.errors import ConfigError
 
     cfg = tmp_path / "bomb.yaml"
     cfg.write_text(ALIAS_BOMB)
@@ -228,8 +228,8 @@ def test_random_values_anywhere_give_config_error_or_a_config() -> None:
     from hypothesis import given, settings
     from hypothesis import strategies as st
 
-    from tbmpc_cli.config import Config, parse_config
-    from tbmpc_cli.errors import ConfigError
+    from tbmpc_cli.core.config import Config, parse_config
+    from tbmpc_cli.core.errors import ConfigError
 
     base = config_doc()
     paths = sorted(set(_leaves(base)), key=str)

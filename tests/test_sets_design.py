@@ -10,16 +10,16 @@ import pytest
 from scipy.optimize import linprog
 from typer.testing import CliRunner
 
-from tbmpc_cli import paper
-from tbmpc_cli.artifacts import write_json_artifact
+from tbmpc_cli.core import paper
+from tbmpc_cli.core.artifacts import write_json_artifact
 from tbmpc_cli.cli import app
-from tbmpc_cli.config import load_config
+from tbmpc_cli.core.config import load_config
 from tbmpc_cli.ident.disturbance import save_disturbance
-from tbmpc_cli.ident.model import LinearModel
+from tbmpc_cli.core.model import LinearModel
 from tbmpc_cli.sets.design import design_sets, load_sets, lyapunov_P, save_sets, terminal_lambda
-from tbmpc_cli.sets.errors import InfeasibleDesign
+from tbmpc_cli.core.errors import InfeasibleDesign
 from tbmpc_cli.sets.moas import moas
-from tbmpc_cli.sets.polytope import Polytope
+from tbmpc_cli.core.polytope import Polytope
 
 from paper import A, B, CONFIG, K, Q, R, TAU, UBAR, XBAR_H, XBAR_H_OFFSETS, residual_cloud
 

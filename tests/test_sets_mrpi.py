@@ -10,9 +10,9 @@ from scipy.linalg import solve_discrete_are
 from scipy.optimize import linprog
 from scipy.spatial import ConvexHull
 
-from tbmpc_cli.sets.errors import SetsError
+from tbmpc_cli.core.errors import SetsError
 from tbmpc_cli.sets.mrpi import mrpi_outer
-from tbmpc_cli.sets.polytope import Polytope, spread_directions
+from tbmpc_cli.core.polytope import Polytope, spread_directions
 
 from paper import A as PA, B as PB, K as PK, residual_cloud
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
 
-from tbmpc_cli.sets.errors import SetsError
-from tbmpc_cli.sets.polytope import Polytope, spread_directions
+from tbmpc_cli.core.errors import SetsError
+from tbmpc_cli.core.polytope import Polytope, spread_directions
 
 
 def test_box_support_lp_and_vertices_agree():

@@ -12,7 +12,7 @@ from scipy.optimize import linprog
 
 import controller_helpers as h
 from tbmpc_cli.sets.design import load_sets, save_sets
-from tbmpc_cli.sets.errors import SetsError
+from tbmpc_cli.core.errors import SetsError
 from tbmpc_cli.sets.tracking import steady_state_map, tracking_set
 
 
@@ -92,7 +92,7 @@ def test_sets_json_round_trips_and_a_resigned_edit_of_omega_t_is_refused(design,
     np.testing.assert_allclose(back.tracking.omega.H, design.tracking.omega.H, rtol=1e-14, atol=1e-15)
     np.testing.assert_allclose(back.tracking.omega.h, design.tracking.omega.h, rtol=1e-14, atol=1e-15)
     assert back.tracking.theta_lo == design.tracking.theta_lo and back.tracking.index == design.tracking.index
-    from tbmpc_cli.artifacts import _canonical
+    from tbmpc_cli.core.artifacts import _canonical
 
     for edit, message in [
         (lambda d: d["tracking"]["Omega_t"].update(h=[v * 1.2 for v in d["tracking"]["Omega_t"]["h"]]), "Ω_t is not"),

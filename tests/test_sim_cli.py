@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from tbmpc_cli.cli import app
-from tbmpc_cli.config import load_config
+from tbmpc_cli.core.config import load_config
 from tbmpc_cli.logs.ingest import ingest_logs
 from tbmpc_cli.logs.reader import read_log
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tbmpc_cli.config import load_config
+from tbmpc_cli.core.config import load_config
 from tbmpc_cli.logs.messages import seconds_to_ns
 from tbmpc_cli.logs.reader import read_log
 from tbmpc_cli.sim import simulate_flight

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from tbmpc_cli.config import ConfigError, load_config, parse_config
+from tbmpc_cli.core.config import ConfigError, load_config, parse_config
 from tbmpc_cli.sim import LinearFeedback, Policy, SimError, simulate_flight
 from tbmpc_cli.sim.mocap import euler_zyx_from_quat, world_to_heading
 

@@ -13,7 +13,7 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 from scipy.spatial.transform import Rotation
 
-from tbmpc_cli.config import SimulateConfig
+from tbmpc_cli.core.config import SimulateConfig
 from tbmpc_cli.sim.disturbance import active_commands, command_delays, gust_series
 from tbmpc_cli.sim.estimator import MocapEstimator
 from tbmpc_cli.sim.mocap import euler_zyx_from_quat, heading_to_world, quat_from_euler_zyx, world_to_heading

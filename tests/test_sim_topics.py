@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from tbmpc_cli.cli import app
-from tbmpc_cli.config import load_config
+from tbmpc_cli.core.config import load_config
 from tbmpc_cli.logs.dataset import load_dataset
 from tbmpc_cli.logs.reader import read_log
 from tbmpc_cli.logs.states import quat_to_matrix

@@ -32,8 +32,8 @@ from typing import Any, Callable, Iterator
 import typer
 
 from tbmpc_cli import __version__
-from tbmpc_cli.artifacts import describe_os_error, is_disk_error
-from tbmpc_cli.errors import Interrupted, TbmpcError
+from tbmpc_cli.core.artifacts import describe_os_error, is_disk_error
+from tbmpc_cli.core.errors import Interrupted, TbmpcError
 
 app = typer.Typer(
     name="tbmpc",

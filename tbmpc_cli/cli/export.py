@@ -7,9 +7,9 @@ from typing import Optional
 
 import typer
 
-from tbmpc_cli.artifacts import guard_outputs, out_dir, out_file
+from tbmpc_cli.core.artifacts import guard_outputs, out_dir, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
-from tbmpc_cli.config import load_config
+from tbmpc_cli.core.config import load_config
 
 
 @app.command("export")

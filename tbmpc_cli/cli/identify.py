@@ -8,9 +8,9 @@ from typing import List, Optional
 import numpy as np
 import typer
 
-from tbmpc_cli.artifacts import guard_outputs, out_file
+from tbmpc_cli.core.artifacts import guard_outputs, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
-from tbmpc_cli.config import load_config
+from tbmpc_cli.core.config import load_config
 from tbmpc_cli.ident.identify import Identification
 from tbmpc_cli.ident.stage import run_identify
 

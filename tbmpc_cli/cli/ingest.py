@@ -7,10 +7,10 @@ from typing import List
 
 import typer
 
-from tbmpc_cli.artifacts import guard_outputs, out_file
+from tbmpc_cli.core.artifacts import guard_outputs, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
-from tbmpc_cli.progress import progress_bar
-from tbmpc_cli.config import load_config
+from tbmpc_cli.stages.progress import progress_bar
+from tbmpc_cli.core.config import load_config
 from tbmpc_cli.logs.dataset import json_path, save_dataset
 from tbmpc_cli.logs.ingest import ingest_logs
 

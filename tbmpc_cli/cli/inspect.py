@@ -8,7 +8,7 @@ from typing import List, Optional
 
 import typer
 
-from tbmpc_cli.artifacts import guard_outputs, out_file
+from tbmpc_cli.core.artifacts import guard_outputs, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.logs.inspect import InspectResult, LogInspection, inspect_logs
 

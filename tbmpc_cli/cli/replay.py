@@ -7,11 +7,11 @@ from typing import Optional
 
 import typer
 
-from tbmpc_cli.artifacts import guard_outputs, out_dir, out_file
+from tbmpc_cli.core.artifacts import guard_outputs, out_dir, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
-from tbmpc_cli.progress import progress_bar
-from tbmpc_cli.config import load_config
-from tbmpc_cli.errors import CheckFailed
+from tbmpc_cli.stages.progress import progress_bar
+from tbmpc_cli.core.config import load_config
+from tbmpc_cli.core.errors import CheckFailed
 from tbmpc_cli.replay.data import SECTIONS
 from tbmpc_cli.replay.stage import ReplayResult, figure_names, run_replay
 

@@ -8,7 +8,7 @@ from typing import Optional
 import typer
 
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
-from tbmpc_cli.config import load_config
+from tbmpc_cli.core.config import load_config
 from tbmpc_cli.pipeline import STAGE_NAMES, run_pipeline
 
 

@@ -7,10 +7,10 @@ from typing import Optional
 
 import typer
 
-from tbmpc_cli.artifacts import guard_outputs, out_dir, out_file
+from tbmpc_cli.core.artifacts import guard_outputs, out_dir, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
-from tbmpc_cli.config import load_config
-from tbmpc_cli.progress import progress_bar
+from tbmpc_cli.core.config import load_config
+from tbmpc_cli.stages.progress import progress_bar
 from tbmpc_cli.sim.run import simulate_to_log
 from tbmpc_cli.sim.scenario import SCENARIOS
 

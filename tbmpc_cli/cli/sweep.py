@@ -9,11 +9,11 @@ from typing import List, Optional
 import typer
 
 from tbmpc_cli.ident.options import parse_grid, parse_margin
-from tbmpc_cli.artifacts import guard_outputs, out_file
+from tbmpc_cli.core.artifacts import guard_outputs, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.cli.identify import describe
-from tbmpc_cli.config import load_config
-from tbmpc_cli.progress import progress_bar
+from tbmpc_cli.core.config import load_config
+from tbmpc_cli.stages.progress import progress_bar
 from tbmpc_cli.ident.stage import SweepRun, run_sweep
 
 

@@ -10,7 +10,7 @@ stays cheap; only the error class lives here.
 
 from __future__ import annotations
 
-from tbmpc_cli.errors import TbmpcError
+from tbmpc_cli.core.errors import TbmpcError
 
 
 class ControllerError(TbmpcError):

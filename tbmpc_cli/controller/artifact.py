@@ -29,16 +29,16 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from tbmpc_cli.artifacts import Artifact, load_json_artifact, write_json_artifact
-from tbmpc_cli.config import Config, ControllerConfig
+from tbmpc_cli.core.artifacts import Artifact, load_json_artifact, write_json_artifact
+from tbmpc_cli.core.config import Config, ControllerConfig
 from tbmpc_cli.controller import ControllerError
-from tbmpc_cli.errors import DesignError, TbmpcError
+from tbmpc_cli.core.errors import DesignError, TbmpcError
 from tbmpc_cli.controller.condensed import LAWS, CondensedQP, condense
 from tbmpc_cli.controller.solvers import SOLVERS
 from tbmpc_cli.sets.design import SetsDesign, terminal_lambda
-from tbmpc_cli.sets.errors import SetsError
-from tbmpc_cli.sets.mrpi import MRPI
-from tbmpc_cli.sets.polytope import Polytope
+from tbmpc_cli.core.errors import SetsError
+from tbmpc_cli.core.tube import MRPI
+from tbmpc_cli.core.polytope import Polytope
 from tbmpc_cli.sets.tracking import TrackingSet, tracking_from_payload, tracking_payload
 from tbmpc_cli.sets.verify import verify_terminal, verify_tightening, verify_tracking
 

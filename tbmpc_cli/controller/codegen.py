@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from tbmpc_cli.artifacts import atomic_path
+from tbmpc_cli.core.artifacts import atomic_path
 from tbmpc_cli.controller import ControllerError
 from tbmpc_cli.controller.artifact import ControllerArtifact
 from tbmpc_cli.controller.condensed import INF, CondensedQP

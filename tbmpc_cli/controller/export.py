@@ -8,10 +8,10 @@ from typing import Any
 
 import numpy as np
 
-from tbmpc_cli.config import Config
+from tbmpc_cli.core.config import Config
 from tbmpc_cli.controller import ControllerError
 from tbmpc_cli.controller.artifact import ControllerArtifact, from_design, save_controller
-from tbmpc_cli.errors import DesignError, TbmpcError
+from tbmpc_cli.core.errors import DesignError, TbmpcError
 from tbmpc_cli.sets.design import load_sets
 
 

@@ -70,9 +70,9 @@ from tbmpc_cli.ident.hull import (
     vertex_index,
 )
 from tbmpc_cli.ident.identify import residuals
-from tbmpc_cli.ident.model import LinearModel
+from tbmpc_cli.core.model import LinearModel
 from tbmpc_cli.logs.dataset import Dataset
-from tbmpc_cli.sets.polytope import Polytope
+from tbmpc_cli.core.polytope import Polytope
 
 #: a residual is outside W when it violates a (unit-norm) facet by more than this [state units]
 TOL = 1e-12

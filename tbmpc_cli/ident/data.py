@@ -14,7 +14,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from tbmpc_cli.config import Config
+from tbmpc_cli.core.config import Config
 from tbmpc_cli.ident.errors import IdentError
 from tbmpc_cli.logs.dataset import AXES, Dataset, load_dataset
 

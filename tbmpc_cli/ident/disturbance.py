@@ -17,10 +17,10 @@ import json
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from tbmpc_cli.artifacts import MAX_ARTIFACT_BYTES, load_json_artifact, sha256_file, write_json_artifact
-from tbmpc_cli.errors import TbmpcError
+from tbmpc_cli.core.artifacts import MAX_ARTIFACT_BYTES, load_json_artifact, sha256_file, write_json_artifact
+from tbmpc_cli.core.errors import TbmpcError
 from tbmpc_cli.ident.errors import IdentError
-from tbmpc_cli.sets.polytope import Polytope
+from tbmpc_cli.core.polytope import Polytope
 
 SCHEMA = "tbmpc.disturbance/1"
 #: a hull of residuals has at most a few hundred facets; far more is not a W of this tool

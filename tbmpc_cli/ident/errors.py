@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from tbmpc_cli.errors import DesignError, TbmpcError
+from tbmpc_cli.core.errors import DesignError, TbmpcError
 
 
 class IdentError(TbmpcError):

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tbmpc_cli.artifacts import atomic_path
+from tbmpc_cli.core.artifacts import atomic_path
 from tbmpc_cli.ident.sweep import SweepResult
 
 #: feasible widths spanning more than this factor get a logarithmic colour scale

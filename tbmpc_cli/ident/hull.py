@@ -30,7 +30,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from tbmpc_cli.ident.errors import IdentError
 from tbmpc_cli.ident.identify import residuals
-from tbmpc_cli.sets.polytope import FLAT_TOL, Polytope
+from tbmpc_cli.core.polytope import FLAT_TOL, Polytope
 
 
 @dataclass

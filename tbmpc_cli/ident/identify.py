@@ -44,9 +44,9 @@ from typing import Any, Sequence
 import numpy as np
 from scipy.optimize import lsq_linear
 
-from tbmpc_cli.config import Config
+from tbmpc_cli.core.config import Config
 from tbmpc_cli.ident.errors import IdentError
-from tbmpc_cli.ident.model import LinearModel
+from tbmpc_cli.core.model import LinearModel
 from tbmpc_cli.logs.dataset import Dataset
 from tbmpc_cli.logs.flags import why_unusable
 

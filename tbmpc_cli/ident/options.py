@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from tbmpc_cli.config import MAX_SWEEP_COUNT
+from tbmpc_cli.core.config import MAX_SWEEP_COUNT
 from tbmpc_cli.ident.errors import IdentError
 
 

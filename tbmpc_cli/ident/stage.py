@@ -7,15 +7,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
-from tbmpc_cli.config import Config
+from tbmpc_cli.core.config import Config
 from tbmpc_cli.ident.data import load_inputs, select_axes
 from tbmpc_cli.ident.disturbance import save_disturbance
 from tbmpc_cli.ident.coverage import disturbance_set
 from tbmpc_cli.ident.hull import Disturbance
 from tbmpc_cli.ident.identify import Identification, identify
-from tbmpc_cli.ident.model import load_model, save_model
+from tbmpc_cli.core.model import load_model, save_model
 from tbmpc_cli.ident.sweep import HullOptions, Progress, SweepResult, sweep_alpha_beta
-from tbmpc_cli.artifacts import write_json_artifact
+from tbmpc_cli.core.artifacts import write_json_artifact
 
 SWEEP_SCHEMA = "tbmpc.sweep/1"
 

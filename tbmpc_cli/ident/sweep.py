@@ -34,8 +34,8 @@ from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 
-from tbmpc_cli.config import MAX_SWEEP_CELLS, MAX_SWEEP_COUNT, Config
-from tbmpc_cli.errors import ConfigError
+from tbmpc_cli.core.config import MAX_SWEEP_CELLS, MAX_SWEEP_COUNT, Config
+from tbmpc_cli.core.errors import ConfigError
 from tbmpc_cli.ident.errors import IdentError, NoFeasibleCell
 from tbmpc_cli.ident.coverage import disturbance_with_coverage, pair_groups
 from tbmpc_cli.ident.hull import Disturbance, disturbance_from_points
@@ -43,7 +43,7 @@ from tbmpc_cli.ident.workers import worker_pool
 from tbmpc_cli.ident.identify import Regression, assemble, row_data, row_upper, solve_direct, usable_pairs
 from tbmpc_cli.logs.dataset import Dataset
 from tbmpc_cli.sets.design import constraint_sets, state_scale, tighten
-from tbmpc_cli.sets.errors import SetsError
+from tbmpc_cli.core.errors import SetsError
 from tbmpc_cli.sets.mrpi import mrpi_outer
 
 Progress = Callable[[int], None]

@@ -15,7 +15,7 @@
 :func:`worker_pool` is the pool itself: a :class:`multiprocessing.pool.Pool`
 whose context manager terminates the workers however the block ends (done, a
 worker's exception, Ctrl-C, SIGTERM raised as
-:class:`tbmpc_cli.errors.Interrupted` by the command line).
+:class:`tbmpc_cli.core.errors.Interrupted` by the command line).
 """
 
 from __future__ import annotations

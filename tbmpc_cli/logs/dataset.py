@@ -15,7 +15,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from tbmpc_cli.artifacts import (
+from tbmpc_cli.core.artifacts import (
     ArtifactError,
     load_json_artifact,
     load_npz,

@@ -50,8 +50,8 @@ from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
-from tbmpc_cli.artifacts import sha256_file
-from tbmpc_cli.config import Config
+from tbmpc_cli.core.artifacts import sha256_file
+from tbmpc_cli.core.config import Config
 from tbmpc_cli.logs import delay as D
 from tbmpc_cli.logs import flags as F
 from tbmpc_cli.logs.dataset import Dataset
@@ -79,7 +79,7 @@ def ingest_logs(paths: Sequence[str | Path], cfg: Config, *, recover: bool = Fal
     """Ingest ``paths`` (MCAP files, ULog files, ROS 1 bags, ROS 2 bag directories) with ``cfg.log`` into a
     Dataset. ``estimate_delay``: estimate the input delay from the tilt row and apply it (``meta["input_delay"]``).
     ``progress`` is called with the fraction of the logs' bytes read (the progress protocol of every
-    long stage, :mod:`tbmpc_cli.progress`)."""
+    long stage, :mod:`tbmpc_cli.stages.progress`)."""
     if not paths:
         raise LogError("no log given; pass one or more .mcap/.ulg/.bag files or ROS 2 bag directories")
     warnings: list[str] = []

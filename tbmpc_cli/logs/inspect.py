@@ -32,8 +32,8 @@ from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
-from tbmpc_cli.artifacts import atomic_path
-from tbmpc_cli.errors import ConfigError, TbmpcError
+from tbmpc_cli.core.artifacts import atomic_path
+from tbmpc_cli.core.errors import ConfigError, TbmpcError
 from tbmpc_cli.logs.errors import LogError
 from tbmpc_cli.logs.extract import POSE_FIELDS
 from tbmpc_cli.logs.fastdecode import decode_fixed
@@ -560,7 +560,7 @@ def inspect_logs(paths: Sequence[str | Path], *, template: str | Path | None = N
                  on_warning: Optional[Callable[[str], None]] = None) -> InspectResult:
     """Inspect ``paths``, suggest one ``log:`` section, check it by ingesting every log with the
     starter config, and write that config to ``write_config`` (module docstring)."""
-    from tbmpc_cli.config import parse_config
+    from tbmpc_cli.core.config import parse_config
     from tbmpc_cli.logs.ingest import ingest_logs
 
     if not paths:

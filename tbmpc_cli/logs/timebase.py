@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tbmpc_cli.config import check_grid_length
+from tbmpc_cli.core.config import check_grid_length
 from tbmpc_cli.logs.errors import LogError
 from tbmpc_cli.logs.extract import Stream
 

@@ -22,7 +22,7 @@ custom command type with its ``.msg`` definition, a camera
 (sensor_msgs/Image), a TwistStamped velocity — for tests and benchmarks.
 
 Messages are written in log-time order; the file (or bag directory) appears
-atomically (:func:`tbmpc_cli.artifacts.atomic_path`), so a failed write leaves
+atomically (:func:`tbmpc_cli.core.artifacts.atomic_path`), so a failed write leaves
 nothing behind.
 """
 
@@ -40,7 +40,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer as Bag2Writer
 from rosbags.typesys.msg import denormalize_msgtype
 from rosbags.typesys.store import Typestore
 
-from tbmpc_cli.artifacts import atomic_path
+from tbmpc_cli.core.artifacts import atomic_path
 from tbmpc_cli.logs.errors import LogError
 from tbmpc_cli.logs.messages import build_message, seconds_to_ns, stamp_parts, typestore
 from tbmpc_cli.logs.record import FlightRecord, TimedArray

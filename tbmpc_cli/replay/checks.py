@@ -20,8 +20,8 @@ from typing import Callable, Mapping
 import numpy as np
 
 from tbmpc_cli.replay.data import AxisTrace, Section
-from tbmpc_cli.sets.mrpi import MRPI, sum_of_hulls_distance
-from tbmpc_cli.sets.polytope import Polytope
+from tbmpc_cli.core.tube import MRPI, sum_of_hulls_distance
+from tbmpc_cli.core.polytope import Polytope
 
 #: membership tolerance (∞-norm, state units) for rounding in logged values and LP solutions
 TOLERANCE = 1e-7

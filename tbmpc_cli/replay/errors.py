@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from tbmpc_cli.errors import TbmpcError
+from tbmpc_cli.core.errors import TbmpcError
 
 
 class ReplayError(TbmpcError):

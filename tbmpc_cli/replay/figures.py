@@ -34,13 +34,13 @@ from mpl_toolkits.mplot3d import Axes3D  # also registers the "3d" projection
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 from scipy.spatial import ConvexHull, QhullError
 
-from tbmpc_cli.artifacts import atomic_path
+from tbmpc_cli.core.artifacts import atomic_path
 from tbmpc_cli.controller.artifact import ControllerArtifact
-from tbmpc_cli.errors import TbmpcError
+from tbmpc_cli.core.errors import TbmpcError
 from tbmpc_cli.replay.checks import TOLERANCE, polytope_distance
 from tbmpc_cli.replay.data import FIGURES, AxisTrace
-from tbmpc_cli.sets.mrpi import MRPI
-from tbmpc_cli.sets.polytope import Polytope
+from tbmpc_cli.core.tube import MRPI
+from tbmpc_cli.core.polytope import Polytope
 
 FORMATS = ("png", "svg")
 STATE_LABELS = ("position [m]", "speed [m/s]", "angle [rad]")

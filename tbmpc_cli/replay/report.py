@@ -44,10 +44,18 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from tbmpc_cli import paper
-from tbmpc_cli.artifacts import (Artifact, atomic_paths, describe_os_error, guard_outputs, load_json_artifact, out_dir,
-                                 out_file, sha256_file)
-from tbmpc_cli.errors import TbmpcError
+from tbmpc_cli.core import paper
+from tbmpc_cli.core.artifacts import (
+    Artifact,
+    atomic_paths,
+    describe_os_error,
+    guard_outputs,
+    load_json_artifact,
+    out_dir,
+    out_file,
+    sha256_file,
+)
+from tbmpc_cli.core.errors import TbmpcError
 from tbmpc_cli.replay.data import SECTIONS, SERIES_KEYS, AxisTrace, Section
 from tbmpc_cli.controller.artifact import SCHEMA as CONTROLLER_SCHEMA
 from tbmpc_cli.sets.design import SCHEMA as SETS_SCHEMA, SetsDesign, load_sets
@@ -58,11 +66,11 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 #: events listed per section (all are counted)
 MAX_EVENTS_LISTED = 12
 
-#: the paper's values (tbmpc_cli.paper), under the names of the report's rows
+#: the paper's values (tbmpc_cli.core.paper), under the names of the report's rows
 PAPER = {"A": paper.A, "B": paper.B, "alpha": paper.ALPHA, "beta": paper.BETA, "tau": paper.TAU, "K": paper.K,
          "Q": paper.Q, "R": paper.R, "N": paper.N, "Xbar_lo": paper.XBAR_LO, "Xbar_hi": paper.XBAR_HI,
          "Ubar": paper.UBAR}
-#: derived from the paper's X and X̄ and computed for its X̄, Ū (tbmpc_cli.paper)
+#: derived from the paper's X and X̄ and computed for its X̄, Ū (tbmpc_cli.core.paper)
 DERIVED = {"hZ": paper.HZ_IMPLIED, "hKZ": paper.HKZ_IMPLIED, "moas_index": paper.MOAS_INDEX,
            "moas_rows": paper.MOAS_ROWS}
 STATES = ("position [m]", "velocity [m/s]", "angle [rad]")
@@ -296,7 +304,7 @@ def _check_optional(name: str, path: Path) -> None:
     """Shapes and finiteness of an optional artifact, by the loader of the stage that reads it
     (a hand-written file without a checksum, or a re-signed one, is refused as that stage would)."""
     if name == "model.json":
-        from tbmpc_cli.ident.model import load_model
+        from tbmpc_cli.core.model import load_model
 
         load_model(path)
     elif name == "disturbance.json":
@@ -844,7 +852,7 @@ def write_report(build_dir: str | Path, out: str | Path | None = None, html_out:
     ``html_page`` is False, ``html_out`` (default: ``out`` with ``.html``). Both are rendered before
     either is written, and each is written atomically. With ``redraw``, Figs. 1–4 are first drawn
     again from replay.json's series into ``figures/`` beside ``out`` and the report shows those.
-    Every output goes through :func:`tbmpc_cli.artifacts.guard_outputs` before anything is read."""
+    Every output goes through :func:`tbmpc_cli.core.artifacts.guard_outputs` before anything is read."""
     from tbmpc_cli.replay.stage import figure_names
 
     md_path = Path(out) if out is not None else Path(build_dir) / "report.md"

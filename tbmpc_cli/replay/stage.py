@@ -28,8 +28,8 @@ from typing import Any, Callable, Optional
 
 import numpy as np
 
-from tbmpc_cli.artifacts import load_json_artifact, write_json_artifact
-from tbmpc_cli.config import Config
+from tbmpc_cli.core.artifacts import load_json_artifact, write_json_artifact
+from tbmpc_cli.core.config import Config
 from tbmpc_cli.controller.artifact import ControllerArtifact, load_controller
 from tbmpc_cli.ident.disturbance import stated_coverage
 from tbmpc_cli.logs import flags as F

@@ -32,13 +32,14 @@ from typing import Any, Sequence
 import numpy as np
 from scipy.linalg import solve_discrete_lyapunov
 
-from tbmpc_cli.artifacts import load_json_artifact, sha256_file, write_json_artifact
-from tbmpc_cli.config import Config, ConstraintsConfig, ControllerConfig, SetsConfig
-from tbmpc_cli.ident.model import LinearModel, load_model
-from tbmpc_cli.sets.errors import InfeasibleDesign, SetsError
+from tbmpc_cli.core.artifacts import load_json_artifact, sha256_file, write_json_artifact
+from tbmpc_cli.core.config import Config, ConstraintsConfig, ControllerConfig, SetsConfig
+from tbmpc_cli.core.model import LinearModel, load_model
+from tbmpc_cli.core.errors import InfeasibleDesign, SetsError
 from tbmpc_cli.sets.moas import moas
-from tbmpc_cli.sets.mrpi import MRPI, mrpi_outer, require_schur
-from tbmpc_cli.sets.polytope import Polytope
+from tbmpc_cli.core.tube import MRPI, require_schur
+from tbmpc_cli.sets.mrpi import mrpi_outer
+from tbmpc_cli.core.polytope import Polytope
 from tbmpc_cli.sets.tracking import TrackingSet, tracking_from_payload, tracking_payload, tracking_set
 from tbmpc_cli.sets.verify import verify_terminal, verify_tightening, verify_tracking
 

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linprog
 
-from tbmpc_cli.sets.errors import SetsError
-from tbmpc_cli.sets.polytope import Polytope
+from tbmpc_cli.core.errors import SetsError
+from tbmpc_cli.core.polytope import Polytope
 
 
 @dataclass

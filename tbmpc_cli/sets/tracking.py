@@ -40,10 +40,10 @@ from typing import Any
 import numpy as np
 from scipy.linalg import null_space
 
-from tbmpc_cli.artifacts import check_array
-from tbmpc_cli.sets.errors import SetsError
+from tbmpc_cli.core.artifacts import check_array
+from tbmpc_cli.core.errors import SetsError
 from tbmpc_cli.sets.moas import moas
-from tbmpc_cli.sets.polytope import Polytope
+from tbmpc_cli.core.polytope import Polytope
 
 #: the default λ_t: steady states are kept inside 0.99 (X̄ × Ū)
 LAMBDA_T = 0.99

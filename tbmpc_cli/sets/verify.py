@@ -26,9 +26,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from tbmpc_cli.sets.errors import SetsError
-from tbmpc_cli.sets.mrpi import MRPI
-from tbmpc_cli.sets.polytope import Polytope
+from tbmpc_cli.core.errors import SetsError
+from tbmpc_cli.core.tube import MRPI
+from tbmpc_cli.core.polytope import Polytope
 from tbmpc_cli.sets.tracking import TrackingSet, augmented, steady_state_map, theta_range
 
 #: relative tolerance of the checks (stored values are round-tripped through JSON exactly)

@@ -27,7 +27,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from tbmpc_cli import __version__
-from tbmpc_cli.config import Config
+from tbmpc_cli.core.config import Config
 from tbmpc_cli.logs.record import FlightRecord, TimedArray
 from tbmpc_cli.sim.disturbance import active_commands, command_delays, gust_series
 from tbmpc_cli.sim.errors import SimError

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tbmpc_cli.config import SimulateConfig
+from tbmpc_cli.core.config import SimulateConfig
 
 
 def quat_from_euler_zyx(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.ndarray:

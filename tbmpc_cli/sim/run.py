@@ -7,7 +7,7 @@ from typing import Any, Callable, Optional
 
 import numpy as np
 
-from tbmpc_cli.config import Config
+from tbmpc_cli.core.config import Config
 from tbmpc_cli.logs.record import FlightRecord
 from tbmpc_cli.sim.flight import simulate_flight
 from tbmpc_cli.sim.policy import Policy

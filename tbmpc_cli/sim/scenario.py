@@ -21,7 +21,7 @@ from typing import Literal
 
 import numpy as np
 
-from tbmpc_cli.config import SimulateConfig
+from tbmpc_cli.core.config import SimulateConfig
 
 ScenarioName = Literal["identification", "validation"]
 SCENARIOS: tuple[str, ...] = ("identification", "validation")

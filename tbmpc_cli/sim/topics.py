@@ -38,7 +38,7 @@ from typing import Any, Optional
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from tbmpc_cli.config import Config
+from tbmpc_cli.core.config import Config
 from tbmpc_cli.logs.messages import typestore
 from tbmpc_cli.logs.record import FlightRecord
 from tbmpc_cli.logs.states import FRD_TO_FLU, NED_TO_ENU, frame_matrix, quat_to_matrix

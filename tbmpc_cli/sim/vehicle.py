@@ -32,12 +32,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from tbmpc_cli.config import SimulateConfig
+from tbmpc_cli.core.config import SimulateConfig
 
 
 @dataclass(frozen=True)
 class AxisParams:
-    """Physical parameters of one axis (see :class:`tbmpc_cli.config.SimulateConfig`)."""
+    """Physical parameters of one axis (see :class:`tbmpc_cli.core.config.SimulateConfig`)."""
 
     C: float  #: attitude-loop bandwidth [1/s]
     G: float  #: tilt per unit U, euler_angle_max [rad]

@@ -45,3 +45,12 @@ class Interrupted(KeyboardInterrupt):
     def __init__(self, signum: int):
         super().__init__(f"signal {signum}")
         self.signum = signum
+
+
+class SetsError(TbmpcError):
+    """Bad input to the set computations (exit 2): a W without the origin in its interior,
+    a non-Schur A_K, an unbounded or empty set where one is needed, ..."""
+
+
+class InfeasibleDesign(DesignError):
+    """The design is infeasible (exit 1): condition (8) fails, X̄ or Ū is empty."""

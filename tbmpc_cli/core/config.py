@@ -26,7 +26,7 @@ from typing import Any, Literal, Optional, Union
 
 import yaml
 
-from tbmpc_cli.errors import ConfigError
+from tbmpc_cli.core.errors import ConfigError
 
 MAX_CONFIG_BYTES = 1 << 20
 

@@ -45,7 +45,7 @@ from typing import Any, Iterable, Iterator, Mapping, Sequence
 import numpy as np
 
 from tbmpc_cli import __version__
-from tbmpc_cli.errors import ArtifactError
+from tbmpc_cli.core.errors import ArtifactError
 
 MAX_ARTIFACT_BYTES = 256 << 20
 CREATED_BY = f"tbmpc {__version__}"

@@ -21,8 +21,8 @@ import numpy as np
 from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, HalfspaceIntersection, QhullError
 
-from tbmpc_cli.artifacts import check_array
-from tbmpc_cli.sets.errors import SetsError
+from tbmpc_cli.core.artifacts import check_array
+from tbmpc_cli.core.errors import SetsError
 
 #: relative singular-value threshold below which a point cloud is called flat
 FLAT_TOL = 1e-9

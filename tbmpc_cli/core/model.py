@@ -18,7 +18,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from tbmpc_cli.artifacts import load_json_artifact, write_json_artifact
+from tbmpc_cli.core.artifacts import load_json_artifact, write_json_artifact
 
 SCHEMA = "tbmpc.model/1"
 
