@@ -49,8 +49,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
 import controller_helpers as h  # noqa: E402
+from tbmpc_cli.controller.condensed import condense_design
 from tbmpc_cli import TubeMPC  # noqa: E402
-from tbmpc_cli.controller.artifact import ControllerArtifact  # noqa: E402
+from tbmpc_cli.core.design import TubeDesign  # noqa: E402
 from tbmpc_cli.controller.codegen import generate_c_code  # noqa: E402
 
 LAWS = ("tracking", "paper")
@@ -101,7 +102,7 @@ def busy(n: int):
 # --------------------------------------------------------------------------- the closed loops
 
 
-def artifact(law: str, solver: str = "daqp") -> ControllerArtifact:
+def artifact(law: str, solver: str = "daqp") -> TubeDesign:
     art = h.paper_controller()
     art.law = law
     # no wall-clock limit: the figures measure the solve, not the limit (the C code has no clock)
@@ -128,7 +129,7 @@ def waypoints(lo: float, hi: float, n: int, seed: int) -> list[float]:
     return [far[j % 2] if j % 3 else float(rng.uniform(lo, hi)) for j in range(n)]
 
 
-def fly(art: ControllerArtifact, scenario: str, steps: int, jump_every: int, seed: int = 0) -> Run:
+def fly(art: TubeDesign, scenario: str, steps: int, jump_every: int, seed: int = 0) -> Run:
     ctl = TubeMPC(art, axis="x")
     rng = np.random.default_rng(seed)
     V, Hx, hx = art.W.vertices, art.X.H, art.X.h
@@ -179,7 +180,7 @@ def fly(art: ControllerArtifact, scenario: str, steps: int, jump_every: int, see
 class CDriver:
     """The generated C controller of one law, built once."""
 
-    def __init__(self, art: ControllerArtifact, tmp: Path, cflags: str = "-O3 -march=native"):
+    def __init__(self, art: TubeDesign, tmp: Path, cflags: str = "-O3 -march=native"):
         self.folder = tmp / f"c_{art.law}"
         generate_c_code(art, self.folder)
         cc = shutil.which("cc") or shutil.which("gcc")
@@ -208,7 +209,7 @@ class CDriver:
 # --------------------------------------------------------------------------- the baseline
 
 
-def baseline(art: ControllerArtifact, run: Run, n: int) -> tuple[np.ndarray, float]:
+def baseline(art: TubeDesign, run: Run, n: int) -> tuple[np.ndarray, float]:
     """cvxpy re-build + solve (Clarabel, an interior-point method, default tolerances) at ``n``
     states of the run: times and the largest difference of Ū_0 from the runtime's (a check that
     both solve the same problem: tests/controller_helpers.py writes it with the runtime's tightening)."""
@@ -284,7 +285,7 @@ def section(args, c: dict[str, CDriver], title: str, base: bool) -> dict:
     return res
 
 
-def settle_time(art: ControllerArtifact, start: float, goal: float, tol: float) -> float:
+def settle_time(art: TubeDesign, start: float, goal: float, tol: float) -> float:
     """Seconds until the nominal state stays within ``tol`` of ``goal`` after a jump from rest at ``start``
     (nominal system only: no disturbance enters it); inf when not within 60 s."""
     ctl = TubeMPC(art, axis="x")
@@ -335,7 +336,7 @@ def main() -> None:
     art = artifact("tracking")
     lo, hi = TubeMPC(art).waypoint_range
     for law in LAWS:
-        q = artifact(law).condensed()
+        q = condense_design(artifact(law))
         print(f"{law} law: condensed QP, {q.nz} variables, {q.m} constraints ({q.ms} simple bounds, "
               f"{q.n_term} terminal rows)")
     print(f"admissible waypoints of the tracking law [{lo:.4f}, {hi:.4f}] m")

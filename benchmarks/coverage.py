@@ -26,12 +26,14 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from tbmpc_cli.stages.inputs import hull_options
+from tbmpc_cli.stages.sweep import tube_settings
 from tbmpc_cli.core.config import load_config  # noqa: E402
 from tbmpc_cli.ident.coverage import disturbance_set  # noqa: E402
-from tbmpc_cli.ident.data import load_inputs, select_axes  # noqa: E402
+from tbmpc_cli.stages.inputs import load_inputs, select_axes  # noqa: E402
 from tbmpc_cli.ident.identify import identify  # noqa: E402
 from tbmpc_cli.ident.sweep import sweep_alpha_beta  # noqa: E402
-from tbmpc_cli.sim.run import simulate_to_log  # noqa: E402
+from tbmpc_cli.stages.simulate import simulate_to_log  # noqa: E402
 
 ACCEPT = 0.003
 
@@ -60,11 +62,13 @@ def main() -> int:
         axes = select_axes(ds, cfg, None)
         ic = dataclasses.replace(cfg.identification, coverage=0.999, inflate=(0.0, 0.0, 0.0))
         t = time.perf_counter()
-        sw = sweep_alpha_beta(ds, dataclasses.replace(cfg, identification=ic), axes=axes, jobs=args.jobs)
+        c2 = dataclasses.replace(cfg, identification=ic)
+        sw = sweep_alpha_beta(ds, tube_settings(c2), axes=axes, alphas=ic.sweep.grid("alpha"), betas=ic.sweep.grid("beta"),
+                              hull=hull_options(c2), jobs=args.jobs)
         best = sw.require_best()
         print(f"sweep with coverage 0.999: α = {best.alpha:g}, β = {best.beta:g} of {len(sw.cells)} cells "
               f"({sum(c.feasible for c in sw.cells)} feasible) in {time.perf_counter() - t:.1f} s")
-        model = identify(ds, cfg, alpha=best.alpha, beta=best.beta, axes=axes).model
+        model = identify(ds, alpha=best.alpha, beta=best.beta, axes=axes).model
         print(f"{'coverage':>9} {'margin θ·σ [pos, vel, tilt]':>34} {'block outside W':>16} {'plain':>7} "
               f"{'unseen outside W':>22} {'plain hull':>20}")
         ok = True

@@ -29,10 +29,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from tbmpc_cli.core.config import load_config  # noqa: E402
-from tbmpc_cli.ident.data import load_inputs  # noqa: E402
-from tbmpc_cli.ident.disturbance import save_disturbance  # noqa: E402
+from tbmpc_cli.stages.inputs import load_inputs  # noqa: E402
+from tbmpc_cli.stages.hull import save_disturbance  # noqa: E402
 from tbmpc_cli.ident.coverage import disturbance_set  # noqa: E402
-from tbmpc_cli.core.model import LinearModel, save_model  # noqa: E402
+from tbmpc_cli.core.model import LinearModel
+from tbmpc_cli.stages.identify import save_model  # noqa: E402
 from tbmpc_cli.sets.design import constraint_sets, design_sets, state_scale, tighten  # noqa: E402
 from tbmpc_cli.sets.moas import moas  # noqa: E402
 from tbmpc_cli.sets.mrpi import mrpi_outer  # noqa: E402

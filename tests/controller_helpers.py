@@ -10,9 +10,11 @@ import numpy as np
 
 import paper
 from tbmpc_cli.core.config import Config, load_config
-from tbmpc_cli.controller.artifact import ControllerArtifact, from_design
+from tbmpc_cli.core.design import TubeDesign
+from tbmpc_cli.stages.export import design_for_config
 from tbmpc_cli.core.model import LinearModel
-from tbmpc_cli.sets.design import SetsDesign, design_sets
+from tbmpc_cli.core.design import TubeDesign
+from tbmpc_cli.sets.design import design_sets
 from tbmpc_cli.core.polytope import Polytope
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -24,7 +26,7 @@ def paper_config() -> Config:
 
 
 @functools.lru_cache(maxsize=None)
-def paper_design() -> SetsDesign:
+def paper_design() -> TubeDesign:
     """The paper's A, B, K, Q, R with a data-like W: the hull of a residual-like cloud, scaled
     (0.7) so that the tube is about the paper's (X̄ ≈ {|v| ≤ 0.3, |φ| ≤ 0.1}, Ū ≈ 0.28)."""
     model = LinearModel(tau=paper.TAU, A=paper.A, B=paper.B)
@@ -33,12 +35,12 @@ def paper_design() -> SetsDesign:
     return design_sets(model, W, cfg.controller, cfg.constraints, cfg.sets)
 
 
-def paper_controller() -> ControllerArtifact:
+def paper_controller() -> TubeDesign:
     """A fresh artifact each call (tests may replace fields)."""
-    return from_design(paper_design(), paper_config())
+    return design_for_config(paper_design(), paper_config())
 
 
-def qp10_problem(a: ControllerArtifact, x0: np.ndarray, r: float):
+def qp10_problem(a: TubeDesign, x0: np.ndarray, r: float):
     """QP (10) for waypoint r written from the paper with cvxpy, independently of the runtime's
     matrices, with the runtime's tightening margin: (problem, U). The tests solve it with Clarabel as a reference; the benchmark
     re-builds and solves it every step as the baseline."""
@@ -60,7 +62,7 @@ def qp10_problem(a: ControllerArtifact, x0: np.ndarray, r: float):
     return cp.Problem(cp.Minimize(cost), cons), U
 
 
-def tracking_problem(a: ControllerArtifact, x0: np.ndarray, r: float):
+def tracking_problem(a: TubeDesign, x0: np.ndarray, r: float):
     """The tracking law's QP (Limon et al. 2010) written from the paper with cvxpy, independently of
     the runtime's condensed matrices: (problem, U, θ). Artificial steady state (x_s, u_s) = M_θ θ,
     offset cost T (θ − r)², terminal constraint (X_N, θ) ∈ Ω_t."""

@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from typing import Sequence
+
 from tbmpc_cli.core import paper
+from tbmpc_cli.ident.identify import Regression, assemble, row_data, row_upper, solve_direct, usable_pairs
+from tbmpc_cli.ident.sweep import HullOptions, SweepResult, TubeSettings, check_grid, evaluate_cell
 from tbmpc_cli.logs.dataset import Dataset
 
 #: the paper's published model (tbmpc_cli.core.paper)
@@ -38,3 +42,29 @@ def simulate_dataset(
         u[-1] = u[-2]
         X[a], U[a] = x, u
     return Dataset(t=np.arange(n) * tau, segment=seg, valid=np.ones(n, bool), X=X, U=U, tau=tau)
+
+
+def sweep_naive(
+    ds: Dataset,
+    tube: TubeSettings,
+    *,
+    axes: Sequence[str],
+    alphas: Sequence[float],
+    betas: Sequence[float],
+    hull: HullOptions = HullOptions(),
+) -> SweepResult:
+    """The test oracle of :func:`tbmpc_cli.ident.sweep.sweep_alpha_beta` (and the benchmark's baseline):
+    the straightforward path, every cell solves the three rows of (12) on the full data."""
+    a, b = check_grid(alphas, betas)
+    hull = hull.with_folds(ds, axes)
+    X, U, Xn = usable_pairs(ds, axes)
+    Regression.from_pairs(X, U, Xn, where=str(ds.path or "dataset"))  # the same sample and excitation checks
+    data = [row_data(X, U, Xn, r) for r in range(3)]
+    cells = []
+    for al in a:
+        for be in b:
+            theta = [solve_direct(Phi, y, row_upper(r, al, be)) for r, (Phi, y) in enumerate(data)]
+            A, B = assemble(theta)
+            cloud = np.column_stack([y - Phi @ th for (Phi, y), th in zip(data, theta)])
+            cells.append(evaluate_cell(al, be, A, B, cloud, tube, hull))
+    return SweepResult(alphas=a, betas=b, cells=cells, axes=list(axes), n_pairs=len(U), hull=hull, epsilon=tube.sets.epsilon)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from tbmpc_cli.core.config import Config, load_config
-from tbmpc_cli.controller.artifact import from_design, save_controller
+from tbmpc_cli.stages.export import design_for_config, save_controller
 from tbmpc_cli.controller.policy import TubePolicy
 from tbmpc_cli.core.model import LinearModel
 from tbmpc_cli.logs.record import FlightRecord, TimedArray
@@ -42,7 +42,7 @@ def replay_config(tmp: Path) -> Path:
 def controller_for(cfg: Config, tmp: Path):
     design = design_sets(LinearModel(tau=TAU, A=A, B=B), Polytope.from_points(residual_cloud()), cfg.controller, cfg.constraints,
                           cfg.sets)
-    art = from_design(design, cfg)
+    art = design_for_config(design, cfg)
     path = tmp / "controller.json"
     save_controller(path, art)
     return art, path

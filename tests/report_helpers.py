@@ -11,7 +11,7 @@ import numpy as np
 
 import controller_helpers as ch
 from tbmpc_cli import TubeMPC
-from tbmpc_cli.controller.artifact import ControllerArtifact
+from tbmpc_cli.core.design import TubeDesign
 from tbmpc_cli.replay.data import AxisTrace
 
 #: waypoints per axis (switch every SWITCH steps), the paper's "references close to one another"
@@ -20,7 +20,7 @@ STEPS = 240
 SWITCH = 60
 
 
-def closed_loop(art: ControllerArtifact, axis: str, seed: int, steps: int = STEPS, kick: dict[int, np.ndarray] | None = None) -> AxisTrace:
+def closed_loop(art: TubeDesign, axis: str, seed: int, steps: int = STEPS, kick: dict[int, np.ndarray] | None = None) -> AxisTrace:
     """Fly ``steps`` steps from rest at the first waypoint; W_k a random convex combination of W's
     vertices (plus ``kick[k]`` at chosen steps). Returns the trace with the real disturbances."""
     rng = np.random.default_rng(seed)
@@ -54,17 +54,17 @@ def closed_loop(art: ControllerArtifact, axis: str, seed: int, steps: int = STEP
 
 
 @functools.lru_cache(maxsize=None)
-def flight() -> tuple[ControllerArtifact, dict[str, AxisTrace]]:
+def flight() -> tuple[TubeDesign, dict[str, AxisTrace]]:
     art = ch.paper_controller()
     # no wall-clock limit on the QP: the flight must not depend on the machine's load (as in the guarantee test)
     art.solver = dataclasses.replace(art.solver, time_limit=0.0)
     return art, {"x": closed_loop(art, "x", seed=11), "y": closed_loop(art, "y", seed=12)}
 
 
-def sections_of(traces: dict[str, AxisTrace], art: ControllerArtifact, tol: float = 1e-9) -> dict[str, dict]:
+def sections_of(traces: dict[str, AxisTrace], art: TubeDesign, tol: float = 1e-9) -> dict[str, dict]:
     """The four replay sections computed here, independently of tbmpc_cli.replay.checks: W and X by
     their faces, Z by exact membership (LP over its generators), U by its bound."""
-    Z = art.tube()
+    Z = art.mrpi
     out = {}
     u_max = float(art.U.h[0])
     for name in ("disturbance", "tube", "state_constraints", "input_constraints"):
@@ -112,11 +112,12 @@ def write_build(folder, *, kick: dict[int, np.ndarray] | None = None, optional: 
 
     import paper
     from tbmpc_cli.core.artifacts import write_json_artifact
-    from tbmpc_cli.controller.artifact import save_controller
-    from tbmpc_cli.ident.disturbance import save_disturbance
-    from tbmpc_cli.core.model import LinearModel, save_model
+    from tbmpc_cli.stages.export import save_controller
+    from tbmpc_cli.stages.hull import save_disturbance
+    from tbmpc_cli.core.model import LinearModel
+    from tbmpc_cli.stages.identify import save_model
     from tbmpc_cli.replay.figures import draw_figures, save_figure, _new_figure
-    from tbmpc_cli.sets.design import save_sets
+    from tbmpc_cli.stages.sets import save_sets
 
     root = Path(folder)
     root.mkdir(parents=True, exist_ok=True)

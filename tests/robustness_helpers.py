@@ -1,6 +1,6 @@
 """Shared set-up of the robustness and UX tests (tests/test_robustness_*.py, tests/test_cli_ux.py).
 
-:func:`pristine_build` runs the real pipeline (``tbmpc_cli.pipeline.run_pipeline``
+:func:`pristine_build` runs the real pipeline (``tbmpc_cli.stages.pipeline.run_pipeline``
 on the bundled ``data/`` logs and ``pipelines/ardrone2.yaml``) once per test
 process into a temporary folder; tests copy what they need from it before they
 damage anything. The other helpers invoke the CLI in-process and check the
@@ -24,7 +24,7 @@ from typer.testing import CliRunner, Result
 
 from tbmpc_cli.cli import app
 from tbmpc_cli.core.config import load_config
-from tbmpc_cli.pipeline import run_pipeline
+from tbmpc_cli.stages.pipeline import run_pipeline
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "pipelines" / "ardrone2.yaml"

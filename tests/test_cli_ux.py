@@ -91,7 +91,7 @@ WRITERS: dict[str, tuple[tuple[str, ...], Callable[[Path], list[Any]], str, str 
              lambda d: ["sets", "--model", d / "model.json", "--disturbance", d / "disturbance.json", "--config", CONFIG,
                         "--out", d / "z.json"], "z.json", "tbmpc.sets/2"),
     "export": (("sets.json",), lambda d: ["export", "--sets", d / "sets.json", "--config", CONFIG, "--out", d / "c.json"],
-               "c.json", "tbmpc.controller/2"),
+               "c.json", "tbmpc.controller/3"),
     "replay": (("validation.mcap", "controller.json"),
                lambda d: ["replay", d / "validation.mcap", "--controller", d / "controller.json", "--config", CONFIG,
                           "--out", d / "r.json"], "r.json", "tbmpc.replay/1"),

@@ -16,9 +16,9 @@ from tbmpc_cli import TubeMPC
 from tbmpc_cli.core import paper as paper_values
 from tbmpc_cli.core.artifacts import sha256_file
 from tbmpc_cli.controller import ControllerError
-from tbmpc_cli.controller.artifact import SCHEMA, from_design, load_controller
-from tbmpc_cli.controller.export import export_controller
-from tbmpc_cli.sets.design import save_sets
+from tbmpc_cli.stages.export import SCHEMA, design_for_config, load_controller
+from tbmpc_cli.stages.export import export_controller
+from tbmpc_cli.stages.sets import save_sets
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +62,7 @@ def test_round_trip_holds_every_quantity_of_the_law(files):
     assert art.terminal_lambda(np.zeros(3)) == pytest.approx(1.0, abs=1e-9)
     # the tube rebuilt from the artifact is the design's: same exact support values
     D = np.vstack([np.eye(3), -np.eye(3), art.K])
-    np.testing.assert_allclose(art.tube().support(D), d.mrpi.support(D), rtol=1e-12)
+    np.testing.assert_allclose(art.mrpi.support(D), d.mrpi.support(D), rtol=1e-12)
     doc = json.loads(files["controller"].read_text())
     assert doc["schema"] == SCHEMA
     assert doc["inputs"][0]["sha256"] == sha256_file(files["sets"])
@@ -79,7 +79,7 @@ def test_cli_export_writes_controller_and_json_summary(files, tmp_path):
     summary = json.loads(r.stdout)
     assert summary["out"] == str(out) and summary["N"] == 30 and summary["axes"] == ["x", "y"]
     assert summary["Ubar"]["upper"] == pytest.approx(load_controller(out).u_hi)
-    ctl = TubeMPC.from_artifact(out, axis="y")
+    ctl = TubeMPC(load_controller(out), axis="y")
     ctl.reset([0.0, 0.0, 0.0], reference=0.1)
     assert np.isfinite(ctl.step([0.0, 0.0, 0.0]))
 
@@ -110,8 +110,8 @@ def test_cli_export_refuses_config_that_does_not_match_the_sets(files, tmp_path)
 @pytest.mark.parametrize(
     "case, edit, message",
     [
-        ("wrong schema", lambda d: d.update(schema="tbmpc.sets/2"), "expected tbmpc.controller/2"),
-        ("future schema", lambda d: d.update(schema="tbmpc.controller/3"), "is not supported"),
+        ("wrong schema", lambda d: d.update(schema="tbmpc.sets/2"), "expected tbmpc.controller/3"),
+        ("future schema", lambda d: d.update(schema="tbmpc.controller/4"), "is not supported"),
         ("previous release", lambda d: d.update(schema="tbmpc.controller/1"), "written by an earlier tbmpc"),
         # re-signed edits: the checksum matches, the math does not (tbmpc_cli.sets.verify)
         ("X̄ = X", lambda d: d["Xbar"].update(h=d["X"]["h"]), "X̄ is not inside X ⊖ Z"),
@@ -152,7 +152,7 @@ def test_load_refuses_damaged_files(files, tmp_path):
         p = tmp_path / f"{name.replace(' ', '_')}.json"
         p.write_text(content)
         with pytest.raises(ControllerError) as err:
-            TubeMPC.from_artifact(p)
+            TubeMPC(load_controller(p))
         assert str(p) in str(err.value) and message in str(err.value), (name, str(err.value))
     assert '"tau": 0.05' in text  # the replacements above did hit
 
@@ -163,4 +163,4 @@ def test_from_design_refuses_other_constraints(files):
 
     other = dataclasses.replace(cfg, constraints=dataclasses.replace(cfg.constraints, input=0.5))
     with pytest.raises(ControllerError, match="constraints"):
-        from_design(h.paper_design(), other)
+        design_for_config(h.paper_design(), other)

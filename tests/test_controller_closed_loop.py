@@ -58,7 +58,7 @@ def test_cli_simulate_validation_with_controller_logs_tbmpc_topics(tmp_path):
 
     from mcap.reader import make_reader
 
-    from tbmpc_cli.controller.artifact import save_controller
+    from tbmpc_cli.stages.export import save_controller
 
     ctl = tmp_path / "controller.json"
     save_controller(ctl, h.paper_controller())

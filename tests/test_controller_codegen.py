@@ -25,9 +25,10 @@ import pytest
 
 import controller_helpers as h
 import paper
+from tbmpc_cli.controller.condensed import condense_design
 from tbmpc_cli import TubeMPC
 from tbmpc_cli.controller import ControllerError
-from tbmpc_cli.controller.artifact import ControllerArtifact
+from tbmpc_cli.core.design import TubeDesign
 from tbmpc_cli.controller.codegen import REFUSE_SOLVER, generate_c_code
 
 CC = shutil.which("cc") or shutil.which("gcc")
@@ -39,7 +40,7 @@ LAWS = ("tracking", "paper")
 OK, REF_OUTSIDE, REF_NO_TERMINAL, UNREACHABLE, E_STATE, E_NOT_RESET, E_RESET_FAILED = range(7)
 
 
-def law_artifact(law: str, **solver) -> ControllerArtifact:
+def law_artifact(law: str, **solver) -> TubeDesign:
     art = h.paper_controller()
     art.law = law
     # the default offset weight (1000): far jumps ride the bounds of X̄ and Ū with many active-set
@@ -60,10 +61,10 @@ def make(folder: Path, daqp_from: Path | None = None) -> None:
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory) -> dict[str, tuple[ControllerArtifact, Path]]:
+def built(tmp_path_factory) -> dict[str, tuple[TubeDesign, Path]]:
     """Both laws generated and built with the generated Makefile."""
     root = tmp_path_factory.mktemp("ccode")
-    out: dict[str, tuple[ControllerArtifact, Path]] = {}
+    out: dict[str, tuple[TubeDesign, Path]] = {}
     for law in LAWS:
         art = law_artifact(law)
         folder = root / f"controller_c_{law}"
@@ -92,7 +93,7 @@ def _code(err: ValueError) -> int:
     return UNREACHABLE
 
 
-def manoeuvre(art: ControllerArtifact, steps: int, seed: int, kicks: bool = True):
+def manoeuvre(art: TubeDesign, steps: int, seed: int, kicks: bool = True):
     """The Python runtime over a manoeuvre; returns the driver commands, the Python answers
     (the refusal codes and one row per step) in the driver's format."""
     ctl = TubeMPC(art, axis="x")
@@ -185,7 +186,7 @@ def test_c_fallbacks_equal_python_when_daqp_hits_its_iteration_limit(built, tmp_
 def test_data_header_holds_the_condensed_qp_exactly(built):
     art, folder = built["tracking"]
     text = (folder / "tbmpc_data.h").read_text()
-    qp = art.condensed()
+    qp = condense_design(art)
 
     def array(name: str) -> np.ndarray:
         m = re.search(rf"static const double {name}\[(\d+)\] = \{{(.*?)\}};", text, re.S)
@@ -371,7 +372,7 @@ def test_c_code_is_refused_for_osqp(tmp_path):
         generate_c_code(art, tmp_path / "c")
     assert not (tmp_path / "c").exists()
     # and through the CLI: exit 2, one line, nothing written
-    from tbmpc_cli.sets.design import save_sets
+    from tbmpc_cli.stages.sets import save_sets
 
     sets = tmp_path / "sets.json"
     save_sets(sets, h.paper_design(), [])

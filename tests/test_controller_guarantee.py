@@ -20,17 +20,17 @@ import pytest
 
 import controller_helpers as h
 from tbmpc_cli import TubeMPC
-from tbmpc_cli.controller.artifact import ControllerArtifact
+from tbmpc_cli.core.design import TubeDesign
 
 
-def run_episodes(art: ControllerArtifact, episodes: int, steps: int, seed: int, w_scale: float = 1.0) -> dict[str, float]:
+def run_episodes(art: TubeDesign, episodes: int, steps: int, seed: int, w_scale: float = 1.0) -> dict[str, float]:
     """Closed-loop episodes on the model with disturbances from ``w_scale`` W; returns violation
     counts (all zero for w_scale <= 1) and how much of Z the errors used (max over Z's faces)."""
     rng = np.random.default_rng(seed)
     V = art.W.vertices
     Hx, hx = art.X.H, art.X.h
     u_max = float(art.U.h[0])
-    Z = art.tube()
+    Z = art.mrpi
     ctl = TubeMPC(art, axis="x")
     counts = {"episodes": 0, "steps": 0, "x_violations": 0, "u_violations": 0, "tube_violations": 0, "refused": 0,
               "clipped": 0, "jumps": 0}

@@ -13,23 +13,23 @@ import pytest
 
 import controller_helpers as h
 from tbmpc_cli import TubeMPC
-from tbmpc_cli.controller.artifact import ControllerArtifact
+from tbmpc_cli.core.design import TubeDesign
 from tbmpc_cli.controller.compare import jump_grid
 from tbmpc_cli.controller.solvers import Solution
 
 
 @pytest.fixture(scope="module")
-def base() -> ControllerArtifact:
+def base() -> TubeDesign:
     a = h.paper_controller()
     a.solver = dataclasses.replace(a.solver, time_limit=0.0)  # no wall-clock dependence in tests
     return a
 
 
-def variant(a: ControllerArtifact, law: str, solver: str = "daqp") -> ControllerArtifact:
+def variant(a: TubeDesign, law: str, solver: str = "daqp") -> TubeDesign:
     return dataclasses.replace(a, law=law, solver=dataclasses.replace(a.solver, name=solver))
 
 
-def reference_move(a: ControllerArtifact, x0: np.ndarray, r: float) -> tuple[float, float]:
+def reference_move(a: TubeDesign, x0: np.ndarray, r: float) -> tuple[float, float]:
     """Ū_0 (and θ for tracking) of the law's QP written from the papers with cvxpy and solved by
     Clarabel (an interior-point method, independent of DAQP and OSQP) to a tight tolerance."""
     if a.law == "tracking":
@@ -42,7 +42,7 @@ def reference_move(a: ControllerArtifact, x0: np.ndarray, r: float) -> tuple[flo
     return float(U.value[0]), (float(th.value) if th is not None else float("nan"))
 
 
-def closed_loop(ctl: TubeMPC, a: ControllerArtifact, steps: int, refs: dict[int, float], seed: int):
+def closed_loop(ctl: TubeMPC, a: TubeDesign, steps: int, refs: dict[int, float], seed: int):
     rng = np.random.default_rng(seed)
     V = a.W.vertices
     x = ctl.nominal_state

@@ -11,8 +11,8 @@ from typer.testing import CliRunner
 
 from ident_helpers import simulate_dataset
 from tbmpc_cli.cli import app
-from tbmpc_cli.ident.disturbance import load_disturbance
-from tbmpc_cli.core.model import load_model
+from tbmpc_cli.stages.hull import load_disturbance
+from tbmpc_cli.stages.identify import load_model
 from tbmpc_cli.logs.dataset import save_dataset
 
 CONFIG = Path("pipelines/ardrone2.yaml")
@@ -127,9 +127,9 @@ def test_hull_options_and_errors(data: Path, tmp_path: Path) -> None:
 
 def test_identify_and_hull_read_a_flight_log_directly(tmp_path: Path) -> None:
     from tbmpc_cli.core.config import load_config
-    from tbmpc_cli.ident.data import load_inputs
+    from tbmpc_cli.stages.inputs import load_inputs
     from tbmpc_cli.ident.identify import identify
-    from tbmpc_cli.sim.run import simulate_to_log
+    from tbmpc_cli.stages.simulate import simulate_to_log
 
     cfg = load_config(CONFIG)
     log = tmp_path / "ident.mcap"
@@ -139,7 +139,7 @@ def test_identify_and_hull_read_a_flight_log_directly(tmp_path: Path) -> None:
     assert r.exit_code == 0, r.output
     # on the fly = ingest then identify: the same model as from the ingested dataset
     m = load_model(out)
-    ref = identify(load_inputs([log], cfg), cfg).model
+    ref = identify(load_inputs([log], cfg), alpha=cfg.identification.alpha, beta=cfg.identification.beta).model
     np.testing.assert_allclose(m.A, ref.A, atol=1e-14)
     assert json.loads(out.read_text())["inputs"][0]["path"] == str(log)
     r = run("hull", log, "--model", out, "--config", CONFIG, "--out", tmp_path / "w.json")

@@ -16,6 +16,8 @@ from scipy.spatial import ConvexHull, Delaunay
 from typer.testing import CliRunner
 
 from ident_helpers import PAPER_A, PAPER_B, simulate_dataset
+from tbmpc_cli.stages.sweep import tube_settings
+from tbmpc_cli.stages.inputs import hull_options
 from tbmpc_cli.core.artifacts import write_json_artifact
 from tbmpc_cli.cli import app
 from tbmpc_cli.core.config import load_config
@@ -29,15 +31,16 @@ from tbmpc_cli.ident.coverage import (
     loo_outside_count,
     pair_groups,
 )
-from tbmpc_cli.ident.disturbance import load_disturbance, save_disturbance, stated_coverage
+from tbmpc_cli.stages.hull import load_disturbance, save_disturbance, stated_coverage
 from tbmpc_cli.ident.errors import IdentError
 from tbmpc_cli.ident.identify import identify
-from tbmpc_cli.core.model import LinearModel, save_model
+from tbmpc_cli.core.model import LinearModel
+from tbmpc_cli.stages.identify import save_model
 from tbmpc_cli.ident.sweep import HullOptions, sweep_alpha_beta
 from tbmpc_cli.logs.dataset import Dataset, save_dataset
 from tbmpc_cli.replay.data import Section
 from tbmpc_cli.replay.report import _coverage_sentence, coverage_rows
-from tbmpc_cli.replay.stage import coverage_summary
+from tbmpc_cli.stages.replay import coverage_summary
 from tbmpc_cli.core.tube import sum_of_hulls_distance
 
 CONFIG = Path("pipelines/ardrone2.yaml")
@@ -229,23 +232,23 @@ def test_config_coverage_key(tmp_path: Path) -> None:
         p.write_text(text.replace("coverage: 0.999", bad))
         with pytest.raises(ConfigError, match=r"identification\.coverage.*" + msg.replace("(", r"\(").replace("]", r"\]")):
             load_config(p)
-    opts = HullOptions.from_config(cfg)
+    opts = hull_options(cfg)
     assert opts.coverage == 0.999 and opts.inflate == (0.0, 0.0, 0.0)
-    assert HullOptions.from_config(cfg, inflate=(1e-4, 0, 0)).coverage is None  # an explicit margin overrides
-    assert HullOptions.from_config(cfg, coverage=0.99).coverage == 0.99
+    assert hull_options(cfg, inflate=(1e-4, 0, 0)).coverage is None  # an explicit margin overrides
+    assert hull_options(cfg, coverage=0.99).coverage == 0.99
 
 
 def test_sweep_uses_the_calibrated_w() -> None:
     cfg = load_config(CONFIG)
     ds = simulate_dataset(n=1500, noise=(1e-4, 3e-3, 1.4e-3), segments=4, seed=9)
-    res = sweep_alpha_beta(ds, cfg, axes=ds.axes, alphas=[0.94, 0.97], betas=[0.92, 0.95])
+    res = sweep_alpha_beta(ds, tube_settings(cfg), axes=ds.axes, alphas=[0.94, 0.97], betas=[0.92, 0.95], hull=hull_options(cfg))
     assert res.payload()["hull"]["coverage"] == 0.999
     for c in res.cells:
-        m = identify(ds, cfg, alpha=c.alpha, beta=c.beta).model
+        m = identify(ds, alpha=c.alpha, beta=c.beta).model
         d = disturbance_set(ds, m, ds.axes, coverage=0.999)
         np.testing.assert_allclose(c.w_inflate, d.inflate, rtol=1e-9)
         assert c.w_vertices == d.n_vertices
-    plain = sweep_alpha_beta(ds, cfg, axes=ds.axes, alphas=[0.94], betas=[0.92], hull=HullOptions())
+    plain = sweep_alpha_beta(ds, tube_settings(cfg), axes=ds.axes, alphas=[0.94], betas=[0.92], hull=HullOptions())
     assert plain.cells[0].w_inflate == [0.0, 0.0, 0.0]
     assert plain.cells[0].z_position_width < res.cells[0].z_position_width
 
@@ -261,7 +264,7 @@ def test_replay_finds_the_stated_coverage_through_the_provenance(tmp_path: Path,
     sets = tmp_path / "build" / "sets.json"
     write_json_artifact(sets, "tbmpc.sets/2", {"W": d.W.to_dict()}, [dist])
     ctl = tmp_path / "build" / "controller.json"
-    write_json_artifact(ctl, "tbmpc.controller/2", {"N": 30}, [sets])
+    write_json_artifact(ctl, "tbmpc.controller/3", {"N": 30}, [sets])
     found = stated_coverage(ctl)
     assert found is not None and found[1] == dist and found[0]["target"] == 0.98
     s = coverage_summary(Section(total=400, inside=397), ctl)
@@ -302,15 +305,15 @@ def test_calibrated_w_on_an_unseen_simulated_flight(tmp_path: Path) -> None:
     (seeds 81–83) with coverage 0.999, a fourth (seed 84) unseen. A 30 s flight has ~1150 residuals
     (one is 0.087 %) and W is calibrated on a third of the data of the 90 s benchmark, so the bound
     is 0.3 % + 0.2 percentage points; the plain hull misses at least three times as many."""
-    from tbmpc_cli.ident.data import load_inputs
-    from tbmpc_cli.sim.run import simulate_to_log
+    from tbmpc_cli.stages.inputs import load_inputs
+    from tbmpc_cli.stages.simulate import simulate_to_log
 
     cfg = load_config(CONFIG)
     logs = [tmp_path / f"ident-seed{s}.mcap" for s in (81, 82, 83, 84)]
     for s, p in zip((81, 82, 83, 84), logs):
         simulate_to_log(cfg, "identification", s, 30.0, p)
     ds, unseen = load_inputs(logs[:3], cfg), load_inputs(logs[3:], cfg)
-    model = identify(ds, cfg).model
+    model = identify(ds, alpha=cfg.identification.alpha, beta=cfg.identification.beta).model
     d = disturbance_set(ds, model, ds.axes, coverage=cfg.identification.coverage, holdout=unseen)
     c = d.coverage
     assert c["block"]["by"] == "log" and c["block"]["folds"] == 3
@@ -323,10 +326,10 @@ def test_calibrated_w_on_an_unseen_simulated_flight(tmp_path: Path) -> None:
 
 
 def test_tbmpc_run_passes_a_recorded_validation_log_as_holdout(tmp_path: Path) -> None:
-    from tbmpc_cli import pipeline
-    from tbmpc_cli.ident.data import load_inputs
+    from tbmpc_cli.stages import pipeline
+    from tbmpc_cli.stages.inputs import load_inputs
     from tbmpc_cli.logs.ingest import ingest_logs
-    from tbmpc_cli.sim.run import simulate_to_log
+    from tbmpc_cli.stages.simulate import simulate_to_log
 
     cfg = load_config(CONFIG)
     ident, flight = tmp_path / "ident.mcap", tmp_path / "flight.mcap"
@@ -336,7 +339,7 @@ def test_tbmpc_run_passes_a_recorded_validation_log_as_holdout(tmp_path: Path) -
     cfg = dataclasses.replace(cfg, run=run)
     build = tmp_path / "build"
     save_dataset(build / "dataset.npz", ingest_logs([ident], cfg))
-    model = identify(load_inputs([build / "dataset.npz"], cfg), cfg).model
+    model = identify(load_inputs([build / "dataset.npz"], cfg), alpha=cfg.identification.alpha, beta=cfg.identification.beta).model
     save_model(build / "model.json", model)
     ctx = pipeline.Context(cfg=cfg, build=build, logs=[ident], validation_log=flight, say=print, warn=lambda _m: None)
     hull_stage = next(s for s in pipeline.STAGES if s.name == "hull")

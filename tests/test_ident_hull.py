@@ -11,7 +11,7 @@ from scipy.spatial import ConvexHull
 from ident_helpers import PAPER_A, PAPER_B, simulate_dataset
 from tbmpc_cli.core.artifacts import ArtifactError
 from tbmpc_cli.core.errors import TbmpcError
-from tbmpc_cli.ident.disturbance import load_disturbance, save_disturbance
+from tbmpc_cli.stages.hull import load_disturbance, save_disturbance
 from tbmpc_cli.ident.errors import IdentError
 from tbmpc_cli.ident.coverage import disturbance_set
 from tbmpc_cli.ident.hull import disturbance_from_points, hull, hull_candidates

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ident_helpers import PAPER_A, PAPER_B, simulate_dataset
-from tbmpc_cli.ident.data import concat_datasets, select_axes
+from tbmpc_cli.stages.inputs import concat_datasets, select_axes
 from tbmpc_cli.ident.errors import IdentError
 from tbmpc_cli.ident.identify import (
     MIN_PAIRS,
@@ -78,7 +78,7 @@ def test_bounds_from_config_and_structure(noisy: Dataset) -> None:
     from tbmpc_cli.core.config import load_config
 
     cfg = load_config("pipelines/ardrone2.yaml")
-    r = identify(noisy, cfg)
+    r = identify(noisy, alpha=cfg.identification.alpha, beta=cfg.identification.beta)
     A, B = r.model.A, r.model.B
     assert (r.model.alpha, r.model.beta) == (0.97, 0.97)
     assert A[0, 0] == 1 and A[1, 0] == A[2, 0] == A[2, 1] == 0
@@ -218,7 +218,7 @@ def test_no_excitation_collinear() -> None:
 
 
 def test_alpha_out_of_range() -> None:
-    with pytest.raises(IdentError, match="--alpha 1.5"):
+    with pytest.raises(IdentError, match="alpha\) = 1.5: must be in \[0, 1\]"):
         identify(simulate_dataset(n=200), alpha=1.5)
 
 

@@ -8,11 +8,14 @@ import numpy as np
 import pytest
 
 from ident_helpers import simulate_dataset
+from tbmpc_cli.stages.inputs import hull_options
+from tbmpc_cli.stages.sweep import tube_settings
 from tbmpc_cli.core.config import load_config
 from tbmpc_cli.ident.errors import NoFeasibleCell
 from tbmpc_cli.ident.coverage import disturbance_set
 from tbmpc_cli.ident.identify import identify
-from tbmpc_cli.ident.sweep import HullOptions, SweepResult, evaluate_cell, sweep_alpha_beta, sweep_naive
+from tbmpc_cli.ident.sweep import HullOptions, SweepResult, evaluate_cell, sweep_alpha_beta
+from ident_helpers import sweep_naive
 from tbmpc_cli.logs.dataset import Dataset
 from tbmpc_cli.sets.design import design_sets
 
@@ -32,7 +35,7 @@ def ds() -> Dataset:
 
 @pytest.fixture(scope="module")
 def fast(ds: Dataset, cfg) -> SweepResult:
-    return sweep_alpha_beta(ds, cfg, axes=ds.axes, alphas=GRID_A, betas=GRID_B)
+    return sweep_alpha_beta(ds, tube_settings(cfg), axes=ds.axes, alphas=GRID_A, betas=GRID_B, hull=hull_options(cfg))
 
 
 def _key(c):
@@ -40,7 +43,7 @@ def _key(c):
 
 
 def test_fast_path_equals_straightforward_path(ds: Dataset, cfg, fast: SweepResult) -> None:
-    naive = sweep_naive(ds, cfg, axes=ds.axes, alphas=GRID_A, betas=GRID_B)
+    naive = sweep_naive(ds, tube_settings(cfg), axes=ds.axes, alphas=GRID_A, betas=GRID_B, hull=hull_options(cfg))
     assert [_key(c) for c in fast.cells] == [_key(c) for c in naive.cells]
     for f, n in zip(fast.cells, naive.cells):
         np.testing.assert_allclose(f.A, n.A, atol=1e-10)
@@ -50,9 +53,9 @@ def test_fast_path_equals_straightforward_path(ds: Dataset, cfg, fast: SweepResu
 
 
 def test_process_pool_gives_the_same_cells(ds: Dataset, cfg, fast: SweepResult) -> None:
-    ticks: list[int] = []
-    par = sweep_alpha_beta(ds, cfg, axes=ds.axes, alphas=GRID_A, betas=GRID_B, jobs=2, progress=ticks.append)
-    assert sum(ticks) == len(GRID_A) * len(GRID_B)
+    ticks: list[float] = []
+    par = sweep_alpha_beta(ds, tube_settings(cfg), axes=ds.axes, alphas=GRID_A, betas=GRID_B, jobs=2, progress=ticks.append, hull=hull_options(cfg))
+    assert len(ticks) == len(GRID_A) and ticks == sorted(ticks) and ticks[-1] == 1.0  # the fraction of rows done
     assert [c.to_dict() for c in par.cells] == [c.to_dict() for c in fast.cells]
 
 
@@ -85,7 +88,7 @@ def test_choice_rule_and_payload(fast: SweepResult) -> None:
 def test_sweep_cell_is_what_tbmpc_sets_computes(ds: Dataset, cfg, fast: SweepResult) -> None:
     best = fast.best
     assert best is not None
-    model = identify(ds, cfg, alpha=best.alpha, beta=best.beta).model
+    model = identify(ds, alpha=best.alpha, beta=best.beta).model
     ic = cfg.identification
     W = disturbance_set(ds, model, ds.axes, inflate=ic.inflate if ic.coverage is None else None, coverage=ic.coverage).W
     d = design_sets(model, W, cfg.controller, cfg.constraints, cfg.sets)
@@ -106,7 +109,7 @@ def test_sweep_cell_is_what_tbmpc_sets_computes(ds: Dataset, cfg, fast: SweepRes
 
 def test_infeasible_and_failed_cells(ds: Dataset, cfg, fast: SweepResult) -> None:
     tight = dataclasses.replace(cfg, constraints=dataclasses.replace(cfg.constraints, position=(-0.1, 0.1)))
-    res = sweep_alpha_beta(ds, tight, axes=ds.axes, alphas=GRID_A[:2], betas=GRID_B[:2])
+    res = sweep_alpha_beta(ds, tube_settings(tight), axes=ds.axes, alphas=GRID_A[:2], betas=GRID_B[:2], hull=hull_options(tight))
     assert not any(c.feasible for c in res.cells)
     assert all("condition (8) fails on 'position" in c.reason for c in res.cells)
     with pytest.raises(NoFeasibleCell, match=r"no cell of the 2×2 grid .* satisfies condition \(8\); the closest") as err:
@@ -115,13 +118,13 @@ def test_infeasible_and_failed_cells(ds: Dataset, cfg, fast: SweepResult) -> Non
     # a W with no interior (flat residual cloud) is a failed cell with the reason, not a crash
     c = fast.cells[0]
     flat = np.c_[np.zeros(200), np.random.default_rng(0).normal(size=(200, 2)) * 1e-3]
-    cell = evaluate_cell(c.alpha, c.beta, c.A, c.B, flat, cfg, HullOptions())
+    cell = evaluate_cell(c.alpha, c.beta, c.A, c.B, flat, tube_settings(cfg), HullOptions())
     assert not cell.feasible and cell.z_position_width is None and "interior" in cell.reason
-    inflated = evaluate_cell(c.alpha, c.beta, c.A, c.B, flat, cfg, HullOptions(inflate=(1e-4, 1e-4, 1e-4)))
+    inflated = evaluate_cell(c.alpha, c.beta, c.A, c.B, flat, tube_settings(cfg), HullOptions(inflate=(1e-4, 1e-4, 1e-4)))
     assert inflated.z_position_width is not None
     # a K that does not stabilise: A_K not Schur
     bad = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, K=(0.5, 0.4, 1.0)))
-    cell = evaluate_cell(c.alpha, c.beta, c.A, c.B, flat, bad, HullOptions(inflate=(1e-4, 1e-4, 1e-4)))
+    cell = evaluate_cell(c.alpha, c.beta, c.A, c.B, flat, tube_settings(bad), HullOptions(inflate=(1e-4, 1e-4, 1e-4)))
     assert "not Schur" in cell.reason and not cell.feasible
 
 

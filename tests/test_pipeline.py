@@ -11,7 +11,7 @@ import pytest
 
 from tbmpc_cli.core.config import load_config, parse_config
 from tbmpc_cli.core.errors import CheckFailed
-from tbmpc_cli.pipeline import STAGE_NAMES, run_pipeline
+from tbmpc_cli.stages.pipeline import STAGE_NAMES, run_pipeline
 
 from paper import CONFIG
 

@@ -225,7 +225,7 @@ def test_figures_cross_the_realisations_outside_W_and_the_errors_outside_Z(fligh
     fig = fig_disturbance(art.W, kicked)
     crossed = offsets3d(by_gid(fig.axes[0], "outside_W"))
     np.testing.assert_array_equal(crossed, kicked["x"].W_meas[list(kicks)])  # exactly the kicked steps
-    Z = art.tube()
+    Z = art.mrpi
     fig = fig_tube(art.Z, kicked, Z)
     crossed = offsets3d(by_gid(fig.axes[0], "outside_Z"))
     e = kicked["x"].tube_error

@@ -17,7 +17,7 @@ from typer.testing import CliRunner
 
 from tbmpc_cli.cli import app
 from tbmpc_cli.core.config import load_config
-from tbmpc_cli.replay.stage import load_replay, run_replay
+from tbmpc_cli.stages.replay import load_replay, run_replay
 
 import replay_helpers as rh
 

@@ -19,7 +19,7 @@ from tbmpc_cli.core.artifacts import write_json_artifact
 from tbmpc_cli.cli import app
 from tbmpc_cli.replay.figures import fig_time
 from tbmpc_cli.replay.report import ReportError, load_replay_summary, traces_from_replay, write_report
-from tbmpc_cli.sets.design import save_sets
+from tbmpc_cli.stages.sets import save_sets
 
 runner = CliRunner()
 

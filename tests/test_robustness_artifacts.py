@@ -472,12 +472,12 @@ def test_missing_required_input_names_it(tmp_path: Path) -> None:
 
 def _load_typed(path: Path) -> None:
     """Load an artifact with the loader its consumers use (schema, checksum, shapes, finiteness)."""
-    from tbmpc_cli.controller.artifact import load_controller
-    from tbmpc_cli.ident.disturbance import load_disturbance
-    from tbmpc_cli.core.model import load_model
+    from tbmpc_cli.stages.export import load_controller
+    from tbmpc_cli.stages.hull import load_disturbance
+    from tbmpc_cli.stages.identify import load_model
     from tbmpc_cli.logs.dataset import load_dataset
-    from tbmpc_cli.replay.stage import load_replay
-    from tbmpc_cli.sets.design import load_sets
+    from tbmpc_cli.stages.replay import load_replay
+    from tbmpc_cli.stages.sets import load_sets
 
     from tbmpc_cli.core.artifacts import load_json_artifact
 
@@ -502,7 +502,7 @@ def test_killed_run_leaves_valid_artifacts_and_resumes(tmp_path: Path) -> None:
 
     from robustness_helpers import ARTIFACTS, ROOT, build_config_doc, write_config
     from tbmpc_cli.core.artifacts import sha256_file
-    from tbmpc_cli.pipeline import STAGE_NAMES
+    from tbmpc_cli.stages.pipeline import STAGE_NAMES
 
     doc = build_config_doc()
     doc["run"]["validation"]["duration"] = 10.0

@@ -14,9 +14,10 @@ from tbmpc_cli.core import paper
 from tbmpc_cli.core.artifacts import write_json_artifact
 from tbmpc_cli.cli import app
 from tbmpc_cli.core.config import load_config
-from tbmpc_cli.ident.disturbance import save_disturbance
+from tbmpc_cli.stages.hull import save_disturbance
 from tbmpc_cli.core.model import LinearModel
-from tbmpc_cli.sets.design import design_sets, load_sets, lyapunov_P, save_sets, terminal_lambda
+from tbmpc_cli.sets.design import design_sets, lyapunov_P
+from tbmpc_cli.stages.sets import load_sets, save_sets
 from tbmpc_cli.core.errors import InfeasibleDesign
 from tbmpc_cli.sets.moas import moas
 from tbmpc_cli.core.polytope import Polytope
@@ -93,7 +94,7 @@ def test_design_tightening_is_by_support_values_and_Z_is_rpi(design):
 def test_terminal_lambda_closed_form(design, r):
     d = design
     x_r = np.array([r, 0.0, 0.0])
-    lam = terminal_lambda(d, x_r)
+    lam = d.terminal_lambda(x_r)
     assert lam > 0
     H, h = d.Xf0.H, d.Xf0.h
     # λ X̄f(0) ⊕ {X_r} ⊆ X̄ and λ K X̄f(0) ⊆ Ū, tight on some row (LPs written here)
@@ -101,7 +102,7 @@ def test_terminal_lambda_closed_form(design, r):
     slack_u = [d.Ubar.h[j] - lam * lp_max(d.Ubar.H[j, 0] * d.K.ravel(), H, h) for j in range(2)]
     assert min(slack_x + slack_u) == pytest.approx(0.0, abs=1e-9)
     assert min(slack_x + slack_u) >= -1e-9
-    assert terminal_lambda(d, np.array([d.Xbar.h[0] + 0.01, 0, 0])) < 0  # outside X̄: not admissible
+    assert d.terminal_lambda(np.array([d.Xbar.h[0] + 0.01, 0, 0])) < 0  # outside X̄: not admissible
 
 
 def test_sets_json_round_trip_and_tamper(design, tmp_path):
@@ -114,7 +115,7 @@ def test_sets_json_round_trip_and_tamper(design, tmp_path):
     back = load_sets(path)
     np.testing.assert_allclose(back.P, design.P)
     np.testing.assert_allclose(back.Z.h, design.Z.h)
-    assert terminal_lambda(back, np.array([0.3, 0, 0])) == pytest.approx(terminal_lambda(design, np.array([0.3, 0, 0])))
+    assert back.terminal_lambda(np.array([0.3, 0, 0])) == pytest.approx(design.terminal_lambda(np.array([0.3, 0, 0])))
     doc["Z"]["h"][0] *= 0.5
     path.write_text(json.dumps(doc))
     with pytest.raises(Exception, match="checksum"):

@@ -11,7 +11,7 @@ import pytest
 from scipy.optimize import linprog
 
 import controller_helpers as h
-from tbmpc_cli.sets.design import load_sets, save_sets
+from tbmpc_cli.stages.sets import load_sets, save_sets
 from tbmpc_cli.core.errors import SetsError
 from tbmpc_cli.sets.tracking import steady_state_map, tracking_set
 

@@ -23,13 +23,13 @@ def export_cmd(
 ) -> None:
     """Write controller.json: everything the online Tube-Based MPC law needs, with provenance.
 
-    Load it with `from tbmpc_cli import TubeMPC; TubeMPC.from_artifact("controller.json", axis="x")`.
+    Load it with `from tbmpc_cli import TubeMPC, load_controller; TubeMPC(load_controller("controller.json"), axis="x")`.
     With --c-code DIR, also the embedded C controller (the same law on DAQP's C library) and a Makefile.
 
     Example: tbmpc export --sets build/sets.json --config pipelines/ardrone2.yaml --out build/controller.json
     --c-code build/controller_c
     """
-    from tbmpc_cli.controller.export import export_controller
+    from tbmpc_cli.stages.export import export_controller
 
     guard_outputs([out_file(out_path, "--out", ".json", "controller.json"),
                    out_dir(c_code, "--c-code", "the C code", marker="tbmpc_controller.h")], [sets, config])

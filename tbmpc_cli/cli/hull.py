@@ -12,7 +12,7 @@ from tbmpc_cli.ident.options import parse_margin
 from tbmpc_cli.core.artifacts import guard_outputs, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.core.config import load_config
-from tbmpc_cli.ident.stage import run_hull
+from tbmpc_cli.stages.hull import run_hull
 
 
 @app.command("hull")

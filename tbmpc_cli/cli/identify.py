@@ -12,7 +12,7 @@ from tbmpc_cli.core.artifacts import guard_outputs, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.core.config import load_config
 from tbmpc_cli.ident.identify import Identification
-from tbmpc_cli.ident.stage import run_identify
+from tbmpc_cli.stages.identify import run_identify
 
 STATES = ("position", "velocity", "tilt")
 

@@ -13,7 +13,7 @@ from tbmpc_cli.stages.progress import progress_bar
 from tbmpc_cli.core.config import load_config
 from tbmpc_cli.core.errors import CheckFailed
 from tbmpc_cli.replay.data import SECTIONS
-from tbmpc_cli.replay.stage import ReplayResult, figure_names, run_replay
+from tbmpc_cli.stages.replay import ReplayResult, figure_names, run_replay
 
 LABELS = {
     "disturbance": "disturbance  W_k^m ∈ W",

@@ -9,7 +9,7 @@ import typer
 
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.core.config import load_config
-from tbmpc_cli.pipeline import STAGE_NAMES, run_pipeline
+from tbmpc_cli.stages.pipeline import STAGE_NAMES, run_pipeline
 
 
 @app.command("run")

@@ -10,10 +10,11 @@ import typer
 from tbmpc_cli.core.artifacts import guard_outputs, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.core.config import load_config
-from tbmpc_cli.sets.design import SetsDesign, build_sets
+from tbmpc_cli.core.design import TubeDesign
+from tbmpc_cli.stages.sets import run_sets
 
 
-def _human(d: SetsDesign, path: Path) -> str:
+def _human(d: TubeDesign, path: Path) -> str:
     hz = d.z_axis_support()
     t = d.timings
     lines = [
@@ -31,7 +32,7 @@ def _human(d: SetsDesign, path: Path) -> str:
         f"tracking set Ω_t over (x̄, θ): {len(d.tracking.omega.h)} irredundant rows, determination index "
         f"{d.tracking.index}; admissible waypoints [{d.tracking.theta_lo:.4f}, {d.tracking.theta_hi:.4f}] m "
         f"(λ_t = {d.tracking.lambda_t:g})",
-        f"condition (8) holds; tightest row '{d.tightening.worst()['name']}' with slack {d.tightening.worst()['slack']:.4f}",
+        f"condition (8) holds; tightest row '{d.tightest_row()['name']}' with slack {d.tightest_row()['slack']:.4f}",
         f"time: mRPI {t.get('mrpi', 0):.3f} s, tightening {t.get('tightening', 0):.3f} s, "
         f"MOAS {t.get('moas', 0):.3f} s, Ω_t {t.get('omega_t', 0):.3f} s, total {t.get('total', 0):.3f} s",
     ]
@@ -55,5 +56,5 @@ def sets_cmd(
     --config pipelines/ardrone2.yaml --out build/sets.json
     """
     guard_outputs([out_file(out_path, "--out", ".json", "sets.json")], [model, disturbance, config])
-    design = build_sets(model, disturbance, load_config(config), out_path)
+    design = run_sets(model, disturbance, load_config(config), out_path)
     out.result({"out": str(out_path), **design.summary()}, _human(design, out_path))

@@ -10,8 +10,9 @@ import typer
 from tbmpc_cli.core.artifacts import guard_outputs, out_dir, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.core.config import load_config
+from tbmpc_cli.stages.export import load_controller
 from tbmpc_cli.stages.progress import progress_bar
-from tbmpc_cli.sim.run import simulate_to_log
+from tbmpc_cli.stages.simulate import simulate_to_log
 from tbmpc_cli.sim.scenario import SCENARIOS
 
 FORMATS = ("mcap", "mcap-ros1", "bag", "rosbag2")
@@ -54,7 +55,7 @@ def simulate_cmd(
     if controller is not None:
         from tbmpc_cli.controller.policy import TubePolicy
 
-        policy = TubePolicy.from_artifact(controller)
+        policy = TubePolicy(load_controller(controller), source=str(controller))
     with progress_bar("simulating", 1.0, out.progress) as bar:
         progress = bar.set if bar else None
         s = simulate_to_log(cfg, scenario, seed, duration, out_path, fmt=fmt, storage=storage, yaw=yaw,

@@ -14,7 +14,7 @@ from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.cli.identify import describe
 from tbmpc_cli.core.config import load_config
 from tbmpc_cli.stages.progress import progress_bar
-from tbmpc_cli.ident.stage import SweepRun, run_sweep
+from tbmpc_cli.stages.sweep import SweepRun, run_sweep
 
 
 def _human(run: SweepRun, out_path: Path, plot: Optional[Path]) -> str:

@@ -33,8 +33,8 @@ import numpy as np
 
 from tbmpc_cli.core.artifacts import atomic_path
 from tbmpc_cli.controller import ControllerError
-from tbmpc_cli.controller.artifact import ControllerArtifact
-from tbmpc_cli.controller.condensed import INF, CondensedQP
+from tbmpc_cli.core.design import TubeDesign
+from tbmpc_cli.controller.condensed import CondensedQP, INF, condense_design
 from tbmpc_cli.controller.runtime import CHECK_TOL
 from tbmpc_cli.controller.solvers import DaqpSolver
 
@@ -65,7 +65,7 @@ def _daqp_defaults() -> tuple[float, float]:
     return float(p["primal_tol"].default), float(p["dual_tol"].default)
 
 
-def data_header(art: ControllerArtifact, qp: CondensedQP) -> str:
+def data_header(art: TubeDesign, qp: CondensedQP) -> str:
     """``tbmpc_data.h``: dimensions and settings as macros; the arrays (row-major) only where
     ``TBMPC_DATA_ARRAYS`` is defined (tbmpc_controller.c), so that other files see the macros."""
     N = art.N
@@ -151,7 +151,7 @@ def _copy_tree(src: "Traversable", dst: Path) -> None:
             (dst / item.name).write_bytes(item.read_bytes())
 
 
-def generate_c_code(art: ControllerArtifact, folder: str | Path) -> list[str]:
+def generate_c_code(art: TubeDesign, folder: str | Path) -> list[str]:
     """Write the embedded C controller of ``art`` (module docstring) into ``folder``, atomically,
     replacing an older folder. Returns the relative paths of the files written. Refuses
     (:class:`ControllerError`, nothing written) a controller whose solver is not DAQP."""
@@ -161,7 +161,7 @@ def generate_c_code(art: ControllerArtifact, folder: str | Path) -> list[str]:
     target = Path(folder)
     if target.exists() and not target.is_dir():
         raise ControllerError(f"{target}: exists and is not a directory; choose another --c-code folder")
-    header = data_header(art, art.condensed())
+    header = data_header(art, condense_design(art))
     try:
         with atomic_path(target, directory=True) as tmp:
             tmp.mkdir()

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tbmpc_cli.controller.artifact import ControllerArtifact
+from tbmpc_cli.core.design import TubeDesign
 from tbmpc_cli.controller.runtime import TubeMPC
 
 
@@ -30,14 +30,14 @@ class LawAcceptance:
     longest: float
 
 
-def jump_grid(art: ControllerArtifact, n: int = 13) -> np.ndarray:
+def jump_grid(art: TubeDesign, n: int = 13) -> np.ndarray:
     """n points spread over the interior of the tracking law's admissible range (its ends excluded),
     whichever law ``art`` flies."""
     lo, hi = art.tracking.theta_lo, art.tracking.theta_hi
     return np.linspace(lo, hi, n + 2)[1:-1]
 
 
-def law_acceptance(art: ControllerArtifact, law: str, n: int = 13) -> LawAcceptance:
+def law_acceptance(art: TubeDesign, law: str, n: int = 13) -> LawAcceptance:
     """The n² jumps from rest of the module docstring under ``law`` (untimed, deterministic)."""
     a = dataclasses.replace(art.without_time_limit(), law=law)
     ctl = TubeMPC(a, axis=a.axes[0])

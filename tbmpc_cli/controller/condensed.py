@@ -37,10 +37,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tbmpc_cli.core.design import LAWS, TubeDesign
+
 #: what stands for ±∞ in the bound vectors (DAQP's and OSQP's own "infinity" are both 1e30)
 INF = 1.0e30
 
-LAWS = ("tracking", "paper")
 
 
 @dataclass
@@ -236,3 +237,13 @@ def two_sided(H: np.ndarray, h: np.ndarray, tol: float = 1e-12) -> tuple[np.ndar
         else:
             lo.append(-np.inf)
     return np.array(rows), np.array(lo), np.array(hi)
+
+
+def condense_design(d: TubeDesign) -> CondensedQP:
+    """The nominal QP of the law of the tube design ``d`` (``d.law``, ``d.T``, the solver's margin)."""
+    return condense(
+        d.law, A=d.A, B=d.B, K=d.K, Q=d.Q, R=float(d.R[0, 0]), P=d.P, N=d.N,
+        x_lo=d.x_lo, x_hi=d.x_hi, u_lo=d.u_lo, u_hi=d.u_hi, margin=d.solver.margin,
+        Hf=d.Xf0.H, hf=d.Xf0.h, Homega=d.tracking.omega.H, homega=d.tracking.omega.h,
+        Mtheta=d.tracking.Mtheta, T=d.T,
+    )

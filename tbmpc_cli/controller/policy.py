@@ -14,13 +14,12 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Mapping
 
 import numpy as np
 
 from tbmpc_cli.controller import ControllerError
-from tbmpc_cli.controller.artifact import ControllerArtifact, load_controller
+from tbmpc_cli.core.design import TubeDesign
 from tbmpc_cli.controller.runtime import TubeMPC
 
 SIM_AXES = ("x", "y")
@@ -32,7 +31,7 @@ RETRY_STEPS = 5
 class TubePolicy:
     """Both horizontal axes flown by the Tube-Based MPC of one controller artifact."""
 
-    def __init__(self, art: ControllerArtifact, source: str = "controller.json"):
+    def __init__(self, art: TubeDesign, source: str = "controller.json"):
         art = art.without_time_limit()  # simulated time is not wall time: deterministic per seed
         missing = [a for a in SIM_AXES if a not in art.axes]
         if missing:
@@ -43,10 +42,6 @@ class TubePolicy:
         self._xbar: dict[str, np.ndarray] = {}
         self._ubar: dict[str, float] = {}
         self._wait: dict[str, int] = {a: 0 for a in SIM_AXES}  # steps until a refused waypoint is tried again
-
-    @classmethod
-    def from_artifact(cls, path: str | Path) -> "TubePolicy":
-        return cls(load_controller(path), source=str(path))
 
     @property
     def fallbacks(self) -> int:

@@ -6,7 +6,7 @@ Per step k, with the measured state X_k and the nominal state X̄_k:
    ``tracking`` (the default; Limon et al. 2010) with an artificial steady
    state θ and the terminal set Ω_t, or ``paper`` — QP (10) of the paper with
    the terminal set λ X̄f(0) ⊕ {X_r}, λ in closed form
-   (:meth:`ControllerArtifact.terminal_lambda`); its first move is Ū_k;
+   (:meth:`TubeDesign.terminal_lambda`); its first move is Ū_k;
 2. the applied input is U_k = Ū_k + K (X_k − X̄_k), clipped to U (it lies in U
    whenever X_k − X̄_k ∈ Z, since Ū ⊕ K Z ⊆ U; ``last.clipped`` says when it
    did not, and ``last.tube_excess`` how far X_k − X̄_k lies outside Z's outer
@@ -35,12 +35,11 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-from tbmpc_cli.controller.artifact import ControllerArtifact, load_controller
-from tbmpc_cli.controller.condensed import INF, CondensedQP
+from tbmpc_cli.core.design import TubeDesign
+from tbmpc_cli.controller.condensed import CondensedQP, INF, condense_design
 from tbmpc_cli.controller.solvers import DaqpSolver, OsqpSolver, QPSolver, Solution
 
 #: tolerance of the plan check (the QP is tightened by ``solver.margin`` ≫ this)
@@ -66,7 +65,7 @@ class StepInfo:
     tube_excess: float
 
 
-def make_solver(art: ControllerArtifact, qp: CondensedQP) -> QPSolver:
+def make_solver(art: TubeDesign, qp: CondensedQP) -> QPSolver:
     """The solver named by ``art.solver.name`` for ``qp``."""
     s = art.solver
     if s.name == "osqp":
@@ -78,13 +77,13 @@ def make_solver(art: ControllerArtifact, qp: CondensedQP) -> QPSolver:
 class TubeMPC:
     """The runtime controller of one axis (module docstring)."""
 
-    def __init__(self, art: ControllerArtifact, axis: str = "x"):
+    def __init__(self, art: TubeDesign, axis: str = "x"):
         if axis not in art.axes:
             raise ValueError(f"axis '{axis}' is not controlled by this artifact (axes: {', '.join(art.axes)})")
         self.art = art
         self.axis = axis
         self.law = art.law
-        self.cqp = art.condensed()
+        self.cqp = condense_design(art)
         self.solver = make_solver(art, self.cqp)
         # the paper law's trial solves run on a second copy, so that a refused waypoint leaves no trace
         self.probe = make_solver(art, self.cqp) if self.law == "paper" else None
@@ -111,11 +110,6 @@ class TubeMPC:
         self.steps = 0
         self.last: StepInfo | None = None
 
-    @classmethod
-    def from_artifact(cls, path: str | Path, axis: str = "x") -> "TubeMPC":
-        """One controller per axis from ``controller.json`` (refuses a bad file with ControllerError)."""
-        return cls(load_controller(path), axis=axis)
-
     # ------------------------------------------------------------------ state
 
     @property
@@ -141,7 +135,7 @@ class TubeMPC:
 
     @property
     def waypoint_range(self) -> tuple[float, float]:
-        """Admissible waypoints of the law (:attr:`ControllerArtifact.waypoint_range`)."""
+        """Admissible waypoints of the law (:attr:`TubeDesign.waypoint_range`)."""
         return self.art.waypoint_range
 
     # ------------------------------------------------------------------ API

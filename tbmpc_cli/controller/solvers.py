@@ -29,7 +29,6 @@ import numpy as np
 
 from tbmpc_cli.controller.condensed import INF, CondensedQP
 
-SOLVERS = ("daqp", "osqp")
 
 
 @dataclass

@@ -44,7 +44,6 @@ from typing import Any, Sequence
 import numpy as np
 from scipy.optimize import lsq_linear
 
-from tbmpc_cli.core.config import Config
 from tbmpc_cli.ident.errors import IdentError
 from tbmpc_cli.core.model import LinearModel
 from tbmpc_cli.logs.dataset import Dataset
@@ -326,19 +325,17 @@ def active_bounds(theta: Sequence[np.ndarray], alpha: float, beta: float, tol: f
 
 def identify(
     ds: Dataset,
-    cfg: Config | None = None,
     *,
-    alpha: float | None = None,
-    beta: float | None = None,
+    alpha: float = 1.0,
+    beta: float = 1.0,
     axes: Sequence[str] | None = None,
     horizon: int = HORIZON,
 ) -> Identification:
-    """Solve (12) on ``ds`` (pooled ``axes``); bounds from the arguments, else from ``cfg.identification``."""
-    alpha = alpha if alpha is not None else (cfg.identification.alpha if cfg else 1.0)
-    beta = beta if beta is not None else (cfg.identification.beta if cfg else 1.0)
-    for name, val in (("alpha", alpha), ("beta", beta)):
+    """Solve (12) on ``ds`` (pooled ``axes``, default all) with the bounds α_id = ``alpha`` on a_v and
+    β_id = ``beta`` on a_φ."""
+    for name, val in (("α_id (alpha)", alpha), ("β_id (beta)", beta)):
         if not 0.0 <= val <= 1.0:
-            raise IdentError(f"--{name} {val:g}: must be in [0, 1] (an upper bound on a diagonal entry of A)")
+            raise IdentError(f"{name} = {val:g}: must be in [0, 1] (an upper bound on a diagonal entry of A)")
     axes = list(axes or ds.axes)
     where = str(ds.path or "dataset")
     reg = Regression.from_pairs(*usable_pairs(ds, axes), where=where)

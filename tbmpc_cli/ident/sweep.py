@@ -34,19 +34,18 @@ from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 
-from tbmpc_cli.core.config import MAX_SWEEP_CELLS, MAX_SWEEP_COUNT, Config
-from tbmpc_cli.core.errors import ConfigError
+from tbmpc_cli.core.config import MAX_SWEEP_CELLS, MAX_SWEEP_COUNT, ConstraintsConfig, SetsConfig
+from tbmpc_cli.core.errors import ConfigError, SetsError
+from tbmpc_cli.core.progress import Progress
 from tbmpc_cli.ident.errors import IdentError, NoFeasibleCell
 from tbmpc_cli.ident.coverage import disturbance_with_coverage, pair_groups
 from tbmpc_cli.ident.hull import Disturbance, disturbance_from_points
 from tbmpc_cli.ident.workers import worker_pool
-from tbmpc_cli.ident.identify import Regression, assemble, row_data, row_upper, solve_direct, usable_pairs
+from tbmpc_cli.ident.identify import Regression, assemble, usable_pairs
 from tbmpc_cli.logs.dataset import Dataset
 from tbmpc_cli.sets.design import constraint_sets, state_scale, tighten
-from tbmpc_cli.core.errors import SetsError
 from tbmpc_cli.sets.mrpi import mrpi_outer
 
-Progress = Callable[[int], None]
 #: widths within this relative distance of the smallest count as equal (ties: first cell in grid order)
 TIE_RTOL = 1e-9
 _AXES_DIRS = np.vstack([np.eye(3), -np.eye(3)])
@@ -61,19 +60,6 @@ class HullOptions:
     inflate: tuple[float, float, float] = (0.0, 0.0, 0.0)
     coverage: float | None = None
     labels: np.ndarray | None = field(default=None, compare=False, repr=False)
-
-    @classmethod
-    def from_config(
-        cls, cfg: Config, trim_quantile: float | None = None, inflate: Sequence[float] | None = None, coverage: float | None = None
-    ) -> "HullOptions":
-        """The config's options; an explicit ``inflate`` overrides the config's coverage and vice versa."""
-        ic = cfg.identification
-        q = ic.trim_quantile if trim_quantile is None else float(trim_quantile)
-        m = ic.inflate if inflate is None else tuple(float(v) for v in np.broadcast_to(np.asarray(inflate, float), (3,)))
-        p = coverage if coverage is not None else (ic.coverage if inflate is None else None)
-        if coverage is not None and inflate is None:
-            m = (0.0, 0.0, 0.0)
-        return cls(trim_quantile=q, inflate=tuple(m), coverage=p)  # type: ignore[arg-type]
 
     def with_folds(self, ds: Dataset, axes: Sequence[str]) -> "HullOptions":
         """These options with the fold labels of ``ds``'s pairs, which a coverage is calibrated on."""
@@ -90,6 +76,16 @@ class HullOptions:
 
     def summary(self) -> dict[str, Any]:
         return {"trim_quantile": self.trim_quantile, "inflate": list(self.inflate), "coverage": self.coverage}
+
+
+@dataclass(frozen=True)
+class TubeSettings:
+    """What each cell's tube needs besides (A, B) and W: the feedback K of (6), the constraints (3)
+    and the set computations' settings (ε, s_max, margin of condition (8))."""
+
+    K: tuple[float, ...]
+    constraints: ConstraintsConfig
+    sets: SetsConfig = SetsConfig()
 
 
 @dataclass
@@ -212,22 +208,23 @@ class SweepResult:
 # --------------------------------------------------------------------------- one cell
 
 
-def evaluate_cell(alpha: float, beta: float, A: np.ndarray, B: np.ndarray, cloud: np.ndarray, cfg: Config, hull: HullOptions) -> SweepCell:
+def evaluate_cell(alpha: float, beta: float, A: np.ndarray, B: np.ndarray, cloud: np.ndarray, tube: TubeSettings,
+                  hull: HullOptions) -> SweepCell:
     """W, Z, the position width and condition (8) of one (α, β) (module docstring)."""
     cell = SweepCell(alpha=float(alpha), beta=float(beta), A=A, B=B, z_position_width=None, feasible=False)
-    K = np.asarray(cfg.controller.K, dtype=float).reshape(1, 3)
+    K = np.asarray(tube.K, dtype=float).reshape(1, 3)
     try:
         dist = hull.disturbance(cloud)
         cell.w_vertices = dist.n_vertices
         cell.w_inflate = dist.inflate.tolist()
         Z = mrpi_outer(
-            A + B @ K, dist.W, cfg.sets.epsilon, scale=state_scale(cfg.constraints), max_s=cfg.sets.max_s, n_directions=0
+            A + B @ K, dist.W, tube.sets.epsilon, scale=state_scale(tube.constraints), max_s=tube.sets.max_s, n_directions=0
         )
     except (SetsError, IdentError) as err:
         cell.reason = str(err)
         return cell
-    X, U, xn, un = constraint_sets(cfg.constraints)
-    tight = tighten(Z, K, X, U, xn, un, cfg.sets.margin)
+    X, U, xn, un = constraint_sets(tube.constraints)
+    tight = tighten(Z, K, X, U, xn, un, tube.sets.margin)
     # tighten's rows are X's [I; −I] then U's [1; −1]: h_Z(±e_j) and h_KZ(±1) = h_Z(±Kᵀ)
     sup = [row["support"] for row in tight.rows]
     assert np.array_equal(X.H, _AXES_DIRS) and np.array_equal(U.H, [[1.0], [-1.0]])
@@ -239,7 +236,7 @@ def evaluate_cell(alpha: float, beta: float, A: np.ndarray, B: np.ndarray, cloud
     cell.feasible = tight.feasible
     if not cell.feasible:
         w = tight.worst()
-        cell.reason = f"condition (8) fails on '{w['name']}' by {cfg.sets.margin - w['slack']:.4g} (support of Z {w['support']:.4g})"
+        cell.reason = f"condition (8) fails on '{w['name']}' by {tube.sets.margin - w['slack']:.4g} (support of Z {w['support']:.4g})"
     return cell
 
 
@@ -265,16 +262,16 @@ class _RowSolutions:
 _WORKER: dict[str, Any] = {}
 
 
-def _init_worker(rows: _RowSolutions, alphas: list[float], betas: list[float], cfg: Config, hull: HullOptions) -> None:
-    _WORKER.update(rows=rows, alphas=alphas, betas=betas, cfg=cfg, hull=hull)
+def _init_worker(rows: _RowSolutions, alphas: list[float], betas: list[float], tube: TubeSettings, hull: HullOptions) -> None:
+    _WORKER.update(rows=rows, alphas=alphas, betas=betas, tube=tube, hull=hull)
 
 
 def _grid_row(i: int) -> tuple[int, list[SweepCell]]:
-    rows, alphas, betas, cfg, hull = (_WORKER[k] for k in ("rows", "alphas", "betas", "cfg", "hull"))
+    rows, alphas, betas, tube, hull = (_WORKER[k] for k in ("rows", "alphas", "betas", "tube", "hull"))
     out = []
     for j, b in enumerate(betas):
         A, B, cloud = rows.cell_inputs(i, j)
-        out.append(evaluate_cell(alphas[i], b, A, B, cloud, cfg, hull))
+        out.append(evaluate_cell(alphas[i], b, A, B, cloud, tube, hull))
     return i, out
 
 
@@ -294,11 +291,11 @@ def _row_map(jobs: int, n_rows: int, initargs: tuple[Any, ...]) -> Iterator[Call
             yield pool.imap_unordered
 
 
-def grid_values(cfg: Config, alphas: Sequence[float] | None, betas: Sequence[float] | None) -> tuple[list[float], list[float]]:
-    sw = cfg.identification.sweep
-    # rounded to 12 digits so that 0.9 + 0.01·4 is written as 0.94 (a change of the bound below 1e-12)
-    a = [round(float(v), 12) for v in (alphas if alphas is not None else sw.grid("alpha"))]
-    b = [round(float(v), 12) for v in (betas if betas is not None else sw.grid("beta"))]
+def check_grid(alphas: Sequence[float], betas: Sequence[float]) -> tuple[list[float], list[float]]:
+    """The grid's values, rounded to 12 digits (so that 0.9 + 0.01·4 is written as 0.94, a change of the
+    bound below 1e-12), checked to lie in [0, 1] and within the limits of the grid's size."""
+    a = [round(float(v), 12) for v in alphas]
+    b = [round(float(v), 12) for v in betas]
     for name, vals in (("alpha", a), ("beta", b)):
         if not vals or not all(0.0 <= v <= 1.0 for v in vals):
             raise IdentError(f"sweep grid '{name}': needs values in [0, 1], got {vals}")
@@ -312,18 +309,19 @@ def grid_values(cfg: Config, alphas: Sequence[float] | None, betas: Sequence[flo
 
 def sweep_alpha_beta(
     ds: Dataset,
-    cfg: Config,
+    tube: TubeSettings,
     *,
     axes: Sequence[str],
-    alphas: Sequence[float] | None = None,
-    betas: Sequence[float] | None = None,
-    hull: HullOptions | None = None,
+    alphas: Sequence[float],
+    betas: Sequence[float],
+    hull: HullOptions = HullOptions(),
     jobs: int = 1,
     progress: Progress | None = None,
 ) -> SweepResult:
-    """Every cell of the grid (default: ``cfg.identification.sweep``) by the fast path of the module doc."""
-    a, b = grid_values(cfg, alphas, betas)
-    hull = (hull or HullOptions.from_config(cfg)).with_folds(ds, axes)
+    """Every cell of the grid ``alphas`` × ``betas`` by the fast path of the module doc; ``progress``
+    gets the fraction of cells done."""
+    a, b = check_grid(alphas, betas)
+    hull = hull.with_folds(ds, axes)
     reg = Regression.from_pairs(*usable_pairs(ds, axes), where=str(ds.path or "dataset"))
     t1 = reg.solve(0, 1.0, 1.0)
     t2 = [reg.solve(1, al, 1.0) for al in a]
@@ -337,38 +335,10 @@ def sweep_alpha_beta(
         r3=[reg.rows[2].residual(t) for t in t3],
     )
     grid: list[list[SweepCell] | None] = [None] * len(a)
-    with _row_map(jobs, len(a), (rows, a, b, cfg, hull)) as row_map:
-        for i, cells in row_map(_grid_row, range(len(a))):
+    with _row_map(jobs, len(a), (rows, a, b, tube, hull)) as row_map:
+        for done, (i, cells) in enumerate(row_map(_grid_row, range(len(a))), start=1):
             grid[i] = cells
             if progress:
-                progress(len(b))
+                progress(done / len(a))
     cells = [c for row in grid for c in (row or [])]
-    return SweepResult(alphas=a, betas=b, cells=cells, axes=list(axes), n_pairs=reg.n_pairs, hull=hull, epsilon=cfg.sets.epsilon)
-
-
-def sweep_naive(
-    ds: Dataset,
-    cfg: Config,
-    *,
-    axes: Sequence[str],
-    alphas: Sequence[float] | None = None,
-    betas: Sequence[float] | None = None,
-    hull: HullOptions | None = None,
-    progress: Progress | None = None,
-) -> SweepResult:
-    """The straightforward path: every cell solves the three rows of (12) on the full data."""
-    a, b = grid_values(cfg, alphas, betas)
-    hull = (hull or HullOptions.from_config(cfg)).with_folds(ds, axes)
-    X, U, Xn = usable_pairs(ds, axes)
-    Regression.from_pairs(X, U, Xn, where=str(ds.path or "dataset"))  # the same sample and excitation checks
-    data = [row_data(X, U, Xn, r) for r in range(3)]
-    cells = []
-    for al in a:
-        for be in b:
-            theta = [solve_direct(Phi, y, row_upper(r, al, be)) for r, (Phi, y) in enumerate(data)]
-            A, B = assemble(theta)
-            cloud = np.column_stack([y - Phi @ th for (Phi, y), th in zip(data, theta)])
-            cells.append(evaluate_cell(al, be, A, B, cloud, cfg, hull))
-            if progress:
-                progress(1)
-    return SweepResult(alphas=a, betas=b, cells=cells, axes=list(axes), n_pairs=len(U), hull=hull, epsilon=cfg.sets.epsilon)
+    return SweepResult(alphas=a, betas=b, cells=cells, axes=list(axes), n_pairs=reg.n_pairs, hull=hull, epsilon=tube.sets.epsilon)

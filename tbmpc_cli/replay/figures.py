@@ -35,7 +35,7 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 from scipy.spatial import ConvexHull, QhullError
 
 from tbmpc_cli.core.artifacts import atomic_path
-from tbmpc_cli.controller.artifact import ControllerArtifact
+from tbmpc_cli.core.design import TubeDesign
 from tbmpc_cli.core.errors import TbmpcError
 from tbmpc_cli.replay.checks import TOLERANCE, polytope_distance
 from tbmpc_cli.replay.data import FIGURES, AxisTrace
@@ -140,7 +140,7 @@ def fig_disturbance(W: Polytope, traces: Mapping[str, AxisTrace], tol: float = T
 
 def fig_tube(Z: Polytope, traces: Mapping[str, AxisTrace], tube: MRPI | None = None, tol: float = TOLERANCE) -> Figure:
     """Fig. 2: Z (outer polytope, vertices by half-space intersection) and the error X_k − X̄_k of each axis
-    (controlled samples only). With ``tube`` (the exact set, :meth:`ControllerArtifact.tube`), errors
+    (controlled samples only). With ``tube`` (the exact set, :meth:`TubeDesign.tube`), errors
     farther than ``tol`` from it (exact ∞-norm distance, the replay's test) are crossed in red."""
     fig = _new_figure((6.8, 5.6))
     try:
@@ -225,7 +225,7 @@ def _hlines(ax, t: np.ndarray, lo: float, hi: float, ls: str, color: str, label:
     ax.plot(span, [lo, lo], ls=ls, color=color, lw=1.0, gid=f"{gid}_lo")
 
 
-def fig_time(trace: AxisTrace, art: ControllerArtifact, axis: str = "x") -> Figure:
+def fig_time(trace: AxisTrace, art: TubeDesign, axis: str = "x") -> Figure:
     """Fig. 4 for one axis: 4 stacked panels over t — position (with the reference), speed, angle,
     input; real X, U (solid) and nominal X̄, Ū (NaN where the controller was not running), the real
     constraints X, U and the tightened X̄, Ū (dashed)."""
@@ -313,7 +313,7 @@ def save_figure(fig: Figure, path: str | Path, fmt: str = "png") -> Path:
 
 
 def draw_figures(
-    traces: Mapping[str, AxisTrace], art: ControllerArtifact, folder: str | Path, fmt: str = "png"
+    traces: Mapping[str, AxisTrace], art: TubeDesign, folder: str | Path, fmt: str = "png"
 ) -> dict[str, Path]:
     """Draw Figs. 1–4 into ``folder`` as ``fig1_disturbance``, ``fig2_tube``, ``fig3_trajectory``,
     ``fig4_<axis>`` (``.png`` or ``.svg``); each file is written atomically. Fig. 3 needs both axes
@@ -329,7 +329,7 @@ def draw_figures(
         raise FigureError(f"{out}: cannot create the figures folder ({err.strerror})") from err
     makers = {
         "fig1_disturbance": lambda: fig_disturbance(art.W, traces),
-        "fig2_tube": lambda: fig_tube(art.Z, traces, art.tube()),
+        "fig2_tube": lambda: fig_tube(art.Z, traces, art.mrpi),
     }
     if "x" in traces and "y" in traces:
         makers["fig3_trajectory"] = lambda: fig_trajectory(traces, art.X, art.Xbar)

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tbmpc_cli.controller.artifact import ControllerArtifact
+from tbmpc_cli.core.design import TubeDesign
 from tbmpc_cli.replay.errors import ReplayError
 
 NOMINAL_TOPIC = "/tbmpc/nominal"
@@ -85,7 +85,7 @@ def phase_starts(controlled: np.ndarray) -> np.ndarray:
 
 
 def rebuild_nominal(
-    art: ControllerArtifact, axis: str, reference: np.ndarray, controlled: np.ndarray, X0: np.ndarray
+    art: TubeDesign, axis: str, reference: np.ndarray, controlled: np.ndarray, X0: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Replay the nominal system (4) with the runtime: X̄_k, Ū_k on the controlled steps.
 

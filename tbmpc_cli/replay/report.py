@@ -57,8 +57,9 @@ from tbmpc_cli.core.artifacts import (
 )
 from tbmpc_cli.core.errors import TbmpcError
 from tbmpc_cli.replay.data import SECTIONS, SERIES_KEYS, AxisTrace, Section
-from tbmpc_cli.controller.artifact import SCHEMA as CONTROLLER_SCHEMA
-from tbmpc_cli.sets.design import SCHEMA as SETS_SCHEMA, SetsDesign, load_sets
+from tbmpc_cli.stages.export import SCHEMA as CONTROLLER_SCHEMA
+from tbmpc_cli.stages.sets import SCHEMA as SETS_SCHEMA, load_sets
+from tbmpc_cli.core.design import TubeDesign
 
 REPLAY_SCHEMA = "tbmpc.replay/1"
 MAX_IMAGE_BYTES = 32 << 20
@@ -267,7 +268,7 @@ def traces_from_replay(path: str | Path) -> dict[str, AxisTrace]:
 
 def redraw_figures(build_dir: str | Path, folder: str | Path) -> dict[str, Path]:
     """Figs. 1–4 drawn again from ``replay.json``'s series and ``controller.json`` of ``build_dir``."""
-    from tbmpc_cli.controller.artifact import load_controller
+    from tbmpc_cli.stages.export import load_controller
     from tbmpc_cli.replay.figures import draw_figures
 
     root = Path(build_dir)
@@ -282,7 +283,7 @@ class Build:
     or None; ``missing[name]`` says why an optional file is not used."""
 
     folder: Path
-    sets: SetsDesign
+    sets: TubeDesign
     sets_doc: Artifact
     #: None: no replay.json, a design-only report
     replay: ReplaySummary | None
@@ -304,15 +305,15 @@ def _check_optional(name: str, path: Path) -> None:
     """Shapes and finiteness of an optional artifact, by the loader of the stage that reads it
     (a hand-written file without a checksum, or a re-signed one, is refused as that stage would)."""
     if name == "model.json":
-        from tbmpc_cli.core.model import load_model
+        from tbmpc_cli.stages.identify import load_model
 
         load_model(path)
     elif name == "disturbance.json":
-        from tbmpc_cli.ident.disturbance import load_disturbance
+        from tbmpc_cli.stages.hull import load_disturbance
 
         load_disturbance(path)
     elif name == "controller.json":
-        from tbmpc_cli.controller.artifact import load_controller
+        from tbmpc_cli.stages.export import load_controller
 
         load_controller(path)
 
@@ -590,7 +591,7 @@ def tightening_blocks(b: Build) -> list[Block]:
         ["max |X̄ bound − paper|", fnum(max(np.abs(x_lo - PAPER["Xbar_lo"]).max(), np.abs(x_hi - PAPER["Xbar_hi"]).max())), ""],
         ["max |Ū bound − paper|", fnum(max(abs(u_hi - PAPER["Ubar"]), abs(-u_lo - PAPER["Ubar"]))), ""],
     ]
-    cond = [r for r in (d.tightening.rows or []) if isinstance(r, dict) and "slack" in r]
+    cond = [r for r in d.condition8 if "slack" in r]
     feasible = bool(b.sets_doc.get("feasible", True))
     worst = min(cond, key=lambda r: r["slack"]) if cond else None
     rows.append(["condition (8): Z ⊆ X, K Z ⊆ U", "holds" if feasible else "FAILS", "holds"])
@@ -633,7 +634,7 @@ def laws_blocks(b: Build) -> list[Block]:
     ]
     path = b.folder / "controller.json"
     if doc is not None:
-        from tbmpc_cli.controller.artifact import load_controller
+        from tbmpc_cli.stages.export import load_controller
         from tbmpc_cli.controller.compare import law_acceptance
 
         try:
@@ -853,7 +854,7 @@ def write_report(build_dir: str | Path, out: str | Path | None = None, html_out:
     either is written, and each is written atomically. With ``redraw``, Figs. 1–4 are first drawn
     again from replay.json's series into ``figures/`` beside ``out`` and the report shows those.
     Every output goes through :func:`tbmpc_cli.core.artifacts.guard_outputs` before anything is read."""
-    from tbmpc_cli.replay.stage import figure_names
+    from tbmpc_cli.stages.replay import figure_names
 
     md_path = Path(out) if out is not None else Path(build_dir) / "report.md"
     html_path = (Path(html_out) if html_out is not None else md_path.with_suffix(".html")) if html_page else None

@@ -34,41 +34,16 @@ closed form from the rows (:func:`theta_range`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
-
 import numpy as np
 from scipy.linalg import null_space
 
-from tbmpc_cli.core.artifacts import check_array
+from tbmpc_cli.core.design import TrackingSet
 from tbmpc_cli.core.errors import SetsError
-from tbmpc_cli.sets.moas import moas
 from tbmpc_cli.core.polytope import Polytope
+from tbmpc_cli.sets.moas import moas
 
 #: the default λ_t: steady states are kept inside 0.99 (X̄ × Ū)
 LAMBDA_T = 0.99
-
-
-@dataclass
-class TrackingSet:
-    """Ω_t ⊂ R^{n+1} over (x̄_N, θ), with the steady-state map M_θ and the admissible θ range."""
-
-    #: (n + m,): (x̄_s, ū_s) = M_θ θ
-    Mtheta: np.ndarray
-    lambda_t: float
-    omega: Polytope
-    #: determination index of Gilbert & Tan's algorithm
-    index: int
-    theta_lo: float
-    theta_hi: float
-
-    @property
-    def Mx(self) -> np.ndarray:
-        return self.Mtheta[:-1]
-
-    @property
-    def Mu(self) -> float:
-        return float(self.Mtheta[-1])
 
 
 def steady_state_map(A: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -142,40 +117,3 @@ def tracking_set(
     mo = moas(Aw, C, c, max_iter=max_iter)
     lo, hi = theta_range(Mt, Xbar, Ubar, lambda_t)
     return TrackingSet(Mtheta=Mt, lambda_t=float(lambda_t), omega=mo.set, index=mo.index, theta_lo=lo, theta_hi=hi)
-
-
-# --------------------------------------------------------------------------- the "tracking" key of sets.json / controller.json
-
-
-def tracking_payload(ts: TrackingSet) -> dict[str, Any]:
-    """The ``tracking`` mapping of sets.json and controller.json."""
-    return {
-        "Mtheta": ts.Mtheta.tolist(),
-        "lambda_t": ts.lambda_t,
-        "Omega_t": ts.omega.to_dict(with_vertices=False),
-        "index": ts.index,
-        "waypoints": [ts.theta_lo, ts.theta_hi],
-    }
-
-
-def tracking_from_payload(d: Any, where: str) -> TrackingSet:
-    """Parse the ``tracking`` mapping (shapes and types; the math is checked by
-    :func:`tbmpc_cli.sets.verify.verify_tracking`)."""
-    if not isinstance(d, dict):
-        raise SetsError(f"{where}: expected a mapping with Mtheta, lambda_t, Omega_t, index, waypoints")
-    try:
-        Mt = check_array(d["Mtheta"], (4,), lambda m: SetsError(f"{where} 'Mtheta': {m}"))
-        lam = d["lambda_t"]
-        idx = d["index"]
-        wp = check_array(d["waypoints"], (2,), lambda m: SetsError(f"{where} 'waypoints': {m}"))
-        omega = Polytope.from_dict(d["Omega_t"], f"{where} 'Omega_t'", dim=4)
-    except KeyError as err:
-        raise SetsError(f"{where}: missing key {err}; regenerate the file") from err
-    if isinstance(lam, bool) or not isinstance(lam, (int, float)) or not 0 < lam < 1:
-        raise SetsError(f"{where} 'lambda_t': must be a number in (0, 1)")
-    if isinstance(idx, bool) or not isinstance(idx, int) or idx < 0:
-        raise SetsError(f"{where} 'index': must be an integer >= 0")
-    if not wp[0] < wp[1]:
-        raise SetsError(f"{where} 'waypoints': expected [lower, upper] with lower < upper")
-    return TrackingSet(Mtheta=Mt, lambda_t=float(lam), omega=omega, index=idx, theta_lo=float(wp[0]),
-                       theta_hi=float(wp[1]))

@@ -29,7 +29,8 @@ import numpy as np
 from tbmpc_cli.core.errors import SetsError
 from tbmpc_cli.core.tube import MRPI
 from tbmpc_cli.core.polytope import Polytope
-from tbmpc_cli.sets.tracking import TrackingSet, augmented, steady_state_map, theta_range
+from tbmpc_cli.core.design import TrackingSet
+from tbmpc_cli.sets.tracking import augmented, steady_state_map, theta_range
 
 #: relative tolerance of the checks (stored values are round-tripped through JSON exactly)
 TOL = 1e-7

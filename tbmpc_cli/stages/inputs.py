@@ -1,4 +1,4 @@
-"""The input of identification: datasets (``.npz``) and logs (ingested on the fly), pooled.
+"""The inputs of identification and of ``tbmpc hull``: datasets (``.npz``) and logs (ingested on the fly), pooled.
 
 ``LOG-or-DATASET...`` arguments are told apart by suffix: ``.npz`` is a dataset
 written by ``tbmpc ingest``; anything else is a flight log handed to
@@ -16,6 +16,7 @@ import numpy as np
 
 from tbmpc_cli.core.config import Config
 from tbmpc_cli.ident.errors import IdentError
+from tbmpc_cli.ident.sweep import HullOptions
 from tbmpc_cli.logs.dataset import AXES, Dataset, load_dataset
 
 
@@ -85,3 +86,22 @@ def select_axes(ds: Dataset, cfg: Config | None, axis: str | None) -> list[str]:
     if not axes:
         raise IdentError(f"{where}: none of the configured axes {wanted} is in the data (it has {', '.join(ds.axes)})")
     return axes
+
+
+def provenance(inputs: Sequence[str | Path], cfg: Config | None) -> list[str | Path]:
+    """The inputs of an artifact's provenance: the input files and the config file."""
+    return [*inputs, *([cfg.path] if cfg is not None and cfg.path and Path(cfg.path).is_file() else [])]
+
+
+def hull_options(
+    cfg: Config, trim_quantile: float | None = None, inflate: Sequence[float] | None = None, coverage: float | None = None
+) -> HullOptions:
+    """How W is made, from ``identification`` in the config; an explicit ``inflate`` overrides the
+    config's coverage and vice versa."""
+    ic = cfg.identification
+    q = ic.trim_quantile if trim_quantile is None else float(trim_quantile)
+    m = ic.inflate if inflate is None else tuple(float(v) for v in np.broadcast_to(np.asarray(inflate, float), (3,)))
+    p = coverage if coverage is not None else (ic.coverage if inflate is None else None)
+    if coverage is not None and inflate is None:
+        m = (0.0, 0.0, 0.0)
+    return HullOptions(trim_quantile=q, inflate=tuple(m), coverage=p)  # type: ignore[arg-type]

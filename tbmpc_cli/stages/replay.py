@@ -30,8 +30,9 @@ import numpy as np
 
 from tbmpc_cli.core.artifacts import load_json_artifact, write_json_artifact
 from tbmpc_cli.core.config import Config
-from tbmpc_cli.controller.artifact import ControllerArtifact, load_controller
-from tbmpc_cli.ident.disturbance import stated_coverage
+from tbmpc_cli.core.design import TubeDesign
+from tbmpc_cli.stages.export import load_controller
+from tbmpc_cli.stages.hull import stated_coverage
 from tbmpc_cli.logs import flags as F
 from tbmpc_cli.logs.dataset import Dataset
 from tbmpc_cli.logs.ingest import ingest_logs
@@ -92,7 +93,7 @@ def _decode(raw, topic: str) -> tuple[np.ndarray, list[Any]]:
     return np.asarray(tm.log_ns, dtype=np.int64), [tm.decode(b) for b in tm.data]
 
 
-def nominal_on_grid(log: Path, ds: Dataset, art: ControllerArtifact, axes: tuple[str, ...],
+def nominal_on_grid(log: Path, ds: Dataset, art: TubeDesign, axes: tuple[str, ...],
                     warn: Warn = None) -> tuple[Nominal, float | None]:
     """The nominal trajectory on the dataset grid, logged or rebuilt (:mod:`.nominal`). Logged rows
     with NaN or Inf leave their grid steps uncontrolled (a warning says how many)."""
@@ -152,7 +153,7 @@ def nominal_on_grid(log: Path, ds: Dataset, art: ControllerArtifact, axes: tuple
     return Nominal(Xbar=Xbar, Ubar=Ubar, reference=reference, controlled=controlled, source=source), diff
 
 
-def build_traces(ds: Dataset, art: ControllerArtifact, nom: Nominal, axes: tuple[str, ...]) -> dict[str, AxisTrace]:
+def build_traces(ds: Dataset, art: TubeDesign, nom: Nominal, axes: tuple[str, ...]) -> dict[str, AxisTrace]:
     checked = nom.controlled & ds.valid
     pair = checked[:-1] & checked[1:] & (ds.segment[:-1] == ds.segment[1:])
     traces = {}
@@ -200,7 +201,7 @@ def run_replay(
         raise ReplayError(f"{log}: no grid step carries a nominal state or waypoint; not a validation flight")
     traces = build_traces(ds, art, nom, axes)
     _require_something_checked(log, ds, nom, traces)
-    sections = check_flight(traces, art.W, art.tube(), art.X, art.U, tol)
+    sections = check_flight(traces, art.W, art.mrpi, art.X, art.U, tol)
     result = ReplayResult(sections=sections, traces=traces, nominal_source=nom.source, rebuild_max_diff=diff,
                           coverage=coverage_summary(sections["disturbance"], controller))
     payload = {

@@ -1,4 +1,4 @@
-"""``disturbance.json``: the disturbance set W (schema ``tbmpc.disturbance/1``, docs/design.md §2).
+"""``tbmpc hull``: dataset + model.json -> ``disturbance.json``, the disturbance set W (schema ``tbmpc.disturbance/1``, docs/design.md §2).
 
 Keys: ``W`` (polytope ``{"H", "h", "vertices"}``: W = {w | H w <= h}), ``n_points``
 (residuals it was made from), and the hull report (``n_used``, ``n_vertices``,
@@ -15,12 +15,18 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 from tbmpc_cli.core.artifacts import MAX_ARTIFACT_BYTES, load_json_artifact, sha256_file, write_json_artifact
+from tbmpc_cli.core.config import Config
 from tbmpc_cli.core.errors import TbmpcError
-from tbmpc_cli.ident.errors import IdentError
 from tbmpc_cli.core.polytope import Polytope
+from tbmpc_cli.ident.coverage import disturbance_set
+from tbmpc_cli.ident.errors import IdentError
+from tbmpc_cli.ident.hull import Disturbance
+from tbmpc_cli.ident.sweep import HullOptions
+from tbmpc_cli.stages.identify import load_model
+from tbmpc_cli.stages.inputs import hull_options, load_inputs, provenance, select_axes
 
 SCHEMA = "tbmpc.disturbance/1"
 #: a hull of residuals has at most a few hundred facets; far more is not a W of this tool
@@ -90,3 +96,37 @@ def _tbmpc_schema(path: Path) -> str:
     if not (isinstance(schema, str) and schema.startswith("tbmpc.")):
         raise ValueError("not a tbmpc artifact")
     return schema
+
+
+def run_hull(
+    inputs: Sequence[str | Path],
+    model_path: str | Path,
+    out: str | Path,
+    *,
+    cfg: Config | None = None,
+    axis: str | None = None,
+    trim_quantile: float | None = None,
+    inflate: Sequence[float] | None = None,
+    coverage: float | None = None,
+    holdout: Sequence[str | Path] = (),
+    warn: Callable[[str], None] | None = None,
+) -> Disturbance:
+    """``tbmpc hull``: W = conv of the model's residuals on the dataset (trimmed / inflated / calibrated
+    to a coverage), with its coverage report (:mod:`.coverage`; ``holdout``: datasets or logs counted
+    against W, never used for it), written to ``disturbance.json``."""
+    ds = load_inputs(inputs, cfg, warn)
+    model = load_model(model_path)
+    opts = hull_options(cfg, trim_quantile, inflate, coverage) if cfg is not None else HullOptions(
+        trim_quantile=trim_quantile or 0.0, inflate=tuple(inflate) if inflate is not None else (0.0, 0.0, 0.0),  # type: ignore[arg-type]
+        coverage=coverage,
+    )
+    axes = select_axes(ds, cfg, axis)
+    held = load_inputs(holdout, cfg, warn) if holdout else None
+    dist = disturbance_set(ds, model, axes, trim_quantile=opts.trim_quantile, inflate=opts.inflate,
+                           coverage=opts.coverage, holdout=held)
+    report = dist.summary()
+    report["axes"] = axes
+    if holdout and report["coverage"]["holdout"] is not None:
+        report["coverage"]["holdout"]["inputs"] = [str(h) for h in holdout]
+    save_disturbance(out, dist.W, dist.n_points, report, [*provenance(inputs, cfg), *holdout, model_path])
+    return dist

@@ -33,6 +33,7 @@ from tbmpc_cli import __version__
 from tbmpc_cli.core.artifacts import Output, atomic_path, guard_outputs, out_dir, out_file, sha256_file
 from tbmpc_cli.core.config import Config, check_name
 from tbmpc_cli.core.errors import CheckFailed, ConfigError
+from tbmpc_cli.stages.export import load_controller
 from tbmpc_cli.stages.progress import progress_bar
 from tbmpc_cli.replay.data import SECTIONS
 
@@ -94,7 +95,7 @@ def _ingest(c: Context) -> str:
 
 
 def _sweep(c: Context) -> str:
-    from tbmpc_cli.ident.stage import run_sweep
+    from tbmpc_cli.stages.sweep import run_sweep
 
     sweep = c.cfg.identification.sweep
     with progress_bar("sweep", len(sweep.grid("alpha")) * len(sweep.grid("beta")), c.progress) as bar:
@@ -111,7 +112,7 @@ def _holdout(c: Context) -> list[Path]:
 
 
 def _hull(c: Context) -> str:
-    from tbmpc_cli.ident.stage import run_hull
+    from tbmpc_cli.stages.hull import run_hull
 
     d = run_hull([c.p("dataset.npz")], c.p("model.json"), c.p("disturbance.json"), cfg=c.cfg, holdout=_holdout(c),
                  warn=c.warn)
@@ -124,14 +125,14 @@ def _hull(c: Context) -> str:
 
 
 def _sets(c: Context) -> str:
-    from tbmpc_cli.sets.design import build_sets
+    from tbmpc_cli.stages.sets import run_sets
 
-    d = build_sets(c.p("model.json"), c.p("disturbance.json"), c.cfg, c.p("sets.json"))
+    d = run_sets(c.p("model.json"), c.p("disturbance.json"), c.cfg, c.p("sets.json"))
     return f"s = {d.mrpi.s}, alpha = {d.mrpi.alpha:.2e}, MOAS {len(d.Xf0.h)} rows"
 
 
 def _export(c: Context) -> str:
-    from tbmpc_cli.controller.export import export_controller
+    from tbmpc_cli.stages.export import export_controller
 
     export_controller(c.p("sets.json"), c.cfg, c.p("controller.json"), c_code=c.p("c") if _c_code(c.cfg) else None)
     return "controller.json" + (" and C code in c/" if _c_code(c.cfg) else "")
@@ -144,17 +145,17 @@ def _c_code(cfg: Config) -> bool:
 
 def _simulate(c: Context) -> str:
     from tbmpc_cli.controller.policy import TubePolicy
-    from tbmpc_cli.sim.run import simulate_to_log
+    from tbmpc_cli.stages.simulate import simulate_to_log
 
     v = c.cfg.run.validation
     with progress_bar("simulating", 1.0, c.progress) as bar:
         s = simulate_to_log(c.cfg, "validation", v.seed, v.duration, c.validation_log,
-                            policy=TubePolicy.from_artifact(c.p("controller.json")), progress=bar.set if bar else None)
+                            policy=TubePolicy(load_controller(c.p("controller.json")), source=str(c.p("controller.json"))), progress=bar.set if bar else None)
     return f"validation flight, seed {v.seed}, {v.duration:g} s" + (f": {s['summary']}" if "summary" in s else "")
 
 
 def _replay(c: Context) -> str:
-    from tbmpc_cli.replay.stage import run_replay
+    from tbmpc_cli.stages.replay import run_replay
 
     r = run_replay(c.validation_log, c.p("controller.json"), c.cfg, c.p("replay.json"),
                    figures=c.p("figures"), on_warning=c.warn)
@@ -175,7 +176,7 @@ _KINDS = {".npz": "the dataset", ".json": "an artifact", ".png": "an image", ".m
 
 def _guard(c: Context, stages: list["Stage"]) -> None:
     """Every output of ``stages`` through the output guard, with the run's logs and config as inputs."""
-    from tbmpc_cli.replay.stage import figure_names
+    from tbmpc_cli.stages.replay import figure_names
 
     outs: list[Output | None] = []
     for stage in stages:
@@ -335,7 +336,7 @@ def run_pipeline(
         result.stages.append(StageReport(stage.name, "ran", dt, summary))
         say(f"{stage.name:<9} done in {dt:.1f} s: {summary}")
     say(f"report: {result.report}")
-    from tbmpc_cli.replay.stage import load_replay
+    from tbmpc_cli.stages.replay import load_replay
 
     replay = load_replay(build / "replay.json")
     failed = [k for k in SECTIONS if replay[k]["inside"] != replay[k]["total"]]

@@ -1,0 +1,163 @@
+"""``tbmpc export``: sets.json + config -> ``controller.json`` (schema ``tbmpc.controller/3``) and the C code.
+
+``controller.json`` holds the tube design of ``sets.json`` and the online
+law's settings (axes, law, T, solver; keys in :mod:`.design_file`). Its one
+writer is :func:`save_controller`, its one loader :func:`load_controller`,
+which refuses a file without its checksum or of an older schema (naming the
+change) and re-verifies the design's math.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from tbmpc_cli.controller import ControllerError
+from tbmpc_cli.controller.settings import controller_design
+from tbmpc_cli.core.artifacts import load_json_artifact, write_json_artifact
+from tbmpc_cli.core.config import Config
+from tbmpc_cli.core.design import TubeDesign
+from tbmpc_cli.core.errors import DesignError, TbmpcError
+from tbmpc_cli.core.polytope import Polytope
+from tbmpc_cli.stages.design_file import design_from, design_payload, verify_design
+from tbmpc_cli.stages.sets import load_sets
+
+SCHEMA = "tbmpc.controller/3"
+#: earlier schemas, refused with a message naming what changed
+OLD_SCHEMAS = {
+    "tbmpc.controller/1": "before the tracking law (Ω_t, M_θ, T) and the DAQP solver",
+    "tbmpc.controller/2": "before controller.json held the whole design of sets.json (condition (8), Z's axis supports)",
+}
+
+
+def save_controller(path: str | Path, d: TubeDesign, inputs: Sequence[str | Path] = ()) -> dict[str, Any]:
+    """Check and write ``controller.json`` atomically; return the document written."""
+    verify_design(d, str(path), ControllerError)
+    return write_json_artifact(path, SCHEMA, design_payload(d, with_law=True), inputs)
+
+
+def load_controller(path: str | Path) -> TubeDesign:
+    """Load and check ``controller.json``; every problem is a :class:`ControllerError` naming file and key."""
+    try:
+        doc = load_json_artifact(path, [SCHEMA, *OLD_SCHEMAS])
+        if doc.schema in OLD_SCHEMAS:
+            raise ControllerError(f"{path}: schema '{doc.schema}' was written by an earlier tbmpc "
+                                  f"({OLD_SCHEMAS[doc.schema]}); this version reads '{SCHEMA}': "
+                                  "export the controller again (tbmpc export) from a sets.json of this version")
+        if "checksum" not in doc:
+            raise ControllerError(f"{path}: missing key 'checksum'; a controller must be written by tbmpc export")
+        return design_from(doc, with_law=True)
+    except ControllerError:
+        raise
+    except TbmpcError as err:  # ArtifactError / SetsError of the frame: already names file and key
+        raise ControllerError(str(err)) from err
+
+
+def _same(a: Any, b: Any, tol: float = 1e-9) -> bool:
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return a.size == b.size and bool(np.all(np.abs(a.ravel() - b.ravel()) <= tol * (1 + np.abs(b.ravel()))))
+
+
+def design_for_config(design: TubeDesign, cfg: Config, where: str = "sets.json") -> TubeDesign:
+    """The controller of ``design`` for the pipeline config (N, τ, axes and the solver settings come
+    from ``cfg.controller``).
+
+    Refuses (``ControllerError``, exit 2) a design made with another K, Q, R or
+    other constraints than the config, and (``DesignError``, exit 1) a design
+    for which condition (8) fails.
+    """
+    c = cfg.controller
+    cfg_name = cfg.path or "config"
+    if not design.feasible:
+        raise DesignError(f"{where}: condition (8) fails (Z ⊄ X or K Z ⊄ U); there is no controller to export")
+    tau = float(design.tau)
+    if abs(tau - cfg.tau) > 1e-12:  # A, B (and so every set) are for the design's sampling period
+        raise ControllerError(f"{where}: key 'tau' is {tau:g} s but {cfg_name} key 'tau' is {cfg.tau:g} s; "
+                              "rerun tbmpc identify and tbmpc sets with this config")
+    checks = {"K": (design.K, c.K), "Q": (np.diag(np.asarray(design.Q, dtype=float)), c.Q), "R": (design.R, c.R)}
+    for key, (found, want) in checks.items():
+        if not _same(found, want):
+            raise ControllerError(
+                f"{where}: was designed with {key} = {np.asarray(found).ravel().tolist()} but {cfg_name} "
+                f"key 'controller.{key}' is {np.asarray(want, dtype=float).ravel().tolist()}; rerun tbmpc sets with this config"
+            )
+    k = cfg.constraints
+    X_cfg = Polytope.from_box([k.position[0], -k.velocity, -k.angle], [k.position[1], k.velocity, k.angle])
+    if not (_same(design.X.support(X_cfg.H), X_cfg.h) and _same(design.U.support(np.array([[1.0], [-1.0]])), [k.input, k.input])):
+        raise ControllerError(
+            f"{where}: its constraint sets X, U differ from {cfg_name} key 'constraints'; rerun tbmpc sets with this config"
+        )
+    return controller_design(design, c, tuple(cfg.axes), where)
+
+
+@dataclass
+class ExportResult:
+    out: Path
+    art: TubeDesign
+    c_code: Path | None = None
+    c_files: list[str] = field(default_factory=list)
+
+    def summary(self) -> dict[str, Any]:
+        a = self.art
+        return {
+            "out": str(self.out),
+            "axes": list(a.axes),
+            "N": a.N,
+            "tau": a.tau,
+            "Xbar": {"lower": a.x_lo.tolist(), "upper": a.x_hi.tolist()},
+            "Ubar": {"lower": a.u_lo, "upper": a.u_hi},
+            "terminal_rows": int(len(a.Xf0.h)),
+            "lambda_at_origin": a.terminal_lambda(np.zeros(3)),
+            "solver": asdict(a.solver),
+            "c_code": str(self.c_code) if self.c_code else None,
+            "c_files": len(self.c_files),
+        }
+
+    def human(self) -> str:
+        a = self.art
+        lines = [
+            f"wrote {self.out} (axes {', '.join(a.axes)}, N = {a.N}, tau = {a.tau:g} s)",
+            "X̄: " + ", ".join(f"{lo:.4f} <= {n} <= {hi:.4f}" for n, lo, hi in zip(("pos", "vel", "ang"), a.x_lo, a.x_hi)),
+            f"Ū: {a.u_lo:.4f} <= u <= {a.u_hi:.4f}; terminal set X̄f(0): {len(a.Xf0.h)} rows",
+            _solver_line(a),
+        ]
+        if self.c_code:
+            lines.append(f"C code: {self.c_code} ({len(self.c_files)} files; build with `make -C {self.c_code}`)")
+        return "\n".join(lines)
+
+
+def _solver_line(a: TubeDesign) -> str:
+    s = a.solver
+    limit = f"time limit {s.time_limit:g} s per step (Python runtime)" if s.time_limit > 0 else "no time limit"
+    if s.name == "daqp":
+        return f"law {a.law}; QP solver DAQP (dual active set, exact): max_iter {s.max_iter}, {limit}"
+    return f"law {a.law}; QP solver OSQP (ADMM): eps {s.eps:g}, max_iter {s.max_iter}, {limit}; no C code (DAQP only)"
+
+
+def export_controller(
+    sets_path: str | Path, cfg: Config, out: str | Path, c_code: str | Path | None = None
+) -> ExportResult:
+    """Assemble the controller from ``sets.json`` and the config and write it (and the C code).
+    Nothing is written when any input is refused."""
+    try:
+        design = load_sets(sets_path)
+    except DesignError:
+        raise
+    except TbmpcError as err:
+        raise ControllerError(f"{err}; rerun tbmpc sets") from err
+    art = design_for_config(design, cfg, where=str(sets_path))
+    files: list[str] = []
+    if c_code is not None:
+        from tbmpc_cli.controller.codegen import REFUSE_SOLVER, generate_c_code
+
+        if art.solver.name != "daqp":
+            raise ControllerError(f"{cfg.path or 'config'}: key 'controller.solver' is {art.solver.name}: "
+                                  f"{REFUSE_SOLVER}; set it to daqp or export without --c-code")
+
+        files = generate_c_code(art, c_code)
+    inputs = [sets_path] + ([cfg.path] if cfg.path and Path(cfg.path).is_file() else [])
+    save_controller(out, art, inputs)
+    return ExportResult(out=Path(out), art=art, c_code=Path(c_code) if c_code else None, c_files=files)
