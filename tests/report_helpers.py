@@ -96,7 +96,7 @@ def sections_of(traces: dict[str, AxisTrace], art: TubeDesign, tol: float = 1e-9
 
 
 def series_of(tr: AxisTrace) -> dict[str, object]:
-    """``series`` of replay.json as tbmpc replay writes it (tbmpc_cli/replay/stage.py): the arrays of
+    """``series`` of replay.json as tbmpc replay writes it (tbmpc_cli/stages/replay.py): the arrays of
     the trace, X̄, Ū and the reference 0 where not controlled (JSON has no NaN)."""
     zero = lambda a: np.nan_to_num(np.asarray(a, dtype=float), nan=0.0).tolist()  # noqa: E731
     return {"t": tr.t.tolist(), "X": tr.X.tolist(), "U": tr.U.tolist(), "Xbar": zero(tr.Xbar), "Ubar": zero(tr.Ubar),

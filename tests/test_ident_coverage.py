@@ -39,9 +39,10 @@ from tbmpc_cli.stages.identify import save_model
 from tbmpc_cli.ident.sweep import HullOptions, sweep_alpha_beta
 from tbmpc_cli.logs.dataset import Dataset, save_dataset
 from tbmpc_cli.replay.data import Section
-from tbmpc_cli.replay.report import _coverage_sentence, coverage_rows
+from tbmpc_cli.report.compose import coverage_rows, coverage_sentence
 from tbmpc_cli.stages.replay import coverage_summary
 from tbmpc_cli.core.tube import sum_of_hulls_distance
+from tbmpc_cli.stages.report import WORDING
 
 CONFIG = Path("pipelines/ardrone2.yaml")
 runner = CliRunner()
@@ -289,12 +290,12 @@ def test_report_shows_observed_next_to_predicted(cloud: np.ndarray) -> None:
     assert coverage_rows({"inflation": {"margin": ["x", 1, 2]}, "loo_outside": "?"})  # malformed: no crash
     replay = SimpleNamespace(sections={"disturbance": Section(total=2354, inside=2352)},
                              coverage={"predicted_outside": 0.00096, "predicted_by": "leave one log out"})
-    b = SimpleNamespace(replay=replay, optional={"disturbance.json": None})
-    assert _coverage_sentence(b) == ("Residuals of this flight outside W: observed 2 of 2354 (0.085 %); predicted "
+    b = SimpleNamespace(replay=replay, disturbance=None, wording=WORDING)
+    assert coverage_sentence(b) == ("Residuals of this flight outside W: observed 2 of 2354 (0.085 %); predicted "
                                      "0.096 % (leave one log out estimate of tbmpc hull).")
     replay.coverage = None  # an older replay.json: the build's disturbance.json states it
-    b.optional["disturbance.json"] = {"coverage": d.coverage}
-    assert f"predicted {100 * d.coverage['predicted_outside']:.3f} %" in _coverage_sentence(b)
+    b.disturbance = {"coverage": d.coverage}
+    assert f"predicted {100 * d.coverage['predicted_outside']:.3f} %" in coverage_sentence(b)
 
 
 # --------------------------------------------------------------------------- flights W never saw

@@ -51,17 +51,16 @@ def test_a_flight_inside_W_holds_every_section_and_exits_0(env):
     assert res.exit_code == 0, res.output
     doc = load_replay(env["tmp"] / "clean.json")
     for name in ("disturbance", "tube", "state_constraints", "input_constraints"):
-        sec = doc[name]
-        assert sec["total"] > 0.9 * 2 * N_STEPS and sec["inside"] == sec["total"] and sec["events"] == []
-    assert doc["nominal"]["source"] == "logged"
+        sec = doc.sections[name]
+        assert sec.total > 0.9 * 2 * N_STEPS and sec.inside == sec.total and sec.events == []
+    assert doc.nominal_source == "logged" and doc.ok
     # the replay's W_k^m are the disturbances the flight injected (exact states in the log, up to
     # ROS time: stamps near 1.7e9 s round to whole nanoseconds, and interpolating at the grid
     # times then moves a state by its rate times ~100 ns)
     for axis in ("x", "y"):
-        s = doc["series"][axis]
-        k = np.asarray(s["W_k"], dtype=int)
-        np.testing.assert_allclose(np.asarray(s["W_meas"]), env["clean"].w[axis][k], atol=1e-7, rtol=0)
-        np.testing.assert_allclose(np.asarray(s["X"]), env["clean"].X[axis][: len(s["t"])], atol=1e-7, rtol=0)
+        s = doc.traces[axis]
+        np.testing.assert_allclose(s.W_meas, env["clean"].w[axis][s.W_k], atol=1e-7, rtol=0)
+        np.testing.assert_allclose(s.X, env["clean"].X[axis][: len(s.t)], atol=1e-7, rtol=0)
 
 
 def test_the_rebuilt_nominal_equals_the_logged_one(env, tmp_path):

@@ -18,7 +18,9 @@ import report_helpers as rh
 from tbmpc_cli.core.artifacts import write_json_artifact
 from tbmpc_cli.cli import app
 from tbmpc_cli.replay.figures import fig_time
-from tbmpc_cli.replay.report import ReportError, load_replay_summary, traces_from_replay, write_report
+from tbmpc_cli.replay.errors import ReplayError
+from tbmpc_cli.stages.replay import load_replay
+from tbmpc_cli.stages.report import write_report
 from tbmpc_cli.stages.sets import save_sets
 
 runner = CliRunner()
@@ -205,12 +207,12 @@ def test_replay_sections_are_checked(build, tmp_path):
     secs = {k: dict(v) for k, v in build["sections"].items()}
     secs["tube"]["inside"] = secs["tube"]["total"] + 1
     write_json_artifact(p, "tbmpc.replay/1", {**secs, "tolerance": 1e-9, "log": "x", "axes": ["x"]})
-    with pytest.raises(ReportError, match=r"replay.json: key 'tube': 'inside' exceeds 'total'"):
-        load_replay_summary(p)
+    with pytest.raises(ReplayError, match=r"replay.json: key 'tube': 'inside' exceeds 'total'"):
+        load_replay(p, series=False)
     secs["tube"] = {**build["sections"]["tube"], "events": [{"axis": "x", "k": "17"}]}
     write_json_artifact(p, "tbmpc.replay/1", {**secs, "tolerance": 1e-9, "log": "x", "axes": ["x"]})
-    with pytest.raises(ReportError, match="every event needs"):
-        load_replay_summary(p)
+    with pytest.raises(ReplayError, match="every event needs"):
+        load_replay(p, series=False)
 
 
 def test_failed_flight_lists_the_kick_steps_and_stale_inputs_are_flagged(tmp_path):
@@ -241,7 +243,7 @@ def test_redraw_from_replay_series_equals_the_flight(build, tmp_path):
     shutil.copytree(build["root"], root)
     shutil.rmtree(root / "figures")
     art = build["art"]
-    loaded = traces_from_replay(root / "replay.json")
+    loaded = load_replay(root / "replay.json").traces
     assert set(loaded) == {"x", "y"}
     for axis, tr in build["traces"].items():
         got = loaded[axis]

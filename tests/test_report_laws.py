@@ -11,7 +11,7 @@ import pytest
 import controller_helpers as ch
 import report_helpers as rh
 from tbmpc_cli import TubeMPC
-from tbmpc_cli.replay.report import write_report
+from tbmpc_cli.stages.report import write_report
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

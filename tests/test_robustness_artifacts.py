@@ -237,7 +237,7 @@ JSON_TAMPERS = {f.__name__: f for f in (truncated, edited, not_finite, not_finit
 
 #: controller.json must carry its checksum (only tbmpc export writes one): a hand-written copy is refused as such
 NEEDLE_OVERRIDE = {("controller.json", "not_finite"): ("checksum",), ("controller.json", "huge_integer"): ("checksum",)}
-#: the report states an unreadable *optional* artifact in the report and goes on (tbmpc_cli.replay.report,
+#: the report states an unreadable *optional* artifact in the report and goes on (tbmpc_cli.stages.report,
 #: tests/test_report.py); only sets.json and replay.json are required
 REPORT_OPTIONAL = ("model.json", "disturbance.json", "sweep.json", "controller.json")
 

@@ -8,7 +8,8 @@ from typing import Optional
 import typer
 
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
-from tbmpc_cli.replay.report import ReportError, ReportResult, write_report
+from tbmpc_cli.report import ReportError
+from tbmpc_cli.stages.report import ReportResult, write_report
 
 
 def _human(r: ReportResult) -> str:

@@ -20,6 +20,10 @@ K = np.array([[-0.5, -0.4, -1.0]])
 Q = np.diag([0.8, 1.2, 1.0])
 R = 5.0
 N = 30
+#: §5.1, the constraints X (position, speed, angle; lower and upper bounds) and U (|u| ≤ U_MAX)
+X_LO = np.array([-0.6, -1.0, -0.3])
+X_HI = np.array([1.8, 1.0, 0.3])
+U_MAX = 0.56
 #: §5.1, the printed X̄ (H = [I₃ I₃]ᵀ read as [I₃; −I₃], lower bounds last) and Ū
 XBAR_LO = np.array([-0.1, -0.321, -0.094])
 XBAR_HI = np.array([1.3, 0.321, 0.094])

@@ -67,3 +67,27 @@ SECTIONS = ("disturbance", "tube", "state_constraints", "input_constraints")
 FIGURES = ("fig1_disturbance", "fig2_tube", "fig3_trajectory", "fig4_x", "fig4_y")
 #: the per-axis arrays of ``series`` in replay.json (written by tbmpc_cli.stages.replay, read by the report)
 SERIES_KEYS = ("t", "X", "U", "Xbar", "Ubar", "reference", "controlled", "checked", "W_meas", "W_k")
+
+
+@dataclass
+class ReplayRecord:
+    """``replay.json`` as loaded (its one loader is :func:`tbmpc_cli.stages.replay.load_replay`):
+    the four sections, how they were checked and, when asked for, the flight's arrays."""
+
+    sections: dict[str, Section]
+    tolerance: float | None
+    log: str
+    axes: list[str]
+    #: the provenance recorded in the file ([{path, sha256}, ...])
+    inputs: list[dict[str, str]]
+    #: where X̄ came from ("logged" / "rebuilt" ...) and the logged-vs-rebuilt difference, when recorded
+    nominal_source: str = ""
+    rebuild_max_diff: float | None = None
+    #: observed vs predicted fraction of residuals outside W (replay.json ``coverage``), when recorded
+    coverage: dict[str, Any] | None = None
+    #: the per-axis traces of ``series``; None when the loader was not asked for them
+    traces: dict[str, AxisTrace] | None = None
+
+    @property
+    def ok(self) -> bool:
+        return all(s.ok for s in self.sections.values())

@@ -17,7 +17,7 @@ import json
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
-from tbmpc_cli.core.artifacts import MAX_ARTIFACT_BYTES, load_json_artifact, sha256_file, write_json_artifact
+from tbmpc_cli.core.artifacts import MAX_ARTIFACT_BYTES, Artifact, load_json_artifact, sha256_file, write_json_artifact
 from tbmpc_cli.core.config import Config
 from tbmpc_cli.core.errors import TbmpcError
 from tbmpc_cli.core.polytope import Polytope
@@ -43,6 +43,11 @@ def save_disturbance(
 
 def load_disturbance(path: str | Path) -> Polytope:
     """W from ``disturbance.json``; bounded, 3-dimensional, containing its vertices (else error naming the key)."""
+    return read_disturbance(path)[0]
+
+
+def read_disturbance(path: str | Path) -> tuple[Polytope, Artifact]:
+    """:func:`load_disturbance` with the file's frame (``n_points``, ``coverage``, the recorded ``inputs``), from one read."""
     art = load_json_artifact(path, SCHEMA)
     raw = art.mapping("W")
     W = Polytope.from_dict(raw, where=f"{art.path}: key 'W'", dim=3)
@@ -50,7 +55,7 @@ def load_disturbance(path: str | Path) -> Polytope:
         raise IdentError(f"{art.path}: key 'W': more than {MAX_FACETS} rows or vertices; not a disturbance set of tbmpc")
     if W.vertices is None and not W.is_bounded():
         raise IdentError(f"{art.path}: key 'W': the polytope is unbounded; W must be a bounded set (regenerate it with `tbmpc hull`)")
-    return W
+    return W, art
 
 
 def stated_coverage(artifact: str | Path, depth: int = 3) -> tuple[dict[str, Any], Path] | None:

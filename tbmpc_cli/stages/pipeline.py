@@ -163,7 +163,7 @@ def _replay(c: Context) -> str:
 
 
 def _report(c: Context) -> str:
-    from tbmpc_cli.replay.report import write_report
+    from tbmpc_cli.stages.report import write_report
 
     write_report(c.build, c.p("report.md"), c.p("report.html"))
     return f"{c.p('report.md')} and {c.p('report.html')}"
@@ -338,8 +338,8 @@ def run_pipeline(
     say(f"report: {result.report}")
     from tbmpc_cli.stages.replay import load_replay
 
-    replay = load_replay(build / "replay.json")
-    failed = [k for k in SECTIONS if replay[k]["inside"] != replay[k]["total"]]
+    replay = load_replay(build / "replay.json", series=False)
+    failed = [k for k in SECTIONS if not replay.sections[k].ok]
     if failed:  # also when the replay stage was skipped: the gate holds on every run
         raise CheckFailed(f"the validation flight leaves the guarantees in: {', '.join(failed)} "
                           f"(see {build / 'replay.json'} and {result.report})")

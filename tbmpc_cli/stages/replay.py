@@ -9,7 +9,8 @@ trajectory), and ``series``: per axis the arrays of :class:`.data.AxisTrace`, so
 that figures and reports are redrawn from the file alone. ``coverage``: the observed
 fraction of the flight's residuals outside W next to the fraction ``tbmpc hull``
 predicted for it (the disturbance.json the controller was made from, found through
-the artifacts' provenance; None when it is not found).
+the artifacts' provenance; None when it is not found). Its one writer is
+:func:`run_replay`, its one loader :func:`load_replay` (a :class:`tbmpc_cli.replay.data.ReplayRecord`).
 
 A replay never passes on nothing: a log in which no sample is both valid and
 under control (every sample flagged, no nominal, ...) or that leaves a check
@@ -28,7 +29,7 @@ from typing import Any, Callable, Optional
 
 import numpy as np
 
-from tbmpc_cli.core.artifacts import load_json_artifact, write_json_artifact
+from tbmpc_cli.core.artifacts import Artifact, load_json_artifact, write_json_artifact
 from tbmpc_cli.core.config import Config
 from tbmpc_cli.core.design import TubeDesign
 from tbmpc_cli.stages.export import load_controller
@@ -38,7 +39,7 @@ from tbmpc_cli.logs.dataset import Dataset
 from tbmpc_cli.logs.ingest import ingest_logs
 from tbmpc_cli.logs.reader import read_log
 from tbmpc_cli.replay.checks import TOLERANCE, check_flight, disturbances
-from tbmpc_cli.replay.data import FIGURES, SECTIONS, SERIES_KEYS, AxisTrace, Section
+from tbmpc_cli.replay.data import FIGURES, SECTIONS, SERIES_KEYS, AxisTrace, ReplayRecord, Section
 from tbmpc_cli.replay.errors import ReplayError
 from tbmpc_cli.replay.nominal import (
     HEADING_FRAME,
@@ -275,11 +276,96 @@ def coverage_summary(disturbance: Section, controller: str | Path) -> dict[str, 
     }
 
 
-def load_replay(path: str | Path):
-    """``replay.json`` (checked schema and checksum) -> the Artifact (sections, series, ...)."""
+def load_replay(path: str | Path, *, series: bool = True) -> ReplayRecord:
+    """``replay.json``'s one loader: schema and checksum, the four sections strictly (counts, the
+    worst excess, every event) and, with ``series``, the per-axis traces shape-checked, X̄, Ū and the
+    reference NaN again where not controlled (JSON has no NaN: the file holds 0 there). Every
+    problem names the file and the key."""
     art = load_json_artifact(path, SCHEMA)
-    for name in SECTIONS:
-        sec = art.mapping(name)
-        if not {"total", "inside", "max_excess", "events"} <= set(sec):
-            raise art.error(name, "needs total, inside, max_excess and events")
-    return art
+    sections = {k: _section(art, k) for k in SECTIONS}
+    tol = art.get("tolerance")
+    axes, log, inputs = art.get("axes"), art.get("log"), art.get("inputs")
+    nom = art.get("nominal") if isinstance(art.get("nominal"), dict) else {}
+    diff = nom.get("rebuild_max_diff")
+    cov = art.get("coverage")
+    return ReplayRecord(
+        sections=sections,
+        tolerance=float(tol) if _isnum(tol) else None,
+        log=str(log) if log is not None else "",
+        axes=[str(a) for a in axes] if isinstance(axes, list) else [],
+        inputs=[i for i in inputs if isinstance(i, dict)] if isinstance(inputs, list) else [],
+        nominal_source=str(nom.get("source", "")),
+        rebuild_max_diff=float(diff) if _isnum(diff) else None,
+        coverage=cov if isinstance(cov, dict) else None,
+        traces=_traces(art) if series else None,
+    )
+
+
+def _isnum(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _section(art: Artifact, key: str) -> Section:
+    raw = art.mapping(key)
+
+    def fail(msg: str) -> ReplayError:
+        return ReplayError(f"{art.path}: key '{key}': {msg}; regenerate it with tbmpc replay")
+
+    vals: dict[str, Any] = {}
+    for name in ("total", "inside"):
+        v = raw.get(name)
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise fail(f"'{name}' must be a non-negative integer")
+        vals[name] = v
+    if vals["inside"] > vals["total"]:
+        raise fail("'inside' exceeds 'total'")
+    mx = raw.get("max_excess")
+    if not _isnum(mx) or not np.isfinite(mx):
+        raise fail("'max_excess' must be a finite number")
+    events = raw.get("events")
+    if not isinstance(events, list) or not all(isinstance(e, dict) for e in events):
+        raise fail("'events' must be a list of {axis, k, t, excess}")
+    for e in events:
+        if not isinstance(e.get("axis"), str) or not all(_isnum(e.get(n)) for n in ("k", "t", "excess")):
+            raise fail("every event needs 'axis' (text) and numbers 'k', 't', 'excess'")
+    return Section(total=vals["total"], inside=vals["inside"], max_excess=float(mx), events=events)
+
+
+def _traces(art: Artifact) -> dict[str, AxisTrace]:
+    """The :class:`AxisTrace` of each axis stored under ``series`` (keys :data:`SERIES_KEYS`)."""
+    raw = art.get("series")
+    if not isinstance(raw, dict) or not raw:
+        raise ReplayError(f"{art.path}: key 'series': missing or empty; rerun tbmpc replay (it stores the flight's arrays)")
+    traces: dict[str, AxisTrace] = {}
+    for axis, ser in raw.items():
+        key = f"series.{axis}"
+        if not isinstance(ser, dict):
+            raise art.error(key, "expected a mapping of arrays")
+        missing = [k for k in SERIES_KEYS if k not in ser]
+        if missing:
+            raise art.error(key, f"missing array '{missing[0]}'")
+        t = art.array(f"{key}.t", (None,), value=ser["t"])
+        n = len(t)
+        arr = lambda k, shape: art.array(f"{key}.{k}", shape, value=ser[k])  # noqa: E731
+        w = ser["W_meas"]
+        W_meas = np.zeros((0, 3)) if isinstance(w, list) and not w else arr("W_meas", (None, 3))
+        W_kf = np.zeros(0) if isinstance(ser["W_k"], list) and not ser["W_k"] else arr("W_k", (len(W_meas),))
+        if W_kf.shape != (len(W_meas),) or np.any(W_kf != np.round(W_kf)):
+            raise art.error(f"{key}.W_k", f"expected {len(W_meas)} integer grid indices (one per row of W_meas)")
+        W_k = W_kf.astype(int)
+        masks = {}
+        for k in ("controlled", "checked"):
+            m = ser[k]
+            if not isinstance(m, list) or len(m) != n or not all(isinstance(v, bool) for v in m):
+                raise art.error(f"{key}.{k}", f"expected {n} booleans")
+            masks[k] = np.array(m, dtype=bool)
+        if np.any(W_k < 0) or np.any(W_k >= max(n - 1, 0)):
+            raise art.error(f"{key}.W_k", f"grid indices must lie in [0, {n - 2}]")
+        ctl = masks["controlled"]
+        traces[str(axis)] = AxisTrace(
+            t=t, X=arr("X", (n, 3)), U=arr("U", (n,)),
+            Xbar=np.where(ctl[:, None], arr("Xbar", (n, 3)), np.nan), Ubar=np.where(ctl, arr("Ubar", (n,)), np.nan),
+            reference=np.where(ctl, arr("reference", (n,)), np.nan), controlled=ctl, checked=masks["checked"],
+            W_meas=W_meas, W_k=W_k,
+        )
+    return traces

@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Sequence
 
-from tbmpc_cli.core.artifacts import load_json_artifact, sha256_file, write_json_artifact
+from tbmpc_cli.core.artifacts import Artifact, load_json_artifact, sha256_file, write_json_artifact
 from tbmpc_cli.core.config import Config
 from tbmpc_cli.core.design import TubeDesign
 from tbmpc_cli.core.errors import SetsError
@@ -33,11 +33,16 @@ def save_sets(path: str | Path, d: TubeDesign, inputs: Sequence[str | Path] = ()
 
 def load_sets(path: str | Path) -> TubeDesign:
     """Load ``sets.json`` and re-verify its design (module docstring)."""
+    return read_sets(path)[0]
+
+
+def read_sets(path: str | Path) -> tuple[TubeDesign, Artifact]:
+    """:func:`load_sets` with the file's frame (its recorded ``inputs``), from one read."""
     art = load_json_artifact(path, [SCHEMA, *OLD_SCHEMAS])
     if art.schema in OLD_SCHEMAS:
         raise SetsError(f"{art.path}: schema '{art.schema}' was written by an earlier tbmpc ({OLD_SCHEMAS[art.schema]}); "
                         f"this version reads '{SCHEMA}': rerun tbmpc sets")
-    return design_from(art, with_law=False, error=SetsError)
+    return design_from(art, with_law=False, error=SetsError), art
 
 
 def _require_same_model(model_path: str | Path, disturbance_path: str | Path) -> None:

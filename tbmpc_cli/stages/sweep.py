@@ -1,5 +1,5 @@
 """``tbmpc sweep-alpha-beta``: every (α_id, β_id) cell, the choice, ``sweep.json`` (schema
-``tbmpc.sweep/1``, its one writer :func:`save_sweep`), the chosen ``model.json`` and the heat-map."""
+``tbmpc.sweep/1``, its one writer :func:`save_sweep`, its one loader :func:`load_sweep`), the chosen ``model.json`` and the heat-map."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from tbmpc_cli.core.artifacts import write_json_artifact
+from tbmpc_cli.core.artifacts import Artifact, load_json_artifact, write_json_artifact
 from tbmpc_cli.core.config import Config
 from tbmpc_cli.core.progress import Progress
 from tbmpc_cli.ident.identify import Identification, identify
@@ -26,6 +26,11 @@ def tube_settings(cfg: Config) -> TubeSettings:
 def save_sweep(path: str | Path, result: SweepResult, inputs: Sequence[str | Path] = ()) -> dict[str, Any]:
     """Write ``sweep.json`` atomically."""
     return write_json_artifact(path, SCHEMA, result.payload(), inputs)
+
+
+def load_sweep(path: str | Path) -> Artifact:
+    """``sweep.json`` (schema and checksum checked); its cells are read by the report, which shows them as they are."""
+    return load_json_artifact(path, SCHEMA)
 
 
 @dataclass
