@@ -187,11 +187,12 @@ class CDriver:
         subprocess.run(["make", "-s", "-j2", f"CC={cc}", f"CFLAGS={cflags}"], cwd=self.folder, check=True,
                        capture_output=True)
 
-    def bench(self, cmds: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Step times (s; an accepted waypoint's set_reference added to its step), iterations, Ū."""
+    def bench(self, cmds: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Step times (s; an accepted waypoint's set_reference added to its step), iterations (all
+        rounds), Ū, and the rounds after the first (a deferred row was violated: tbmpc_controller.c)."""
         r = subprocess.run([str(self.folder / "tbmpc_driver"), "x", "--bench"], input="\n".join(cmds) + "\n",
                            capture_output=True, text=True, check=True)
-        times, iters, ubar, pending = [], [], [], 0.0
+        times, iters, ubar, rounds, pending = [], [], [], [], 0.0
         for ln in r.stdout.splitlines():
             f = ln.split()
             if f[0] == "ref" and f[1] == "0":
@@ -202,8 +203,9 @@ class CDriver:
                 times.append((float(f[-1]) + pending) * 1e-9)
                 iters.append(int(f[8]))
                 ubar.append(float(f[3]))
+                rounds.append(int(f[14]))
                 pending = 0.0
-        return np.array(times), np.array(iters), np.array(ubar)
+        return np.array(times), np.array(iters), np.array(ubar), np.array(rounds)
 
 
 # --------------------------------------------------------------------------- the baseline
@@ -268,9 +270,10 @@ def section(args, c: dict[str, CDriver], title: str, base: bool) -> dict:
                 res[(scenario, law, solver, "run")] = run
             if law in c:
                 run = res[(scenario, law, "daqp", "run")]
-                t, it, ub = c[law].bench(run.cmds)
+                t, it, ub, rounds = c[law].bench(run.cmds)
                 dev = float(np.abs(ub - run.ubar).max())
-                res[(scenario, law, "C")] = line(f"C      {law:<8} daqp", t, it, f"   max |Ū_C − Ū_Python| {dev:.1e}")
+                res[(scenario, law, "C")] = line(f"C      {law:<8} daqp", t, it, f"   max |Ū_C − Ū_Python| {dev:.1e}, "
+                                                 f"deferred rows re-added at {int((rounds > 0).sum())} steps")
         if base and scenario == "manoeuvre":
             for law in LAWS:
                 run = res[(scenario, law, "daqp", "run")]
@@ -310,7 +313,7 @@ def offset_weights(args, weights: list[float], tmp: Path) -> None:
         cdrv = CDriver(art, tmp / f"T{T:g}") if shutil.which("make") else None
         c = ""
         if cdrv is not None:
-            t, _, _ = cdrv.bench(run.cmds)
+            t, _, _, _ = cdrv.bench(run.cmds)
             c = f"C p99 {np.percentile(t, 99) * 1e6:6.1f} µs, "
         small = settle_time(art, 0.4, 0.55, 0.01)
         far = settle_time(art, lo + 0.02, hi - 0.02, 0.001)

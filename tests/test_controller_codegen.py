@@ -3,8 +3,9 @@
 Both laws are generated, compiled with the generated Makefile and flown through the driver over
 a manoeuvre (waypoint jumps across the admissible range, adversarial vertices of W, a few kicks
 of the measured state off the tube), from the states the Python runtime visited: the C inputs
-equal TubeMPC's to 1e-9, with the same refusals, fallbacks, clipping, tube excess and DAQP
-iterations. Then the guards, the pipe protocol, the no-allocation claim of tbmpc_step, and the
+equal TubeMPC's to 1e-9, with the same refusals, fallbacks, clipping and tube excess (DAQP's
+iterations are C's own: its solve defers rows and takes its own path to the same optimum; also with
+an adversarial row order, and at fallbacks forced by the iteration limit). Then the guards, the pipe protocol, the no-allocation claim of tbmpc_step, and the
 refusal of C code for OSQP.
 """
 
@@ -134,27 +135,62 @@ def manoeuvre(art: TubeDesign, steps: int, seed: int, kicks: bool = True):
 
 
 def compare(lines: list[list[str]], codes: list[int], py: np.ndarray) -> np.ndarray:
+    """The C answers equal the Python ones; returns the C rows [U, Ū, X̄ (3), fallback, iterations,
+    clipped, tube_excess, θ, λ, resolves]. DAQP's iterations are not compared: the C solve defers
+    rows (tbmpc_controller.c: solve) and takes its own path to the same optimum."""
     c_codes = [int(ln[1]) for ln in lines if ln[0] == "ref"]
     assert c_codes == codes
     steps = [ln for ln in lines if ln[0] == "step"]
     assert all(ln[1] == "0" for ln in steps)
     c = np.array([[float(v) for v in ln[2:]] for ln in steps])
-    assert c.shape == (len(py), 12)
+    assert c.shape == (len(py), 13)
     c = np.delete(c, 7, axis=1)  # DAQP's exit flag (Python: the status string)
     np.testing.assert_allclose(c[:, 0], py[:, 0], rtol=0, atol=1e-9)  # U_k
     np.testing.assert_allclose(c[:, 1:5], py[:, 1:5], rtol=0, atol=1e-9)  # Ū_k, X̄_{k+1}
     np.testing.assert_array_equal(c[:, 5], py[:, 5])  # fallback
-    np.testing.assert_array_equal(c[:, 6], py[:, 6])  # DAQP iterations
+    assert np.all(c[:, 6] >= 1)  # DAQP's iterations (all rounds)
     np.testing.assert_array_equal(c[:, 7], py[:, 7])  # clipped
-    np.testing.assert_allclose(c[:, 8:], py[:, 8:], rtol=0, atol=1e-9)  # tube_excess, θ, λ (NaN where Python's)
+    np.testing.assert_allclose(c[:, 8:11], py[:, 8:], rtol=0, atol=1e-9)  # tube_excess, θ, λ (NaN where Python's)
+    assert np.all(c[:, 11] >= 0)
     return c
+
+
+def replay(art: TubeDesign, cmds: list[str], refuse: set[int]) -> tuple[list[int], np.ndarray]:
+    """The Python runtime fed the driver commands (the same measured states), its solver's answer
+    refused (as at DAQP's iteration limit) at the steps in ``refuse``; answers as :func:`manoeuvre`'s."""
+    ctl = TubeMPC(art, axis="x")
+    solve, k = ctl.solver.solve, [-1]
+
+    def refusing(f, lo, hi, time_limit=0.0):
+        sol = solve(f, lo, hi, time_limit)
+        return dataclasses.replace(sol, ok=False, status="iteration limit") if k[0] in refuse else sol
+
+    ctl.solver.solve = refusing
+    codes, rows = [], []
+    for cmd in cmds:
+        head, *v = cmd.split()
+        if head == "reset":
+            ctl.reset([float(a) for a in v[:3]], reference=float(v[3]))
+        elif head == "ref":
+            try:
+                ctl.set_reference(float(v[0]))
+                codes.append(OK)
+            except ValueError as err:
+                codes.append(_code(err))
+        else:
+            k[0] += 1
+            u = ctl.step([float(a) for a in v])
+            s = ctl.last
+            rows.append([u, ctl.nominal_input, *ctl.nominal_state, s.fallback, s.iterations, s.clipped,
+                         s.tube_excess, s.theta, s.lam])
+    return codes, np.array(rows, dtype=float)
 
 
 @pytest.mark.parametrize("law", LAWS)
 def test_c_equals_python_runtime_over_a_manoeuvre(built, law):
     art, folder = built[law]
     cmds, codes, py = manoeuvre(art, 1200, seed={"tracking": 1, "paper": 2}[law])
-    compare(drive(folder, cmds, axis="y" if law == "paper" else "x"), codes, py)
+    c = compare(drive(folder, cmds, axis="y" if law == "paper" else "x"), codes, py)
     # the manoeuvre is not trivial: jumps were taken (and, for the paper law, refused), the nominal
     # state crossed the range, the input saturated Ū, kicks were clipped and left the tube
     lo, hi = TubeMPC(art).waypoint_range
@@ -166,21 +202,55 @@ def test_c_equals_python_runtime_over_a_manoeuvre(built, law):
         assert codes.count(UNREACHABLE) + codes.count(REF_NO_TERMINAL) >= 3 and np.ptp(py[:, 2]) > 0.3
     assert py[:, 7].sum() >= 5 and (py[:, 8] > 0.1).sum() >= 5
     assert py[:, 6].max() >= (10 if law == "tracking" else 2)
+    if law == "tracking":  # the deferred rows were needed at some steps (a second round of DAQP)
+        assert c[:, 11].sum() >= 5 and c[:, 6].max() >= 10
+
+
+def test_c_equals_python_when_every_row_is_deferred(built, tmp_path, monkeypatch):
+    """An adversarial row order (tbmpc_cli.controller.codegen.daqp_rows): DAQP's first round has the
+    simple bounds only, the second the velocity rows, the third the terminal rows, the last the
+    other state rows; every step on the velocity bound needs further rounds, some two (the
+    terminal rows too), and the inputs still equal the Python runtime's (which solves with all rows
+    at once) to 1e-9."""
+    import tbmpc_cli.controller.codegen as codegen
+
+    def deferred(art, qp):
+        g = np.arange(qp.m - qp.ms)
+        n_state = 3 * (qp.N - 1)
+        vel, term = g[(g < n_state) & (g % 3 == 1)], g[n_state:]
+        rest = g[(g < n_state) & (g % 3 != 1)]
+        return np.concatenate([vel, term, rest]), [qp.ms, qp.ms + len(vel), qp.ms + len(vel) + len(term), qp.m]
+
+    monkeypatch.setattr(codegen, "daqp_rows", deferred)
+    art = law_artifact("tracking")
+    folder = tmp_path / "c"
+    generate_c_code(art, folder)
+    assert "#define TBMPC_NTIERS 4" in (folder / "tbmpc_data.h").read_text()
+    make(folder, daqp_from=built["tracking"][1])
+    cmds, codes, py = manoeuvre(art, 500, seed=5)
+    c = compare(drive(folder, cmds), codes, py)
+    assert (c[:, 11] >= 1).sum() >= 100 and c[:, 11].max() >= 2
 
 
 def test_c_fallbacks_equal_python_when_daqp_hits_its_iteration_limit(built, tmp_path):
-    """With a tiny iteration limit the far jumps of the tracking law end in DAQP's iteration limit:
-    both fall back to the shifted plan extended by the terminal law, at the same steps, with the
-    same inputs. (The paper law's QP needs 2-3 iterations per solve, its trial solve the same: its
-    fallback is not reached by an iteration limit.)"""
+    """With a tiny iteration limit the far jumps of the tracking law end in DAQP's iteration limit
+    in C, which then falls back to the shifted plan extended by the terminal law. The C solve takes
+    its own path (deferred rows), so the steps where it hits the limit are its own: the Python
+    runtime, fed the same states with its solve refused at exactly those steps, gives the same
+    inputs at every step — the fallback plans, and the optimum everywhere else. (The paper law's QP
+    needs 2-3 iterations per solve, its trial solve the same: its fallback is not reached by an
+    iteration limit.)"""
     art = law_artifact("tracking", max_iter=6)
     folder = tmp_path / "c"
     generate_c_code(art, folder)
     make(folder, daqp_from=built["tracking"][1])
-    cmds, codes, py = manoeuvre(art, 600, seed=3, kicks=False)
-    compare(drive(folder, cmds), codes, py)
-    assert py[:, 5].sum() >= 5  # fallbacks happened
-    assert (np.diff(np.flatnonzero(py[:, 5])) == 1).any()  # also in a row: the shifted plan of a fallback
+    cmds, _, _ = manoeuvre(art, 600, seed=3, kicks=False)
+    lines = drive(folder, cmds)
+    fell = {k for k, ln in enumerate(ln for ln in lines if ln[0] == "step") if ln[7] == "1"}
+    assert len(fell) >= 5  # fallbacks happened
+    assert any(k + 1 in fell for k in fell)  # also in a row: the shifted plan of a fallback
+    codes, py = replay(law_artifact("tracking"), cmds, fell)
+    compare(lines, codes, py)
 
 
 def test_data_header_holds_the_condensed_qp_exactly(built):
@@ -195,9 +265,25 @@ def test_data_header_holds_the_condensed_qp_exactly(built):
         assert len(vals) == int(m.group(1))
         return vals
 
-    for name, want in [("TBMPC_H", qp.H), ("TBMPC_F", qp.F), ("TBMPC_G", qp.G), ("TBMPC_S", qp.S),
-                       ("TBMPC_BLO0", qp.b_lo0), ("TBMPC_BHI0", qp.b_hi0), ("TBMPC_ZH", art.Z.H),
-                       ("TBMPC_K", art.K), ("TBMPC_MTHETA", art.tracking.Mtheta)]:
+    def ints(name: str) -> np.ndarray:
+        m = re.search(rf"static const int {name}\[(\d+)\] = \{{(.*?)\}};", text, re.S)
+        assert m, name
+        vals = np.array([int(v) for v in m.group(2).replace("\n", " ").split(",")])
+        assert len(vals) == int(m.group(1))
+        return vals
+
+    # DAQP's row order: a permutation of G's rows, in tiers ending at m
+    rows, ends = ints("TBMPC_ROWS"), ints("TBMPC_TIER_END")
+    np.testing.assert_array_equal(np.sort(rows), np.arange(qp.m - qp.ms))
+    assert ends[-1] == qp.m and np.all(np.diff(ends) > 0) and qp.ms <= ends[0] < qp.m
+    assert f"#define TBMPC_NTIERS {len(ends)}" in text
+    n_state = 3 * (art.N - 1)
+    assert np.all(rows[: ends[0] - qp.ms] < n_state)  # tier 1: state rows (those that bind in the profile)
+    assert (rows[: ends[0] - qp.ms] % 3 == 1).sum() >= art.N // 2  # the velocity bound of most stages
+    order = np.concatenate([np.arange(qp.ms), qp.ms + rows])
+    for name, want in [("TBMPC_H", qp.H), ("TBMPC_F", qp.F), ("TBMPC_G_DAQP", qp.G[rows]), ("TBMPC_S", qp.S[order]),
+                       ("TBMPC_SR", qp.Sr[order]), ("TBMPC_BLO0", qp.b_lo0[order]), ("TBMPC_BHI0", qp.b_hi0[order]),
+                       ("TBMPC_ZH", art.Z.H), ("TBMPC_K", art.K), ("TBMPC_MTHETA", art.tracking.Mtheta)]:
         np.testing.assert_array_equal(array(name), np.asarray(want, dtype=float).ravel())  # bit for bit
     lo, hi = art.waypoint_range
     assert f"#define TBMPC_R_LO {lo.hex()}" in text and f"#define TBMPC_R_HI {hi.hex()}" in text

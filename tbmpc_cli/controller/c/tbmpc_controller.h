@@ -6,6 +6,13 @@
  * the exact plan check, the fallback to the previous checked plan extended by the terminal law,
  * U_k = Ubar_k + K (X_k - Xbar_k) clipped to U, and Xbar_{k+1} = A Xbar_k + B Ubar_k.
  *
+ * Deferred rows. DAQP first gets the rows of the QP that bound in a nominal profile of the law
+ * (tbmpc_data.h: TBMPC_ROWS, TBMPC_TIER_END; tbmpc_cli.controller.codegen.daqp_rows) and the rows
+ * of its working set; the others only when one of them is violated at that optimum (last.resolves
+ * counts those rounds). The result is the optimum of the whole QP, as the Python runtime's: an
+ * optimum of a relaxation that satisfies every row is the QP's; DAQP's iterations are fewer rows
+ * each, and their counts are C's own.
+ *
  * Usage (one tbmpc_t per axis; all axes share the constants of tbmpc_data.h):
  *
  *   tbmpc_t c;
@@ -49,7 +56,8 @@
 /* diagnostics of the last step (TubeMPC.last) */
 typedef struct {
     int exitflag;        /* DAQP's exit flag of the step's solve (1: optimal) */
-    int iterations;      /* DAQP's iterations of that solve */
+    int iterations;      /* DAQP's iterations of that solve (all its rounds) */
+    int resolves;        /* rounds after the first: a deferred row was violated, DAQP went on with more rows */
     int fallback;        /* the step used the fallback plan */
     int clipped;         /* U_k was outside U and clipped to it */
     double tube_excess;  /* max_i (H_Z,i (X_k - Xbar_k) - h_Z,i)^+ over Z's outer polytope */
@@ -63,6 +71,9 @@ typedef struct {
     DAQPSettings settings;
     DAQPProblem qp;
     int sense[TBMPC_M];
+    double v_aff[4][TBMPC_NZ];  /* DAQP's v per unit of X0[0], X0[1], X0[2] and r */
+    double d_aff[4][TBMPC_M];   /* M v per unit of the same */
+    double scale[TBMPC_M];      /* DAQP's row scaling */
     int ready;
     int cold;            /* the next solve starts from the empty working set (DaqpSolver.reset) */
 } tbmpc_qp_t;
@@ -72,14 +83,13 @@ typedef struct {
 #if !TBMPC_LAW_TRACKING
     tbmpc_qp_t probe;         /* a second workspace for the trial solves of tbmpc_set_reference */
 #endif
-    double f[TBMPC_NZ];       /* f, b_lo, b_hi of the solve (the vectors DAQP's problem points to) */
-    double lo[TBMPC_M];
+    double f[TBMPC_NZ];       /* f = 0 of DAQP's setup (each solve writes DAQP's v from X0 and r) */
+    double lo[TBMPC_M];       /* b_lo, b_hi of the solve (the vectors DAQP's problem points to) */
     double hi[TBMPC_M];
-    double fr[TBMPC_NZ];      /* the waypoint's parts: F_r r, b_lo,0 + S_r r, b_hi,0 + S_r r + L_lam lam */
-    double lo_r[TBMPC_M];
+    double lo_r[TBMPC_M];     /* the waypoint's parts: b_lo,0 + S_r r, b_hi,0 + S_r r + L_lam lam */
     double hi_r[TBMPC_M];
     double z[TBMPC_NZ];       /* the solver's solution */
-    double dual[TBMPC_M];
+    double gz[TBMPC_M - TBMPC_MS];  /* its rows G z (in G's order), by the propagation */
     double plan[TBMPC_NZ];    /* the last checked plan, made at the nominal state of step plan_k */
     long plan_k;
     double xbar[3];           /* Xbar_k before tbmpc_step, Xbar_{k+1} after it */

@@ -5,7 +5,7 @@
  *                                    line by line through a pipe):
  *     reset X0 X1 X2 R  ->  "reset CODE"                CODE 0: accepted (see tbmpc_controller.h)
  *     ref R             ->  "ref CODE"
- *     step X0 X1 X2     ->  "step 0 U UBAR XBAR0 XBAR1 XBAR2 FALLBACK ITER EXITFLAG CLIPPED TUBE_EXCESS THETA LAMBDA"
+ *     step X0 X1 X2     ->  "step 0 U UBAR XBAR0 XBAR1 XBAR2 FALLBACK ITER EXITFLAG CLIPPED TUBE_EXCESS THETA LAMBDA RESOLVES"
  *     range             ->  "range LO HI"               the admissible waypoints
  *   A non-zero CODE is followed by its message: "reset 1 refused: ...", "step 5 error: ...".
  *   XBAR is the nominal state after the step (Xbar_{k+1}).
@@ -97,9 +97,9 @@ int main(int argc, char **argv) {
                 continue;
             }
             const tbmpc_info_t *s = &c.last;
-            printf("step 0 %.17g %.17g %.17g %.17g %.17g %d %d %d %d %.17g %.17g %.17g", u, c.ubar, c.xbar[0],
+            printf("step 0 %.17g %.17g %.17g %.17g %.17g %d %d %d %d %.17g %.17g %.17g %d", u, c.ubar, c.xbar[0],
                    c.xbar[1], c.xbar[2], s->fallback, s->iterations, s->exitflag, s->clipped, s->tube_excess,
-                   s->theta, s->lam);
+                   s->theta, s->lam, s->resolves);
             if (bench) {
                 printf(" %.0f", t1 - t0);
                 if (n_times == cap) {
