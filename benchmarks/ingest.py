@@ -38,7 +38,7 @@ sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
 from logs_synth import synth_record  # noqa: E402  (tests/logs_synth.py: analytic trajectory, known truth)
 from tbmpc_cli.core.config import parse_config  # noqa: E402
 from tbmpc_cli.logs.extract import extract_command, extract_pose  # noqa: E402
-from tbmpc_cli.logs.ingest import ingest_logs  # noqa: E402
+from tbmpc_cli.stages.ingest import ingest_logs  # noqa: E402
 from tbmpc_cli.logs.reader import read_log  # noqa: E402
 from tbmpc_cli.logs.writer import ExtraTopic, write_flight  # noqa: E402
 

@@ -37,12 +37,13 @@ from tbmpc_cli.ident.identify import identify
 from tbmpc_cli.core.model import LinearModel
 from tbmpc_cli.stages.identify import save_model
 from tbmpc_cli.ident.sweep import HullOptions, sweep_alpha_beta
-from tbmpc_cli.logs.dataset import Dataset, save_dataset
+from tbmpc_cli.logs.dataset import Dataset
+from tbmpc_cli.stages.ingest import save_dataset
 from tbmpc_cli.replay.data import Section
 from tbmpc_cli.report.compose import coverage_rows, coverage_sentence
 from tbmpc_cli.stages.replay import coverage_summary
-from tbmpc_cli.core.tube import sum_of_hulls_distance
 from tbmpc_cli.stages.report import WORDING
+from tbmpc_cli.core.tube import sum_of_hulls_distance
 
 CONFIG = Path("pipelines/ardrone2.yaml")
 runner = CliRunner()
@@ -144,7 +145,7 @@ def test_calibrated_w_reaches_p_and_no_smaller_margin_does() -> None:
     assert less.coverage["block"]["outside"] > k
     with pytest.raises(IdentError, match="not both"):
         disturbance_set(ds, model, ds.axes, coverage=p, inflate=1e-4)
-    with pytest.raises(IdentError, match="--coverage 0"):
+    with pytest.raises(IdentError, match="coverage 0: must be in"):
         disturbance_set(ds, model, ds.axes, coverage=0.0)
 
 
@@ -329,7 +330,7 @@ def test_calibrated_w_on_an_unseen_simulated_flight(tmp_path: Path) -> None:
 def test_tbmpc_run_passes_a_recorded_validation_log_as_holdout(tmp_path: Path) -> None:
     from tbmpc_cli.stages import pipeline
     from tbmpc_cli.stages.inputs import load_inputs
-    from tbmpc_cli.logs.ingest import ingest_logs
+    from tbmpc_cli.stages.ingest import ingest_logs
     from tbmpc_cli.stages.simulate import simulate_to_log
 
     cfg = load_config(CONFIG)

@@ -76,9 +76,9 @@ def test_trim_drops_the_requested_fraction(cloud: np.ndarray) -> None:
     score = np.max(np.abs(cloud - np.median(cloud, axis=0)) / cloud.std(axis=0), axis=1)
     assert score[outside].min() > np.quantile(score, 0.9)
     assert np.all(d.W.support(DIRS) <= hull(cloud).support(DIRS) + 1e-15)
-    with pytest.raises(IdentError, match="--trim-quantile 0.5"):
+    with pytest.raises(IdentError, match="trim quantile 0.5"):
         disturbance_from_points(cloud, trim_quantile=0.5)
-    with pytest.raises(IdentError, match="--inflate"):
+    with pytest.raises(IdentError, match="inflate margin"):
         disturbance_from_points(cloud, inflate=-1.0)
 
 

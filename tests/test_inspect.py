@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 
 from tbmpc_cli.cli import app
 from tbmpc_cli.core.config import load_config
-from tbmpc_cli.logs.dataset import load_dataset
+from tbmpc_cli.stages.ingest import load_dataset
 from tbmpc_cli.sim.flight import simulate_flight
 from tbmpc_cli.sim.topics import _world_velocity
 
@@ -242,7 +242,7 @@ def test_a_log_without_pose_or_command_is_refused_naming_what_is_missing(tmp_pat
 
 
 def test_vectorised_columns_equal_the_per_message_ones() -> None:
-    from tbmpc_cli.logs import inspect as I
+    from tbmpc_cli.stages import inspect as I
     from tbmpc_cli.logs.reader import read_log
 
     raw = read_log(Path(SAMPLES[0]), {"/vrpn_client_node/ardrone/pose", "/cmd_vel"})

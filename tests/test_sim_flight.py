@@ -185,8 +185,9 @@ class _Recorder:
 
 
 def test_validation_needs_a_policy_and_logs_its_hooks():
-    with pytest.raises(SimError, match="--controller"):
+    with pytest.raises(SimError, match="needs a controller") as err:
         simulate_flight(CFG, "validation", 1, 5.0)
+    assert err.value.remedy == "controller"  # the command line adds: pass --controller controller.json
     pol = _Recorder()
     assert isinstance(pol, Policy)
     r = simulate_flight(CFG, "validation", 1, 5.0, policy=pol)

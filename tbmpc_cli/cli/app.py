@@ -34,6 +34,7 @@ import typer
 from tbmpc_cli import __version__
 from tbmpc_cli.core.artifacts import describe_os_error, is_disk_error
 from tbmpc_cli.core.errors import Interrupted, TbmpcError
+from tbmpc_cli.stages.remedies import describe
 
 app = typer.Typer(
     name="tbmpc",
@@ -160,8 +161,6 @@ def command(fn: Callable[..., Any]) -> Callable[..., Any]:
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
-        if "json_out" in kwargs:
-            out.json = bool(kwargs["json_out"])
         start = time.perf_counter()
         caught: list[warnings.WarningMessage] = []
         try:
@@ -177,7 +176,7 @@ def command(fn: Callable[..., Any]) -> Callable[..., Any]:
         except TbmpcError as err:
             if out.debug:
                 traceback.print_exc()
-            typer.echo(f"error: {err}", err=True)
+            typer.echo(f"error: {describe(err)}", err=True)
             raise typer.Exit(err.exit_code) from None
         except Interrupted as err:
             typer.echo("terminated; earlier artifacts are untouched", err=True)
@@ -203,4 +202,10 @@ def command(fn: Callable[..., Any]) -> Callable[..., Any]:
     return wrapper
 
 
-JSON_OPTION = typer.Option(False, "--json", help="Print a JSON summary on stdout instead of text.")
+def _json_mode(value: bool) -> bool:
+    """``--json`` of every command: set when the option is parsed (click calls this with the default too)."""
+    out.json = bool(value)
+    return value
+
+
+JSON_OPTION = typer.Option(False, "--json", callback=_json_mode, help="Print a JSON summary on stdout instead of text.")

@@ -8,7 +8,7 @@ from typing import Any, List, Optional
 import numpy as np
 import typer
 
-from tbmpc_cli.ident.options import parse_margin
+from tbmpc_cli.cli.options import parse_margin
 from tbmpc_cli.core.artifacts import guard_outputs, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.core.config import load_config

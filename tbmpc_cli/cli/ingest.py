@@ -11,8 +11,8 @@ from tbmpc_cli.core.artifacts import guard_outputs, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.stages.progress import progress_bar
 from tbmpc_cli.core.config import load_config
-from tbmpc_cli.logs.dataset import json_path, save_dataset
-from tbmpc_cli.logs.ingest import ingest_logs
+from tbmpc_cli.stages.ingest import json_path, save_dataset
+from tbmpc_cli.stages.ingest import ingest_logs
 
 
 @app.command("ingest")

@@ -10,7 +10,7 @@ import typer
 
 from tbmpc_cli.core.artifacts import guard_outputs, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
-from tbmpc_cli.logs.inspect import InspectResult, LogInspection, inspect_logs
+from tbmpc_cli.stages.inspect import InspectResult, LogInspection, inspect_logs
 
 
 def _topics_table(ins: LogInspection) -> list[str]:

@@ -8,7 +8,7 @@ from typing import List, Optional
 
 import typer
 
-from tbmpc_cli.ident.options import parse_grid, parse_margin
+from tbmpc_cli.cli.options import parse_grid, parse_margin
 from tbmpc_cli.core.artifacts import guard_outputs, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.cli.identify import describe

@@ -305,7 +305,8 @@ class Output:
     """
 
     path: Path
-    option: str = "--out"
+    #: the command-line option (or config key) that named the path, for the messages
+    option: str
     suffixes: tuple[str, ...] = ()
     what: str = ""
     kind: str = "file"

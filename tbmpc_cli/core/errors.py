@@ -13,9 +13,17 @@ from __future__ import annotations
 
 class TbmpcError(Exception):
     """A user-facing error: the message is one or two plain lines naming the file,
-    key or topic and what to do."""
+    key or topic and what to do.
+
+    ``remedy`` names a remedy that is a command-line option (e.g. ``"recover"``: read a damaged
+    log in recovery mode); the library never names flags, so the command line appends the
+    option's wording (:mod:`tbmpc_cli.stages.remedies`)."""
 
     exit_code: int = 2
+
+    def __init__(self, *args: object, remedy: str | None = None) -> None:
+        super().__init__(*args)
+        self.remedy = remedy
 
 
 class ConfigError(TbmpcError):

@@ -82,7 +82,7 @@ class Polytope:
         the result is the exact (lower-dimensional) hull, with the subspace
         written as pairs of opposite inequalities N ᵀx <= Nᵀc, −Nᵀx <= −Nᵀc, and
         ``note`` says so. Such a set has no interior: the mRPI algorithm
-        refuses it (Assumption 1) and ``tbmpc hull --inflate m`` is the remedy.
+        refuses it (Assumption 1) and an inflated W (``identification.inflate``) is the remedy.
         """
         pts = np.atleast_2d(np.asarray(points, dtype=float))
         if pts.ndim != 2 or pts.shape[0] == 0 or not np.all(np.isfinite(pts)):

@@ -21,15 +21,15 @@ expected to miss (``disturbance.json`` key ``coverage``) by three estimates:
   block is tested against W made the same way (trimming, margin) from the
   other blocks. ``predicted_outside`` is its fraction outside the W written.
 * **holdout** ``holdout``: residuals of other datasets or logs under the same
-  model (``tbmpc hull --holdout``), never used to build or calibrate W.
+  model (held-out flights of ``tbmpc hull``), never used to build or calibrate W.
 
 Each figure is also given for the plain hull (no margin), ``plain_outside``.
 
-**Calibration** (``identification.coverage: p``, ``tbmpc hull --coverage p``):
+**Calibration** (``identification.coverage: p``, also an option of ``tbmpc hull``):
 W_θ = conv{W_k} ⊕ θ·D·B∞, a *scaled box*, D = diag(σ_j) with σ_j the standard
 deviation of state j's residuals (the box's shape; its size θ ≥ 0 is what is
 cross-validated), and θ the smallest value whose block coverage reaches p.
-The chosen margin m = θσ is written as ``inflate`` (so ``--inflate m`` rebuilds
+The chosen margin m = θσ is written as ``inflate`` (so ``identification.inflate: m`` rebuilds
 the same W) and under ``coverage.inflation``. A scaled box rather than offsets
 along the hull's own facet normals because: the result is a margin of the same
 family as the explicit ``inflate`` override; W_θ stays an exact V-polytope (the
@@ -225,11 +225,11 @@ def disturbance_with_coverage(
     pts = check_cloud(points)
     if coverage is not None:
         if not 0.0 < coverage <= 1.0:
-            raise IdentError(f"--coverage {coverage:g}: must be in (0, 1] (the fraction of held-out residuals in W)")
+            raise IdentError(f"coverage {coverage:g}: must be in (0, 1] (the fraction of held-out residuals in W)")
         if np.any(_margin(inflate) > 0):
-            raise IdentError("give either a coverage (a calibrated margin) or --inflate (an explicit one), not both")
+            raise IdentError("give either a coverage (a calibrated margin) or an inflate margin (an explicit one), not both")
     if not 0.0 <= trim_quantile < 0.5:
-        raise IdentError(f"--trim-quantile {trim_quantile:g}: must be in [0, 0.5) (the fraction of residuals dropped)")
+        raise IdentError(f"trim quantile {trim_quantile:g}: must be in [0, 0.5) (the fraction of residuals dropped)")
     folds = []
     if labels is not None:
         labels = np.asarray(labels)

@@ -122,7 +122,7 @@ def hull(points: np.ndarray) -> Polytope:
 def _margin(inflate: float | Sequence[float] | None) -> np.ndarray:
     m = np.zeros(3) if inflate is None else np.broadcast_to(np.asarray(inflate, dtype=float), (3,)).copy()
     if not (np.all(np.isfinite(m)) and np.all(m >= 0)):
-        raise IdentError(f"--inflate {inflate}: the margin must be finite and >= 0 (one value, or one per state)")
+        raise IdentError(f"inflate margin {inflate}: must be finite and >= 0 (one value, or one per state)")
     return m
 
 
@@ -159,7 +159,7 @@ def disturbance_from_points(
     (``candidates``: a subset of the untrimmed points holding every vertex of their hull, when known)."""
     pts = check_cloud(points)
     if not 0.0 <= trim_quantile < 0.5:
-        raise IdentError(f"--trim-quantile {trim_quantile:g}: must be in [0, 0.5) (the fraction of residuals dropped)")
+        raise IdentError(f"trim quantile {trim_quantile:g}: must be in [0, 0.5) (the fraction of residuals dropped)")
     m = _margin(inflate)
     used = trim(pts, trim_quantile)
     notes: list[str] = []

@@ -201,7 +201,7 @@ class SweepResult:
                                   f"β = {c.beta:g}: {c.reason}")
             why = f"no cell has an mRPI set; e.g. α = {c.alpha:g}, β = {c.beta:g}: {c.reason}"
             if "interior" in c.reason:
-                why += " (for the sweep: --inflate, or identification.inflate in the config)"
+                raise NoFeasibleCell(f"no cell of the {grid} satisfies condition (8); {why}", remedy="inflate")
         raise NoFeasibleCell(f"no cell of the {grid} satisfies condition (8); {why}")
 
 

@@ -1,4 +1,4 @@
-"""Flight logs: writing (:func:`write_flight`) and ingesting (:func:`ingest_logs`) them.
+"""Flight logs: writing (:func:`write_flight`) and reading them (ingest: :mod:`tbmpc_cli.stages.ingest`).
 
 Everything that knows about file formats (bare MCAP, ROS 1 bags, ROS 2 bag
 directories) lives in this package; the rest of tbmpc sees a
@@ -9,13 +9,13 @@ Modules: ``writer`` (FlightRecord -> log), ``mcapfile`` (defensive MCAP containe
 reader), ``reader`` (any format -> raw messages of the wanted topics, counts
 checked), ``extract`` / ``fastdecode`` (messages -> numbers), ``timebase`` (times,
 grid, gaps, hold), ``states`` (frames, tilt, smoothing differentiator), ``flags``
-(glitches, frozen mocap, sign check), ``ingest`` (the orchestration).
+(glitches, frozen mocap, sign check), ``delay`` (input delay), ``dataset`` (the
+ingested type).
 """
 
 from __future__ import annotations
 
 from tbmpc_cli.logs.errors import LogError
-from tbmpc_cli.logs.ingest import ingest_logs
 from tbmpc_cli.logs.writer import FORMATS, ExtraTopic, write_flight
 
-__all__ = ["FORMATS", "ExtraTopic", "LogError", "ingest_logs", "write_flight"]
+__all__ = ["FORMATS", "ExtraTopic", "LogError", "write_flight"]

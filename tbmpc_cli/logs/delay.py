@@ -12,7 +12,7 @@ over the step [t_k, t_k + τ):
   the step each acts, which is what a first-order attitude loop integrates (its kernel
   e^{−C(τ−s)} is flat to C τ / 2 ≈ 5 % over a step for C = 2 /s, τ = 50 ms).
 
-Estimate (``tbmpc ingest --estimate-delay``, :func:`estimate`): for each candidate d in
+Estimate (an option of ``tbmpc ingest``, :func:`estimate`): for each candidate d in
 :data:`DELAY_RANGE` (every :data:`DELAY_STEP`), the tilt row of every axis,
 ``tilt_{k+1} = a tilt_k + b U_k(d) + c``, is fitted by least squares on the usable pairs
 (valid, same segment, commands known at t_k − d); the estimate minimises the pooled

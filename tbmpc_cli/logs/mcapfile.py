@@ -141,9 +141,9 @@ def _read(p: Path, buf: memoryview, size: int, wanted: set[str], recover: bool, 
         out.truncated = True
         if not recover:
             raise LogError(f"{p}: truncated MCAP (no footer at the end; {size} bytes); "
-                           "rerun with --recover to salvage the whole chunks")
+                           "recovery mode salvages the whole chunks", remedy="recover")
         out.warnings.append(f"{p}: truncated MCAP (no footer, no summary; {size} bytes): read linearly with "
-                            "--recover; declared message counts are unavailable")
+                            "recovery mode; declared message counts are unavailable")
     elif footer.summary_start:
         if not 8 <= footer.summary_start < size:
             raise LogError(f"{p}: corrupt MCAP footer (summary offset {footer.summary_start} outside the file)")
@@ -156,7 +156,7 @@ def _read(p: Path, buf: memoryview, size: int, wanted: set[str], recover: bool, 
                 raise
             out.schemas.clear()
             out.channels.clear()
-            out.warnings.append(f"{err}; ignored it with --recover and read the data section alone "
+            out.warnings.append(f"{err}; ignored it in recovery mode and read the data section alone "
                                 "(declared message counts are unavailable)")
         else:
             chunk_index = {c.chunk_start_offset: c for c in ci}
@@ -172,7 +172,7 @@ def _read(p: Path, buf: memoryview, size: int, wanted: set[str], recover: bool, 
         what = "chunk" if op == OP_CHUNK else f"record (opcode 0x{op:02x})"
         if not recover:
             raise LogError(f"{p}: corrupt MCAP {what} at byte {pos} ({err}); "
-                           "the file is damaged: rerun with --recover to skip it, or re-export the log") from None
+                           "the file is damaged: recovery mode skips it, or re-export the log", remedy="recover") from None
         lost[0] += 1
         lost[1] += length
 
@@ -229,7 +229,7 @@ def _read(p: Path, buf: memoryview, size: int, wanted: set[str], recover: bool, 
         pos = end
     lost_chunks, lost_bytes = lost
     if lost_chunks:
-        out.warnings.append(f"{p}: skipped {lost_chunks} corrupt record(s) ({lost_bytes} bytes) with --recover; "
+        out.warnings.append(f"{p}: skipped {lost_chunks} corrupt record(s) ({lost_bytes} bytes) in recovery mode; "
                             "their messages are lost")
     if out.declared is None and index_counts:
         out.declared, out.declared_by = index_counts, "MCAP message indexes"
@@ -252,7 +252,7 @@ def _check_summary_crc(p: Path, buf: memoryview, size: int, footer: Footer) -> N
     end = size - 8 - 4  # through the footer's summary_offset_start field
     if _crc32(buf[footer.summary_start:end]) != footer.summary_crc:
         raise LogError(f"{p}: the MCAP summary section fails its CRC (damaged file); "
-                       "rerun with --recover to read the data section alone")
+                       "recovery mode reads the data section alone", remedy="recover")
 
 
 def _summary(p: Path, buf: memoryview, start: int, stop: int, out: McapContent):
@@ -288,14 +288,14 @@ def _truncated(p: Path, out: McapContent, recover: bool, pos: int, size: int,
     out.truncated = True
     if not recover:
         raise LogError(f"{p}: truncated MCAP (a record at byte {pos} runs past the end of the file); "
-                       "rerun with --recover to salvage the whole chunks and what the cut chunk holds")
+                       "recovery mode salvages the whole chunks and what the cut chunk holds", remedy="recover")
     if salvaged is not None:
         n, got, usize = salvaged
         out.warnings.append(f"{p}: truncated at byte {pos} of {size}: salvaged the records before it and {n} wanted "
                             f"message(s) of the chunk cut there (decompressed {got} of its {usize} bytes; its CRC "
-                            "cannot be checked) with --recover; the rest of that chunk and the summary are lost")
+                            "cannot be checked) in recovery mode; the rest of that chunk and the summary are lost")
         return
-    out.warnings.append(f"{p}: truncated at byte {pos} of {size}: salvaged the records before it with --recover; "
+    out.warnings.append(f"{p}: truncated at byte {pos} of {size}: salvaged the records before it in recovery mode; "
                         f"the last {size - pos} bytes (a partial chunk and the summary) are lost")
 
 

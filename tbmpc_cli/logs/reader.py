@@ -131,8 +131,8 @@ def _check_counts(log: RawLog, recover: bool) -> None:
             msg = (f"{log.path}: topic '{topic}': read {len(tm.data)} messages but the log declares {tm.declared} "
                    f"({log.declared_by})")
             if not recover:
-                raise LogError(msg + "; the log is damaged or not fully readable: rerun with --recover to use what was read")
-            log.warnings.append(msg + "; continuing with what was read (--recover)")
+                raise LogError(msg + "; the log is damaged or not fully readable", remedy="recover")
+            log.warnings.append(msg + "; continuing with what was read (recovery mode)")
 
 
 # --------------------------------------------------------------------------- MCAP (bare or ROS 2 bag storage)
@@ -264,7 +264,7 @@ def _read_anyreader(p: Path, paths: list[Path], kind: str, wanted: set[str], dec
         raise
     except Exception as err:  # rosbags ReaderError, sqlite3.DatabaseError, struct.error... on a damaged bag
         raise LogError(f"{p}: unreadable {kind} ({type(err).__name__}: {err}); the bag is damaged "
-                       "(--recover salvages truncated MCAP files only)") from err
+                       "(recovery mode salvages truncated MCAP files only)") from err
     return RawLog(p, kind, topics, messages, "metadata.yaml" if declared is not None else "bag index")
 
 

@@ -79,8 +79,8 @@ def read_ulog(p: Path, wanted: set[str], recover: bool) -> tuple[dict[str, str],
         msg = (f"{p}: truncated ULog (the message at byte {end} runs past the end of the file, {size} bytes; "
                f"{n_msgs} whole messages before it)")
         if not recover:
-            raise LogError(msg + "; rerun with --recover to use what was read")
-        warnings.append(msg + f"; read the {n_msgs} whole messages with --recover, the last {size - end} bytes are lost")
+            raise LogError(msg, remedy="recover")
+        warnings.append(msg + f"; read the {n_msgs} whole messages in recovery mode, the last {size - end} bytes are lost")
     bases = {w.split("/")[0] for w in wanted}
     sink = io.StringIO()  # pyulog prints its warnings on stdout
     try:
@@ -91,8 +91,8 @@ def read_ulog(p: Path, wanted: set[str], recover: bool) -> tuple[dict[str, str],
     if ulog.file_corruption:
         msg = f"{p}: corrupt ULog (pyulog skipped damaged messages{': ' + sink.getvalue().strip().splitlines()[0] if sink.getvalue().strip() else ''})"
         if not recover:
-            raise LogError(msg + "; rerun with --recover to use the readable messages")
-        warnings.append(msg + "; continuing with the readable messages (--recover)")
+            raise LogError(msg + "; recovery mode uses the readable messages", remedy="recover")
+        warnings.append(msg + "; continuing with the readable messages (recovery mode)")
     topics = {name: name.split("/")[0] for name in logged}
     data: dict[str, tuple[np.ndarray, dict[str, np.ndarray]]] = {}
     for d in ulog.data_list:

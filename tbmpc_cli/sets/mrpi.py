@@ -74,7 +74,7 @@ def mrpi_outer(
         why = W.note or f"the facet with normal {np.round(W.H[i], 4).tolist()} passes at {g[i]:.3g} from the origin"
         raise SetsError(
             "W must contain the origin in its interior (Assumption 1 of the paper; Raković 2005 needs it): "
-            f"{why}. Inflate W (tbmpc hull --inflate m) or check the model's residuals"
+            f"{why}. Inflate W or check the model's residuals", remedy="inflate"
         )
     F = W.H
 

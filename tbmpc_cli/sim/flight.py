@@ -92,10 +92,8 @@ def simulate_flight(
         raise SimError(f"unknown scenario '{scenario}': use one of {', '.join(SCENARIOS)}")
     if policy is None:
         if scenario == "validation":
-            raise SimError(
-                "scenario 'validation' needs a controller: pass --controller controller.json "
-                "(made by tbmpc export), or fly --scenario identification"
-            )
+            raise SimError("scenario 'validation' needs a controller (a TubePolicy of a controller.json)",
+                           remedy="controller")
         require_stabilising(cfg)
         policy = LinearFeedback(cfg.controller.K)
     designed_tau = getattr(policy, "tau", None)  # a controller artifact's sampling period

@@ -2,7 +2,7 @@
 
 ``LOG-or-DATASET...`` arguments are told apart by suffix: ``.npz`` is a dataset
 written by ``tbmpc ingest``; anything else is a flight log handed to
-:func:`tbmpc_cli.logs.ingest.ingest_logs`. Several inputs are concatenated into
+:func:`tbmpc_cli.stages.ingest.ingest_logs`. Several inputs are concatenated into
 one :class:`~tbmpc_cli.logs.dataset.Dataset` with disjoint segment ids, so no
 one-step pair ever straddles two files.
 """
@@ -17,7 +17,8 @@ import numpy as np
 from tbmpc_cli.core.config import Config
 from tbmpc_cli.ident.errors import IdentError
 from tbmpc_cli.ident.sweep import HullOptions
-from tbmpc_cli.logs.dataset import AXES, Dataset, load_dataset
+from tbmpc_cli.logs.dataset import AXES, Dataset
+from tbmpc_cli.stages.ingest import load_dataset
 
 
 def is_dataset(path: str | Path) -> bool:
@@ -33,7 +34,7 @@ def load_inputs(paths: Sequence[str | Path], cfg: Config | None, warn: Callable[
     if logs:
         if cfg is None:
             raise IdentError(f"{logs[0]}: not a dataset (.npz); this command reads datasets — run `tbmpc ingest` first")
-        from tbmpc_cli.logs.ingest import ingest_logs
+        from tbmpc_cli.stages.ingest import ingest_logs
         datasets.append(ingest_logs(logs, cfg, on_warning=warn))
     ds = concat_datasets(datasets)
     if cfg is not None and abs(ds.tau - cfg.tau) > 1e-9 * max(1.0, cfg.tau):

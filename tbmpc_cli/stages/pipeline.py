@@ -85,8 +85,8 @@ class RunResult:
 
 
 def _ingest(c: Context) -> str:
-    from tbmpc_cli.logs.dataset import save_dataset
-    from tbmpc_cli.logs.ingest import ingest_logs
+    from tbmpc_cli.stages.ingest import save_dataset
+    from tbmpc_cli.stages.ingest import ingest_logs
 
     with progress_bar("reading logs", 1.0, c.progress) as bar:
         ds = ingest_logs(c.logs, c.cfg, on_warning=c.warn, progress=bar.set if bar else None)

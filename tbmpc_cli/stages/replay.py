@@ -36,7 +36,7 @@ from tbmpc_cli.stages.export import load_controller
 from tbmpc_cli.stages.hull import stated_coverage
 from tbmpc_cli.logs import flags as F
 from tbmpc_cli.logs.dataset import Dataset
-from tbmpc_cli.logs.ingest import ingest_logs
+from tbmpc_cli.stages.ingest import ingest_logs
 from tbmpc_cli.logs.reader import read_log
 from tbmpc_cli.replay.checks import TOLERANCE, check_flight, disturbances
 from tbmpc_cli.replay.data import FIGURES, SECTIONS, SERIES_KEYS, AxisTrace, ReplayRecord, Section

@@ -561,7 +561,7 @@ def inspect_logs(paths: Sequence[str | Path], *, template: str | Path | None = N
     """Inspect ``paths``, suggest one ``log:`` section, check it by ingesting every log with the
     starter config, and write that config to ``write_config`` (module docstring)."""
     from tbmpc_cli.core.config import parse_config
-    from tbmpc_cli.logs.ingest import ingest_logs
+    from tbmpc_cli.stages.ingest import ingest_logs
 
     if not paths:
         raise InspectError("no log given; pass one or more .mcap/.ulg/.bag files or ROS 2 bag directories")
