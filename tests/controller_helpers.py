@@ -1,5 +1,5 @@
-"""Shared set-ups of the controller tests (not a conftest): the paper's system designed with
-the real invariant-set engine, turned into a controller artifact."""
+"""Shared set-ups of the controller tests (plain functions; the shared fixtures are in tests/conftest.py):
+the paper's system designed with the real invariant-set engine, turned into a controller artifact."""
 
 from __future__ import annotations
 

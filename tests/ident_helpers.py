@@ -1,4 +1,5 @@
-"""Synthetic data for the identification tests (no conftest: imported by tests/test_ident_*.py)."""
+"""Synthetic data for the identification tests (plain functions imported by tests/test_ident_*.py; the
+shared fixtures are in tests/conftest.py)."""
 
 from __future__ import annotations
 

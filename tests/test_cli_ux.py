@@ -175,11 +175,10 @@ def test_verbose_prints_the_time_taken(tmp_path: Path) -> None:
 # --------------------------------------------------------------------------- tbmpc run
 
 
-def test_run_prints_each_stage_and_its_time(tmp_path: Path) -> None:
+def test_run_prints_each_stage_and_its_time(tmp_path: Path, fresh_build: Path) -> None:
     """On an up-to-date build every stage says it was skipped; --from re-runs from a stage and prints
     its time ("done in X s") for every stage that ran; --json gives seconds per stage."""
-    b = tmp_path / "build"
-    shutil.copytree(pristine_build(), b)
+    b = fresh_build
     cfg = write_config(tmp_path / "p.yaml", build_config_doc())
     r = invoke("run", cfg, "--build", b, "--from", "replay")
     assert r.exit_code == 0, r.stderr

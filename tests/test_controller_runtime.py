@@ -4,6 +4,7 @@ the fallback, waypoint acceptance and refusals, clipping and the tube excess."""
 from __future__ import annotations
 
 import dataclasses
+import re
 import subprocess
 import sys
 
@@ -91,8 +92,12 @@ def test_fallback_is_the_previous_plans_tail_extended_by_the_terminal_law(base, 
     r = 0.3
     ctl = TubeMPC(art, axis="x")
     ctl.reset([0.0, 0.0, 0.0], reference=r)
+    solved = []
+    solve = ctl.solver.solve
+    monkeypatch.setattr(ctl.solver, "solve", lambda *a, **k: solved.append(solve(*a, **k)) or solved[-1])
     ctl.step([0.0, 0.0, 0.0])
-    plan = ctl._plan.copy()  # the checked plan of step 0
+    assert len(solved) == 1 and not ctl.last.fallback
+    plan = solved[0].z.copy()  # the checked plan of step 0: the one solve it made, accepted
     theta = plan[art.N] if law == "tracking" else r
     xs = [ctl.nominal_state]
     failed = Solution(ok=False, status="iteration limit", iterations=1, solve_time=0.0, z=np.full(len(plan), np.nan))
@@ -124,8 +129,12 @@ def test_tracking_refuses_only_waypoints_outside_the_admissible_range(base, monk
     lo, hi = art.waypoint_range
     ctl = TubeMPC(art, axis="x")
     ctl.reset([0.0, 0.0, 0.0], reference=0.2)
-    with pytest.raises(ValueError, match=r"outside the admissible range \[-0.2277, 1.3919\] m"):
+    with pytest.raises(ValueError, match="outside the admissible range") as refused:
         ctl.set_reference(hi + 1e-6)
+    stated = re.search(r"admissible range \[(\S+), (\S+)\] m", str(refused.value))
+    assert stated, refused.value  # the message names the range the waypoint must be in
+    assert (float(stated[1]), float(stated[2])) == pytest.approx((lo, hi), abs=5e-5)
+    assert (lo, hi) == pytest.approx((-0.2277, 1.3919), abs=1e-4)  # the paper design's range
     with pytest.raises(ValueError, match="admissible range"):
         ctl.set_reference(lo - 1e-6)
     with pytest.raises(ValueError, match="finite"):
@@ -210,15 +219,19 @@ def test_no_admissible_waypoint_is_refused_beside_two_busy_processes(base):
     try:
         pts = jump_grid(art)
         ctl = TubeMPC(art, axis="x")
+        accepted = 0
         for p in pts:
             for q in pts:
                 ctl.reset([p, 0.0, 0.0], reference=float(p))
-                ctl.set_reference(float(q))
-                ctl.step([p, 0.0, 0.0])
+                ctl.set_reference(float(q))  # a refusal raises ValueError
+                accepted += ctl.reference == float(q)
+                u = ctl.step([p, 0.0, 0.0])
+                assert np.isfinite(u) and abs(u) <= float(art.U.h[0]) + 1e-12
     finally:
         for b in busy:
             b.kill()
             b.wait()
+    assert accepted == len(pts) ** 2 == 169
 
 
 def test_far_off_the_tube_the_input_is_clipped_and_the_excess_reported(base):

@@ -57,4 +57,26 @@ def test_unparsable_alias_bomb_and_missing(tmp_path):
         load_config(tmp_path / "nope.yaml")
     with pytest.raises(ConfigError, match="mapping"):
         parse_config("- 1\n- 2\n", "cfg.yaml")
-    assert load_config(CONFIG).section_digest("controller") != load_config(CONFIG).section_digest("sets")
+
+
+def test_a_section_digest_follows_the_values_of_its_sections_only():
+    """What a stage's cache keys on: blind to comments, to key order and to the other sections;
+    changed by any value of the sections it names."""
+    def digests(text):
+        cfg = parse_config(text, "cfg.yaml")
+        return {k: cfg.section_digest(*k) for k in (("controller",), ("sets",), ("controller", "sets"))}
+
+    base = digests(BASE)
+    assert base == {k: load_config(CONFIG).section_digest(*k) for k in base}  # the same file, loaded again
+    k_line = next(ln for ln in BASE.splitlines() if ln.startswith("  K: "))
+    n_line = next(ln for ln in BASE.splitlines() if ln.startswith("  N: "))
+    reordered = BASE.replace(k_line, "@@").replace(n_line, k_line).replace("@@", n_line)
+    recommented = BASE.replace("# input weight of (10)", "# a different comment")
+    assert reordered != BASE and recommented != BASE
+    assert digests(reordered) == base and digests(recommented) == base
+    r = digests(BASE.replace("  R: 5.0 ", "  R: 6.0 "))
+    assert r[("controller",)] != base[("controller",)] and r[("controller", "sets")] != base[("controller", "sets")]
+    assert r[("sets",)] == base[("sets",)]
+    e = digests(BASE.replace("  epsilon: 1.0e-4", "  epsilon: 2.0e-4"))
+    assert e[("sets",)] != base[("sets",)] and e[("controller", "sets")] != base[("controller", "sets")]
+    assert e[("controller",)] == base[("controller",)]

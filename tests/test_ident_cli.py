@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,7 @@ from ident_helpers import simulate_dataset
 from tbmpc_cli.cli import app
 from tbmpc_cli.stages.hull import load_disturbance
 from tbmpc_cli.stages.identify import load_model
-from tbmpc_cli.logs.dataset import save_dataset
+from tbmpc_cli.stages.ingest import save_dataset
 
 CONFIG = Path("pipelines/ardrone2.yaml")
 runner = CliRunner()
@@ -84,8 +85,12 @@ def test_sweep_then_hull_then_sets(data: Path, tmp_path: Path) -> None:
     # the same W as the sweep's: the config's identification.inflate applies to both
     r = run("hull", data / "dataset.npz", "--model", model, "--config", CONFIG, "--out", dist)
     assert r.exit_code == 0, r.output
-    assert "vertices" in r.output and "bounding box" in r.output
-    assert load_disturbance(dist).vertices is not None
+    assert "bounding box" in r.output
+    W = load_disturbance(dist)
+    stated = re.search(r"W = conv of \d+ residuals \(\d+ recorded\): (\d+) vertices, (\d+) facets", r.output)
+    assert stated, r.output  # the file holds the hull the command described
+    assert W.vertices.shape == (int(stated[1]), 3) and W.H.shape == (int(stated[2]), 3) and len(W.vertices) >= 4
+    assert np.all(W.contains(W.vertices, tol=1e-9))
 
     sets = tmp_path / "sets.json"
     r = run("sets", "--model", model, "--disturbance", dist, "--config", CONFIG, "--out", sets, "--json")

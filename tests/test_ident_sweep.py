@@ -10,7 +10,6 @@ import pytest
 from ident_helpers import simulate_dataset
 from tbmpc_cli.stages.inputs import hull_options
 from tbmpc_cli.stages.sweep import tube_settings
-from tbmpc_cli.core.config import load_config
 from tbmpc_cli.ident.errors import NoFeasibleCell
 from tbmpc_cli.ident.coverage import disturbance_set
 from tbmpc_cli.ident.identify import identify
@@ -24,26 +23,21 @@ GRID_B = [0.90, 0.93, 0.96]
 
 
 @pytest.fixture(scope="module")
-def cfg():
-    return load_config("pipelines/ardrone2.yaml")
-
-
-@pytest.fixture(scope="module")
 def ds() -> Dataset:
     return simulate_dataset(n=1200, noise=(1e-3, 4e-3, 2e-3), seed=11)
 
 
 @pytest.fixture(scope="module")
-def fast(ds: Dataset, cfg) -> SweepResult:
-    return sweep_alpha_beta(ds, tube_settings(cfg), axes=ds.axes, alphas=GRID_A, betas=GRID_B, hull=hull_options(cfg))
+def fast(ds: Dataset, paper_cfg) -> SweepResult:
+    return sweep_alpha_beta(ds, tube_settings(paper_cfg), axes=ds.axes, alphas=GRID_A, betas=GRID_B, hull=hull_options(paper_cfg))
 
 
 def _key(c):
     return (c.alpha, c.beta)
 
 
-def test_fast_path_equals_straightforward_path(ds: Dataset, cfg, fast: SweepResult) -> None:
-    naive = sweep_naive(ds, tube_settings(cfg), axes=ds.axes, alphas=GRID_A, betas=GRID_B, hull=hull_options(cfg))
+def test_fast_path_equals_straightforward_path(ds: Dataset, paper_cfg, fast: SweepResult) -> None:
+    naive = sweep_naive(ds, tube_settings(paper_cfg), axes=ds.axes, alphas=GRID_A, betas=GRID_B, hull=hull_options(paper_cfg))
     assert [_key(c) for c in fast.cells] == [_key(c) for c in naive.cells]
     for f, n in zip(fast.cells, naive.cells):
         np.testing.assert_allclose(f.A, n.A, atol=1e-10)
@@ -52,9 +46,9 @@ def test_fast_path_equals_straightforward_path(ds: Dataset, cfg, fast: SweepResu
         assert f.z_position_width == pytest.approx(n.z_position_width, rel=1e-8)
 
 
-def test_process_pool_gives_the_same_cells(ds: Dataset, cfg, fast: SweepResult) -> None:
+def test_process_pool_gives_the_same_cells(ds: Dataset, paper_cfg, fast: SweepResult) -> None:
     ticks: list[float] = []
-    par = sweep_alpha_beta(ds, tube_settings(cfg), axes=ds.axes, alphas=GRID_A, betas=GRID_B, jobs=2, progress=ticks.append, hull=hull_options(cfg))
+    par = sweep_alpha_beta(ds, tube_settings(paper_cfg), axes=ds.axes, alphas=GRID_A, betas=GRID_B, jobs=2, progress=ticks.append, hull=hull_options(paper_cfg))
     assert len(ticks) == len(GRID_A) and ticks == sorted(ticks) and ticks[-1] == 1.0  # the fraction of rows done
     assert [c.to_dict() for c in par.cells] == [c.to_dict() for c in fast.cells]
 
@@ -85,13 +79,13 @@ def test_choice_rule_and_payload(fast: SweepResult) -> None:
     assert w[0, -1] > w[-1, -1]
 
 
-def test_sweep_cell_is_what_tbmpc_sets_computes(ds: Dataset, cfg, fast: SweepResult) -> None:
+def test_sweep_cell_is_what_tbmpc_sets_computes(ds: Dataset, paper_cfg, fast: SweepResult) -> None:
     best = fast.best
     assert best is not None
     model = identify(ds, alpha=best.alpha, beta=best.beta).model
-    ic = cfg.identification
+    ic = paper_cfg.identification
     W = disturbance_set(ds, model, ds.axes, inflate=ic.inflate if ic.coverage is None else None, coverage=ic.coverage).W
-    d = design_sets(model, W, cfg.controller, cfg.constraints, cfg.sets)
+    d = design_sets(model, W, paper_cfg.controller, paper_cfg.constraints, paper_cfg.sets)
     assert d.feasible and d.mrpi.s == best.mrpi_s
     hz = d.z_axis_support()
     np.testing.assert_allclose(np.r_[hz[0], hz[1]], best.z_support, rtol=1e-12)
@@ -107,8 +101,8 @@ def test_sweep_cell_is_what_tbmpc_sets_computes(ds: Dataset, cfg, fast: SweepRes
     assert best.z_position_width == pytest.approx(width, rel=1e-12)
 
 
-def test_infeasible_and_failed_cells(ds: Dataset, cfg, fast: SweepResult) -> None:
-    tight = dataclasses.replace(cfg, constraints=dataclasses.replace(cfg.constraints, position=(-0.1, 0.1)))
+def test_infeasible_and_failed_cells(ds: Dataset, paper_cfg, fast: SweepResult) -> None:
+    tight = dataclasses.replace(paper_cfg, constraints=dataclasses.replace(paper_cfg.constraints, position=(-0.1, 0.1)))
     res = sweep_alpha_beta(ds, tube_settings(tight), axes=ds.axes, alphas=GRID_A[:2], betas=GRID_B[:2], hull=hull_options(tight))
     assert not any(c.feasible for c in res.cells)
     assert all("condition (8) fails on 'position" in c.reason for c in res.cells)
@@ -118,12 +112,12 @@ def test_infeasible_and_failed_cells(ds: Dataset, cfg, fast: SweepResult) -> Non
     # a W with no interior (flat residual cloud) is a failed cell with the reason, not a crash
     c = fast.cells[0]
     flat = np.c_[np.zeros(200), np.random.default_rng(0).normal(size=(200, 2)) * 1e-3]
-    cell = evaluate_cell(c.alpha, c.beta, c.A, c.B, flat, tube_settings(cfg), HullOptions())
+    cell = evaluate_cell(c.alpha, c.beta, c.A, c.B, flat, tube_settings(paper_cfg), HullOptions())
     assert not cell.feasible and cell.z_position_width is None and "interior" in cell.reason
-    inflated = evaluate_cell(c.alpha, c.beta, c.A, c.B, flat, tube_settings(cfg), HullOptions(inflate=(1e-4, 1e-4, 1e-4)))
+    inflated = evaluate_cell(c.alpha, c.beta, c.A, c.B, flat, tube_settings(paper_cfg), HullOptions(inflate=(1e-4, 1e-4, 1e-4)))
     assert inflated.z_position_width is not None
     # a K that does not stabilise: A_K not Schur
-    bad = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, K=(0.5, 0.4, 1.0)))
+    bad = dataclasses.replace(paper_cfg, controller=dataclasses.replace(paper_cfg.controller, K=(0.5, 0.4, 1.0)))
     cell = evaluate_cell(c.alpha, c.beta, c.A, c.B, flat, tube_settings(bad), HullOptions(inflate=(1e-4, 1e-4, 1e-4)))
     assert "not Schur" in cell.reason and not cell.feasible
 

@@ -2,7 +2,8 @@
 
 Documented outcomes (exit 2 = one line ``error: <file>: ...`` naming the topic where
 there is one, no traceback, no dataset written; "dataset" = exit 0 with the bad part
-flagged or recovered and a warning):
+flagged or recovered and a warning). The # column labels the 27 cases; the tests below follow
+the table in order, each named after its outcome (case 1: ``test_an_empty_file_is_refused``):
 
 ==  =====================================================  ============================================================
  #  log                                                    outcome
@@ -54,10 +55,10 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
+from logs_helpers import assert_recovers
 from logs_synth import synth_record
-from test_ingest_roundtrip import CFG, assert_recovers
 from tbmpc_cli.cli import app
-from tbmpc_cli.logs.dataset import load_dataset
+from tbmpc_cli.stages.ingest import load_dataset
 from tbmpc_cli.logs.record import TimedArray
 from tbmpc_cli.logs.writer import write_flight
 
@@ -67,13 +68,6 @@ POSE = "/vrpn_client_node/ardrone/pose"
 @pytest.fixture(scope="module")
 def rec():
     return synth_record(duration=20.0, seed=5, noise=5e-4)
-
-
-@pytest.fixture()
-def cfg_file(tmp_path):
-    p = tmp_path / "cfg.yaml"
-    p.write_text(CFG)
-    return p
 
 
 def run(log: Path, cfg: Path, *extra: str, **log_keys):
@@ -120,18 +114,18 @@ def with_pose(rec, data=None, stamp=None, log_time=None):
 # --------------------------------------------------------------------------- unreadable files
 
 
-def test_01_empty(tmp_path, cfg_file):
+def test_an_empty_file_is_refused(tmp_path, cfg_file):
     (tmp_path / "e.mcap").write_bytes(b"")
     fails(tmp_path / "e.mcap", cfg_file, "empty file")
 
 
-def test_02_garbage(tmp_path, cfg_file):
+def test_random_bytes_are_not_a_flight_log(tmp_path, cfg_file):
     (tmp_path / "g.mcap").write_bytes(np.random.default_rng(0).bytes(5000))
     fails(tmp_path / "g.mcap", cfg_file, "not a flight log")
 
 
 @pytest.mark.parametrize("fraction", [0.3, 0.6, 0.9])
-def test_03_truncated_mcap(tmp_path, cfg_file, rec, fraction):
+def test_a_truncated_mcap_is_refused_and_recovers_up_to_the_cut(tmp_path, cfg_file, rec, fraction):
     good = tmp_path / "good.mcap"
     write_flight(rec, good, chunk_size=64 << 10)
     data = good.read_bytes()
@@ -144,7 +138,7 @@ def test_03_truncated_mcap(tmp_path, cfg_file, rec, fraction):
     assert_recovers(ds)
 
 
-def test_04_truncated_in_summary(tmp_path, cfg_file, rec):
+def test_an_mcap_truncated_in_its_summary_recovers_every_message(tmp_path, cfg_file, rec):
     good = tmp_path / "good.mcap"
     write_flight(rec, good, chunk_size=64 << 10)
     bad = tmp_path / "cut.mcap"
@@ -154,7 +148,7 @@ def test_04_truncated_in_summary(tmp_path, cfg_file, rec):
     assert meta["sources"][0]["topics"]["pose"]["messages"] == len(rec.pose.stamp)
 
 
-def test_05_cut_after_header(tmp_path, cfg_file, rec):
+def test_an_mcap_cut_after_its_header_is_refused_even_with_recover(tmp_path, cfg_file, rec):
     good = tmp_path / "good.mcap"
     write_flight(rec, good)
     bad = tmp_path / "cut.mcap"
@@ -179,7 +173,7 @@ def _flip_in_chunk(src: Path, dst: Path, which: int) -> None:
     raise AssertionError("chunk not found")
 
 
-def test_06_bitflip_zstd_chunk(tmp_path, cfg_file, rec):
+def test_a_corrupt_zstd_chunk_is_refused_and_skipped_with_recover(tmp_path, cfg_file, rec):
     good = tmp_path / "good.mcap"
     write_flight(rec, good, chunk_size=64 << 10)
     bad = tmp_path / "flip.mcap"
@@ -189,7 +183,7 @@ def test_06_bitflip_zstd_chunk(tmp_path, cfg_file, rec):
     assert len(meta["segments"]) == 2
 
 
-def test_07_bitflip_uncompressed_chunk(tmp_path, cfg_file, rec):
+def test_a_corrupt_uncompressed_chunk_fails_its_crc(tmp_path, cfg_file, rec):
     good = tmp_path / "good.mcap"
     write_flight(rec, good, compression="none", chunk_size=64 << 10)
     bad = tmp_path / "flip.mcap"
@@ -197,7 +191,7 @@ def test_07_bitflip_uncompressed_chunk(tmp_path, cfg_file, rec):
     fails(bad, cfg_file, "corrupt MCAP chunk", "CRC")
 
 
-def test_08_truncated_bag(tmp_path, cfg_file, rec):
+def test_a_truncated_ros1_bag_is_refused(tmp_path, cfg_file, rec):
     good = tmp_path / "good.bag"
     write_flight(rec, good, "bag")
     bad = tmp_path / "cut.bag"
@@ -208,33 +202,33 @@ def test_08_truncated_bag(tmp_path, cfg_file, rec):
 # --------------------------------------------------------------------------- wrong content
 
 
-def test_09_missing_pose_topic(tmp_path, cfg_file, rec):
+def test_a_missing_pose_topic_is_named_with_the_topics_present(tmp_path, cfg_file, rec):
     bag = tmp_path / "bag"
     write_flight(rec, bag, "rosbag2", "sqlite3", skip=["pose"])
     fails(bag, cfg_file, f"topic '{POSE}' (log.pose.topic) is not in the log", "/cmd_vel (geometry_msgs/msg/Twist)")
 
 
-def test_10_missing_command_topic(tmp_path, cfg_file, rec):
+def test_a_missing_command_topic_is_named(tmp_path, cfg_file, rec):
     bag = tmp_path / "f.bag"
     write_flight(rec, bag, "bag", skip=["cmd"])
     fails(bag, cfg_file, "topic '/cmd_vel' (log.command.topic)")
 
 
-def test_11_wrong_type(tmp_path, cfg_file, rec):
+def test_a_pose_topic_of_the_wrong_type_is_refused(tmp_path, cfg_file, rec):
     log = tmp_path / "f.mcap"
     write_flight(rec, log)
     fails(log, cfg_file, "topic '/cmd_vel'", "has type geometry_msgs/msg/Twist",
           pose="{topic: /cmd_vel, up_axis: z}")
 
 
-def test_12_bad_field_path(tmp_path, cfg_file, rec):
+def test_a_command_field_path_that_does_not_exist_is_named(tmp_path, cfg_file, rec):
     log = tmp_path / "f.mcap"
     write_flight(rec, log)
     fails(log, cfg_file, "topic '/cmd_vel'", "log.command.x = 'linear.q'",
           command="{topic: /cmd_vel, x: linear.q, y: linear.y}")
 
 
-def test_13_nan_poses(tmp_path, cfg_file, rec):
+def test_nan_poses_are_dropped_and_counted(tmp_path, cfg_file, rec):
     d = rec.pose.data.copy()
     d[500:510, 0] = np.nan
     log = tmp_path / "f.mcap"
@@ -244,13 +238,13 @@ def test_13_nan_poses(tmp_path, cfg_file, rec):
     assert_recovers(ds)
 
 
-def test_14_all_nan(tmp_path, cfg_file, rec):
+def test_a_log_without_a_finite_pose_is_refused(tmp_path, cfg_file, rec):
     log = tmp_path / "f.mcap"
     write_flight(with_pose(rec, data=np.full_like(rec.pose.data, np.nan)), log)
     fails(log, cfg_file, POSE, "no finite pose")
 
 
-def test_15_time_backwards(tmp_path, cfg_file, rec):
+def test_header_time_going_backwards_is_refused(tmp_path, cfg_file, rec):
     st = rec.pose.stamp.copy()
     st[1000] -= 0.5
     log = tmp_path / "f.mcap"
@@ -258,7 +252,7 @@ def test_15_time_backwards(tmp_path, cfg_file, rec):
     fails(log, cfg_file, POSE, "time goes backwards", "log.time: log")
 
 
-def test_16_five_second_gap(tmp_path, cfg_file, rec):
+def test_a_five_second_mocap_gap_splits_the_dataset_into_two_segments(tmp_path, cfg_file, rec):
     keep = (rec.pose.stamp - rec.pose.stamp[0] < 8.0) | (rec.pose.stamp - rec.pose.stamp[0] > 13.0)
     r = with_pose(rec, data=rec.pose.data[keep], stamp=rec.pose.stamp[keep], log_time=rec.pose.log_time[keep])
     log = tmp_path / "f.mcap"
@@ -270,7 +264,7 @@ def test_16_five_second_gap(tmp_path, cfg_file, rec):
     assert not ds.pair_mask()[np.flatnonzero(np.diff(ds.segment))].any()
 
 
-def test_17_topic_with_zero_messages(tmp_path, cfg_file, rec):
+def test_a_pose_topic_with_zero_messages_is_refused(tmp_path, cfg_file, rec):
     empty = TimedArray(np.zeros(0), np.zeros(0), np.zeros((0, 7)))
     bag = tmp_path / "bag"
     write_flight(dataclasses.replace(rec, pose=empty), bag, "rosbag2", "mcap")
@@ -278,7 +272,7 @@ def test_17_topic_with_zero_messages(tmp_path, cfg_file, rec):
 
 
 @pytest.mark.parametrize("n,segments", [(24, 1), (180, 2)])
-def test_18_frozen_mocap(tmp_path, cfg_file, rec, n, segments):
+def test_frozen_mocap_is_flagged(tmp_path, cfg_file, rec, n, segments):
     d = rec.pose.data.copy()
     d[1200:1200 + n] = d[1200]
     log = tmp_path / "f.mcap"
@@ -291,7 +285,7 @@ def test_18_frozen_mocap(tmp_path, cfg_file, rec, n, segments):
     assert_recovers(ds)
 
 
-def test_19_position_spikes(tmp_path, cfg_file, rec):
+def test_position_spikes_are_flagged_as_glitches(tmp_path, cfg_file, rec):
     d = rec.pose.data.copy()
     d[[300, 301, 900, 1700], 0] += 0.4
     log = tmp_path / "f.mcap"
@@ -309,7 +303,7 @@ def _edit_metadata(bag: Path, fn) -> None:
     meta.write_text(yaml.safe_dump(doc))
 
 
-def test_20_declared_count_mismatch(tmp_path, cfg_file, rec):
+def test_a_declared_message_count_that_is_not_stored_is_refused(tmp_path, cfg_file, rec):
     bag = tmp_path / "bag"
     write_flight(rec, bag, "rosbag2", "sqlite3")
 
@@ -321,14 +315,14 @@ def test_20_declared_count_mismatch(tmp_path, cfg_file, rec):
     fails(bag, cfg_file, "topic '/cmd_vel'", "declares", "metadata.yaml")
 
 
-def test_21_garbage_metadata(tmp_path, cfg_file, rec):
+def test_metadata_yaml_that_is_not_yaml_is_refused(tmp_path, cfg_file, rec):
     bag = tmp_path / "bag"
     write_flight(rec, bag, "rosbag2", "mcap")
     (bag / "metadata.yaml").write_text("{{{ not yaml")
     fails(bag, cfg_file, "not a valid ROS 2 bag metadata file")
 
 
-def test_22_not_a_bag_directory(tmp_path, cfg_file):
+def test_a_directory_that_is_not_a_bag_is_refused(tmp_path, cfg_file):
     d = tmp_path / "photos"
     d.mkdir()
     (d / "a.txt").write_text("x")
@@ -338,14 +332,14 @@ def test_22_not_a_bag_directory(tmp_path, cfg_file):
 # --------------------------------------------------------------------------- readable oddities
 
 
-def test_23_repeat_channels_false(tmp_path, cfg_file, rec):
+def test_an_mcap_without_repeated_channels_is_read(tmp_path, cfg_file, rec):
     log = tmp_path / "f.mcap"
     write_flight(rec, log, mcap_options={"repeat_channels": False})
     ds, meta = succeeds(log, cfg_file)
     assert_recovers(ds)
 
 
-def test_24_unchunked_without_statistics(tmp_path, cfg_file, rec):
+def test_an_unchunked_mcap_without_statistics_is_read(tmp_path, cfg_file, rec):
     log = tmp_path / "f.mcap"
     write_flight(rec, log, mcap_options={"use_chunking": False, "use_statistics": False})
     ds, meta = succeeds(log, cfg_file)
@@ -353,7 +347,7 @@ def test_24_unchunked_without_statistics(tmp_path, cfg_file, rec):
     assert_recovers(ds)
 
 
-def test_25_duplicates(tmp_path, cfg_file, rec):
+def test_duplicate_poses_are_counted(tmp_path, cfg_file, rec):
     p = rec.pose
     r = with_pose(rec, data=np.repeat(p.data, 2, axis=0), stamp=np.repeat(p.stamp, 2), log_time=np.repeat(p.log_time, 2))
     log = tmp_path / "f.mcap"
@@ -363,7 +357,7 @@ def test_25_duplicates(tmp_path, cfg_file, rec):
     assert_recovers(ds)
 
 
-def test_26_auto_hover(tmp_path, cfg_file, rec):
+def test_auto_hover_commands_are_flagged_invalid(tmp_path, cfg_file, rec):
     c = rec.cmd.data.copy()
     c[100:140] = 0.0
     r = dataclasses.replace(rec, cmd=TimedArray(rec.cmd.stamp, rec.cmd.log_time, c))
@@ -375,7 +369,7 @@ def test_26_auto_hover(tmp_path, cfg_file, rec):
     assert np.all(ds.valid[flags & 1 != 0] == False)  # noqa: E712
 
 
-def test_27_bitflip_in_summary(tmp_path, cfg_file, rec):
+def test_a_corrupt_mcap_summary_is_refused_and_ignored_with_recover(tmp_path, cfg_file, rec):
     good = tmp_path / "good.mcap"
     write_flight(rec, good, chunk_size=64 << 10)
     data = bytearray(good.read_bytes())
@@ -383,6 +377,6 @@ def test_27_bitflip_in_summary(tmp_path, cfg_file, rec):
     bad = tmp_path / "flip.mcap"
     bad.write_bytes(bytes(data))
     fails(bad, cfg_file, "summary section fails its CRC", "--recover")
-    ds, meta = succeeds(bad, cfg_file, "ignored it with --recover", extra=["--recover"])
+    ds, meta = succeeds(bad, cfg_file, "ignored it in recovery mode", extra=["--recover"])
     assert meta["sources"][0]["topics"]["pose"]["messages"] == len(rec.pose.stamp)
     assert_recovers(ds)

@@ -8,16 +8,14 @@ import numpy as np
 from typer.testing import CliRunner
 
 from logs_synth import synth_record
-from test_ingest_roundtrip import CFG
 from tbmpc_cli.core.artifacts import sha256_file
 from tbmpc_cli.cli import app
-from tbmpc_cli.logs.dataset import load_dataset
+from tbmpc_cli.stages.ingest import load_dataset
 from tbmpc_cli.logs.writer import write_flight
 
 
-def test_ingest_two_logs_json(tmp_path):
-    cfg = tmp_path / "cfg.yaml"
-    cfg.write_text(CFG)
+def test_ingest_two_logs_json(tmp_path, cfg_file):
+    cfg = cfg_file
     a, b = tmp_path / "a.mcap", tmp_path / "b_bag"
     write_flight(synth_record(duration=6.0, seed=1), a)
     write_flight(synth_record(duration=4.0, seed=2, yaw=-0.7), b, "rosbag2", "mcap")

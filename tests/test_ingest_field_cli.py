@@ -10,12 +10,10 @@ import threading
 from pathlib import Path
 
 import numpy as np
-import pytest
 from typer.testing import CliRunner
 
 from logs_field import Motion, px4_log_yaml, px4_topics, record
 from logs_synth import synth_record
-from test_ingest_roundtrip import CFG
 from tbmpc_cli.core.artifacts import sha256_file
 from tbmpc_cli.cli import app
 from tbmpc_cli.logs.writer import write_flight
@@ -34,13 +32,6 @@ def fails(res, *must: str) -> str:
     for m in must:
         assert m in errors[0], (m, errors[0])
     return errors[0]
-
-
-@pytest.fixture
-def cfg_file(tmp_path):
-    p = tmp_path / "cfg.yaml"
-    p.write_text(CFG)
-    return p
 
 
 def test_ulog_ingest_and_truncated_ulog(tmp_path):
@@ -116,5 +107,5 @@ def test_estimate_delay_printed_and_recorded(tmp_path, cfg_file):
     assert "input delay" in res.output and "log.command.delay" in res.output
     meta = json.loads(out.with_suffix(".json").read_text())
     d = meta["input_delay"]
-    assert d["source"] == "--estimate-delay" and d["delay_s"] == d["estimate"]["delay_s"]
+    assert d["source"] == "estimated" and d["delay_s"] == d["estimate"]["delay_s"]
     assert 0.0 <= d["delay_s"] <= 0.3

@@ -11,45 +11,15 @@ import dataclasses
 
 import numpy as np
 import pytest
-import yaml
 
+from logs_helpers import assert_recovers, cfg_with, rms_errors
 from logs_synth import T0, synth_record, truth_at
-from tbmpc_cli.core.config import parse_config
-from tbmpc_cli.logs.ingest import ingest_logs
+from tbmpc_cli.stages.ingest import ingest_logs
 from tbmpc_cli.logs.record import TimedArray
 from tbmpc_cli.logs.writer import ExtraTopic, write_flight
 
-CFG = """
-name: t
-tau: 0.05
-log:
-  pose: {topic: /vrpn_client_node/ardrone/pose, up_axis: z}
-  command: {topic: /cmd_vel, x: linear.x, y: linear.y, scale: 1.0}
-controller: {K: [-0.5, -0.4, -1.0], N: 30, Q: [0.8, 1.2, 1.0], R: 5.0}
-constraints: {position: [-0.6, 1.8], velocity: 1.0, angle: 0.3, input: 0.56}
-"""
 FORMATS = [("mcap", "sqlite3", "f.mcap"), ("mcap-ros1", "sqlite3", "f.mcap"), ("bag", "sqlite3", "f.bag"),
            ("rosbag2", "sqlite3", "f_bag"), ("rosbag2", "mcap", "f_bag")]
-
-
-def cfg_with(**log):
-    """The test config with ``log`` keys replaced (values are YAML text)."""
-    doc = yaml.safe_load(CFG)
-    doc["log"].update({k: yaml.safe_load(v) if isinstance(v, str) else v for k, v in log.items()})
-    return parse_config(yaml.safe_dump(doc))
-
-
-def rms_errors(ds, truth_fn=truth_at):
-    t = ds.meta["sources"][0]["grid_start_unix"] - T0 + ds.t
-    tr = truth_fn(t)
-    v = ds.valid
-    return {a: np.sqrt(np.mean((ds.X[a][v] - tr[v, o:o + 3]) ** 2, axis=0)) for a, o in (("x", 0), ("y", 3))}
-
-
-def assert_recovers(ds, pos=2e-3, vel=2e-2, tilt=5e-3):
-    for a, e in rms_errors(ds).items():
-        assert e[0] < pos and e[1] < vel and e[2] < tilt, (a, e)
-    assert ds.valid.mean() > 0.9
 
 
 @pytest.fixture(scope="module")

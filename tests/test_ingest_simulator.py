@@ -8,27 +8,18 @@ heading frame. The simulator's truth topic (``/sim/truth``, heading frame
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-from tbmpc_cli.core.config import load_config
-from tbmpc_cli.logs.ingest import ingest_logs
+from tbmpc_cli.stages.ingest import ingest_logs
 from tbmpc_cli.logs.writer import write_flight
 
 sim = pytest.importorskip("tbmpc_cli.sim")
-ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
-def cfg():
-    return load_config(ROOT / "pipelines" / "ardrone2.yaml")
-
-
-@pytest.fixture(scope="module")
-def flights(cfg):
-    return {yaw: sim.simulate_flight(cfg, "identification", 11, 40.0, yaw=yaw) for yaw in (0.0, 1.2)}
+def flights(paper_cfg):
+    return {yaw: sim.simulate_flight(paper_cfg, "identification", 11, 40.0, yaw=yaw) for yaw in (0.0, 1.2)}
 
 
 def truth_errors(ds, rec):
@@ -42,11 +33,11 @@ def truth_errors(ds, rec):
     (0.0, "mcap", "sqlite3", "f.mcap"), (0.0, "bag", "sqlite3", "f.bag"), (0.0, "rosbag2", "sqlite3", "f_bag"),
     (0.0, "rosbag2", "mcap", "f_bag"), (1.2, "mcap", "sqlite3", "f.mcap"), (1.2, "rosbag2", "mcap", "f_bag"),
 ])
-def test_simulator_round_trip(tmp_path, cfg, flights, yaw, fmt, storage, name):
+def test_simulator_round_trip(tmp_path, paper_cfg, flights, yaw, fmt, storage, name):
     rec = flights[yaw]
     path = tmp_path / name
     write_flight(rec, path, fmt, storage)
-    ds = ingest_logs([path], cfg)
+    ds = ingest_logs([path], paper_cfg)
     for a, (pos, vel, tilt) in truth_errors(ds, rec).items():
         assert pos < 2e-3 and vel < 2e-2 and tilt < 5e-3, (a, pos, vel, tilt)
     assert ds.meta["sources"][0]["yaw"] == pytest.approx(yaw, abs=0.01)

@@ -19,12 +19,12 @@ from pyulog import ULog
 
 from logs_field import (BOOT_S, ROS2_TOPICS, Motion, bursty_stamps, px4_log_yaml, px4_ros2_extra, px4_topics,
                         record)
+from logs_helpers import assert_recovers, cfg_with
 from logs_synth import T0, synth_record
-from test_ingest_roundtrip import assert_recovers, cfg_with
 from tbmpc_cli.core.config import parse_config
 from tbmpc_cli.logs import flags as F
 from tbmpc_cli.logs.errors import LogError
-from tbmpc_cli.logs.ingest import ingest_logs
+from tbmpc_cli.stages.ingest import ingest_logs
 from tbmpc_cli.logs.record import TimedArray
 from tbmpc_cli.logs.writer import write_flight
 from ulog_writer import write_ulog
@@ -113,8 +113,9 @@ def test_truncated_ulog(tmp_path):
     cut = tmp_path / "cut.ulg"
     cut.write_bytes(data[: int(0.7 * len(data)) + 1])
     cfg = parse_config(px4_log_yaml(*ULOG_NAMES))
-    with pytest.raises(LogError, match="truncated ULog.*--recover"):
+    with pytest.raises(LogError, match="truncated ULog") as err:
         ingest_logs([cut], cfg)
+    assert err.value.remedy == "recover"  # the command line adds: rerun with --recover
     ds = ingest_logs([cut], cfg, recover=True)
     assert any("truncated ULog" in w and "lost" in w for w in ds.meta["warnings"])
     assert 0.6 < len(ds.t) / len(ingest_logs([good], cfg).t) < 0.75
@@ -262,7 +263,7 @@ def test_estimate_delay_of_a_simulated_flight(tmp_path, delayed_flight):
     ds = ingest_logs([tmp_path / "f.mcap"], cfg, estimate_delay=True)
     est = ds.meta["input_delay"]["estimate"]
     assert est["delay_s"] == pytest.approx(0.06, abs=0.01), est["delay_s"]
-    assert ds.meta["input_delay"]["delay_s"] == est["delay_s"] and ds.meta["input_delay"]["source"] == "--estimate-delay"
+    assert ds.meta["input_delay"]["delay_s"] == est["delay_s"] and ds.meta["input_delay"]["source"] == "estimated"
     assert est["rms_at_estimate"] < 0.8 * est["rms_at_zero"]
     assert est["range_s"] == [0.0, 0.3] and len(est["curve"]) == 61
 

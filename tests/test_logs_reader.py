@@ -7,9 +7,9 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
+from logs_helpers import assert_recovers, cfg_with
 from logs_synth import synth_record
-from test_ingest_roundtrip import assert_recovers, cfg_with
-from tbmpc_cli.logs.ingest import ingest_logs
+from tbmpc_cli.stages.ingest import ingest_logs
 from tbmpc_cli.logs.messages import typestore
 from tbmpc_cli.logs.reader import read_log
 from tbmpc_cli.logs.writer import write_flight

@@ -275,10 +275,9 @@ def test_an_ordinary_output_is_still_replaced(ds_work: Path) -> None:
     assert keep.read_text() == "target"
 
 
-def test_run_refuses_a_validation_log_that_is_a_build_output(tmp_path: Path) -> None:
+def test_run_refuses_a_validation_log_that_is_a_build_output(tmp_path: Path, fresh_build: Path) -> None:
     """run.validation.log naming BUILD/replay.json: the replay stage would overwrite the log it reads."""
-    build = tmp_path / "build"
-    shutil.copytree(pristine_build(), build)
+    build = fresh_build
     doc = build_config_doc()
     doc["run"]["validation"] = {"log": str(build / "replay.json")}
     cfg = write_config(tmp_path / "p.yaml", doc)

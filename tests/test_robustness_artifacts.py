@@ -475,7 +475,7 @@ def _load_typed(path: Path) -> None:
     from tbmpc_cli.stages.export import load_controller
     from tbmpc_cli.stages.hull import load_disturbance
     from tbmpc_cli.stages.identify import load_model
-    from tbmpc_cli.logs.dataset import load_dataset
+    from tbmpc_cli.stages.ingest import load_dataset
     from tbmpc_cli.stages.replay import load_replay
     from tbmpc_cli.stages.sets import load_sets
 
@@ -606,13 +606,12 @@ def test_replay_of_a_flight_not_flown_with_this_controller_names_the_log(tmp_pat
     assert_untouched(d / "replay.json", before)
 
 
-def test_run_rebuilds_a_damaged_artifact_of_the_build(tmp_path: Path) -> None:
+def test_run_rebuilds_a_damaged_artifact_of_the_build(tmp_path: Path, fresh_build: Path) -> None:
     """A damaged replay.json in an up-to-date build is not trusted: `tbmpc run` re-runs its stage (and
     the report after it), skips the rest, and the new replay.json loads."""
     from robustness_helpers import build_config_doc, write_config
 
-    b = tmp_path / "build"
-    shutil.copytree(pristine_build(), b)
+    b = fresh_build
     truncated(b / "replay.json", ())
     cfg = write_config(tmp_path / "p.yaml", build_config_doc())
     r = invoke("run", cfg, "--build", b)
