@@ -19,7 +19,7 @@ from pathlib import Path
 
 from tbmpc_cli.core.config import load_config
 from tbmpc_cli.logs.writer import write_flight
-from tbmpc_cli.sim import simulate_flight
+from tbmpc_cli.stages.simulate import fly
 from tbmpc_cli.sim.vehicle import AxisParams, rk4_step
 
 
@@ -33,7 +33,7 @@ def main() -> None:
           f"Python {platform.python_version()}")
 
     t0 = time.perf_counter()
-    rec = simulate_flight(cfg, "identification", 1, args.duration)
+    rec = fly(cfg, "identification", 1, args.duration)
     t_sim = time.perf_counter() - t0
     with tempfile.TemporaryDirectory() as d:
         out = Path(d) / "flight.mcap"

@@ -7,7 +7,7 @@ import pytest
 
 import controller_helpers as h
 from tbmpc_cli.controller.policy import TubePolicy
-from tbmpc_cli.sim.flight import simulate_flight
+from tbmpc_cli.stages.simulate import fly
 from tbmpc_cli.sim.policy import Policy
 
 
@@ -16,7 +16,7 @@ def flight():
     cfg = h.paper_config()
     art = h.paper_controller()
     policy = TubePolicy(art)
-    record = simulate_flight(cfg, "validation", 3, 45.0, policy=policy)
+    record = fly(cfg, "validation", 3, 45.0, policy=policy)
     return cfg, art, policy, record
 
 

@@ -218,7 +218,7 @@ def test_no_excitation_collinear() -> None:
 
 
 def test_alpha_out_of_range() -> None:
-    with pytest.raises(IdentError, match="alpha\) = 1.5: must be in \[0, 1\]"):
+    with pytest.raises(IdentError, match=r"alpha\) = 1.5: must be in \[0, 1\]"):
         identify(simulate_dataset(n=200), alpha=1.5)
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tbmpc_cli.stages.simulate import fly
 from tbmpc_cli.stages.ingest import ingest_logs
 from tbmpc_cli.logs.writer import write_flight
 
@@ -19,7 +20,7 @@ sim = pytest.importorskip("tbmpc_cli.sim")
 
 @pytest.fixture(scope="module")
 def flights(paper_cfg):
-    return {yaw: sim.simulate_flight(paper_cfg, "identification", 11, 40.0, yaw=yaw) for yaw in (0.0, 1.2)}
+    return {yaw: fly(paper_cfg, "identification", 11, 40.0, yaw=yaw) for yaw in (0.0, 1.2)}
 
 
 def truth_errors(ds, rec):

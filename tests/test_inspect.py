@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 from tbmpc_cli.cli import app
 from tbmpc_cli.core.config import load_config
 from tbmpc_cli.stages.ingest import load_dataset
-from tbmpc_cli.sim.flight import simulate_flight
+from tbmpc_cli.stages.simulate import fly
 from tbmpc_cli.sim.topics import _world_velocity
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -138,7 +138,7 @@ def px4_flight(tmp_path_factory):
     """A simulated flight at yaw 1.2 rad as a PX4 ULog (NED, FRD, pitch_body = −U_x, roll_body = −U_y),
     with ground time and a takeoff before it and the position at 10 Hz."""
     tmp = tmp_path_factory.mktemp("px4")
-    rec = simulate_flight(load_config(CFG), "identification", 5, 30.0, yaw=1.2)
+    rec = fly(load_config(CFG), "identification", 5, 30.0, yaw=1.2)
     ulg = write_ulog(tmp / "flight.ulg", with_ground(px4_topics(rec, _world_velocity(rec))))
     return tmp, ulg
 
@@ -232,7 +232,7 @@ def test_write_config_refuses_to_clobber_and_bad_input_is_one_line(tmp_path: Pat
 def test_a_log_without_pose_or_command_is_refused_naming_what_is_missing(tmp_path: Path) -> None:
     from tbmpc_cli.logs.writer import write_flight
 
-    rec = simulate_flight(load_config(CFG), "identification", 1, 3.0)
+    rec = fly(load_config(CFG), "identification", 1, 3.0)
     for skip, needle in ((["pose"], "no pose topic"), (["cmd"], "no command topic found")):
         log = tmp_path / f"no-{skip[0]}.mcap"
         write_flight(rec, log, skip=skip)

@@ -21,6 +21,7 @@ from logs_field import (BOOT_S, ROS2_TOPICS, Motion, bursty_stamps, px4_log_yaml
                         record)
 from logs_helpers import assert_recovers, cfg_with
 from logs_synth import T0, synth_record
+from tbmpc_cli.stages.simulate import fly
 from tbmpc_cli.core.config import parse_config
 from tbmpc_cli.logs import flags as F
 from tbmpc_cli.logs.errors import LogError
@@ -254,7 +255,7 @@ def delayed_flight():
     doc = yaml.safe_load((Path(__file__).resolve().parents[1] / "pipelines" / "ardrone2.yaml").read_text())
     doc.setdefault("simulate", {})["delay"] = [0.06, 0.06]
     cfg = parse_config(yaml.safe_dump(doc))
-    return cfg, sim.simulate_flight(cfg, "identification", 21, 40.0)
+    return cfg, fly(cfg, "identification", 21, 40.0)
 
 
 def test_estimate_delay_of_a_simulated_flight(tmp_path, delayed_flight):

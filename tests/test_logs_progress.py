@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from tbmpc_cli.core.config import load_config
-from tbmpc_cli.logs.ingest import ingest_logs
+from tbmpc_cli.stages.ingest import ingest_logs
 
 ROOT = Path(__file__).resolve().parents[1]
 

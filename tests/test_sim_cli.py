@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 
 from tbmpc_cli.cli import app
 from tbmpc_cli.core.config import load_config
-from tbmpc_cli.logs.ingest import ingest_logs
+from tbmpc_cli.stages.ingest import ingest_logs
 from tbmpc_cli.logs.reader import read_log
 
 CFG = "pipelines/ardrone2.yaml"

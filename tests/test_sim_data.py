@@ -13,7 +13,7 @@ import pytest
 from tbmpc_cli.core.config import load_config
 from tbmpc_cli.logs.messages import seconds_to_ns
 from tbmpc_cli.logs.reader import read_log
-from tbmpc_cli.sim import simulate_flight
+from tbmpc_cli.stages.simulate import fly
 
 DATA = Path("data")
 LOGS = sorted(DATA.glob("*.mcap"))
@@ -55,7 +55,7 @@ def test_sample_log_is_what_its_provenance_says(path):
     assert meta["scenario"] == "identification" and meta["seed"] == opts["--seed"]
     assert float(meta["duration"]) == float(opts["--duration"])
     assert float(meta["yaw"]) == float(opts.get("--yaw", 0.0))
-    rec = simulate_flight(CFG, meta["scenario"], int(meta["seed"]), float(meta["duration"]), yaw=float(meta["yaw"]))
+    rec = fly(CFG, meta["scenario"], int(meta["seed"]), float(meta["duration"]), yaw=float(meta["yaw"]))
     m = log.messages["/sim/truth"]
     truth = np.array([m.decode(b).data for b in m.data])
     assert truth.shape == rec.truth.data.shape, "data/ is stale: run `make data` and commit the logs"

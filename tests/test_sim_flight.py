@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from tbmpc_cli.core.config import ConfigError, load_config, parse_config
-from tbmpc_cli.sim import LinearFeedback, Policy, SimError, simulate_flight
+from tbmpc_cli.stages.simulate import fly
+from tbmpc_cli.sim import LinearFeedback, Policy, SimError
 from tbmpc_cli.sim.mocap import euler_zyx_from_quat, world_to_heading
 
 CFG = load_config("pipelines/ardrone2.yaml")
@@ -23,12 +24,12 @@ def with_sim(**changes):
 
 @pytest.fixture(scope="module")
 def flight():
-    return simulate_flight(CFG, "identification", 11, 60.0)
+    return fly(CFG, "identification", 11, 60.0)
 
 
 @pytest.fixture(scope="module")
 def yawed():
-    return simulate_flight(CFG, "identification", 12, 20.0, yaw=1.2)
+    return fly(CFG, "identification", 12, 20.0, yaw=1.2)
 
 
 def test_streams_have_the_documented_rates_and_layout(flight):
@@ -146,9 +147,9 @@ def test_the_excitation_is_bounded_and_in_the_commands(flight):
 
 
 def test_same_seed_same_flight_and_other_seed_other_flight():
-    a = simulate_flight(CFG, "identification", 5, 8.0)
-    b = simulate_flight(CFG, "identification", 5, 8.0)
-    c = simulate_flight(CFG, "identification", 6, 8.0)
+    a = fly(CFG, "identification", 5, 8.0)
+    b = fly(CFG, "identification", 5, 8.0)
+    c = fly(CFG, "identification", 6, 8.0)
     for name in ("pose", "cmd", "truth", "reference"):
         x, y = getattr(a, name), getattr(b, name)
         assert np.array_equal(x.stamp, y.stamp) and np.array_equal(x.log_time, y.log_time)
@@ -186,11 +187,11 @@ class _Recorder:
 
 def test_validation_needs_a_policy_and_logs_its_hooks():
     with pytest.raises(SimError, match="needs a controller") as err:
-        simulate_flight(CFG, "validation", 1, 5.0)
+        fly(CFG, "validation", 1, 5.0)
     assert err.value.remedy == "controller"  # the command line adds: pass --controller controller.json
     pol = _Recorder()
     assert isinstance(pol, Policy)
-    r = simulate_flight(CFG, "validation", 1, 5.0, policy=pol)
+    r = fly(CFG, "validation", 1, 5.0, policy=pol)
     n_active = len(r.cmd.log_time) - round(SIM.hover_start / CFG.tau)
     assert pol.resets == 1 and len(pol.calls) == n_active
     assert pol.calls[0] == pytest.approx(SIM.hover_start)
@@ -205,13 +206,13 @@ def test_validation_needs_a_policy_and_logs_its_hooks():
 
 def test_bad_arguments_are_sim_errors():
     with pytest.raises(SimError, match="unknown scenario"):
-        simulate_flight(CFG, "acrobatics", 1, 5.0)
+        fly(CFG, "acrobatics", 1, 5.0)
     with pytest.raises(SimError, match="seed"):
-        simulate_flight(CFG, "identification", -1, 5.0)
+        fly(CFG, "identification", -1, 5.0)
     with pytest.raises(SimError, match="duration"):
-        simulate_flight(CFG, "identification", 1, float("nan"))
+        fly(CFG, "identification", 1, float("nan"))
     with pytest.raises(SimError, match="simulate.rate"):
-        simulate_flight(with_sim(rate=1000.0), "identification", 1, 1.0)  # 1000/120 is not whole
+        fly(with_sim(rate=1000.0), "identification", 1, 1.0)  # 1000/120 is not whole
     text = open("pipelines/ardrone2.yaml").read()
     with pytest.raises(ConfigError, match="simulate.rate"):
         parse_config(text + "\nsimulate: {rate: 100}\n")
@@ -225,7 +226,7 @@ def test_bad_arguments_are_sim_errors():
 
 @pytest.fixture(scope="module")
 def long_flight():
-    return simulate_flight(CFG, "identification", 21, 240.0)
+    return fly(CFG, "identification", 21, 240.0)
 
 
 def test_a_long_closed_loop_identification_flight_stays_in_the_flight_zone(long_flight):
@@ -271,9 +272,9 @@ def test_the_truth_on_the_tau_grid_fits_a_model_of_the_papers_structure(long_fli
 
 def test_a_flight_without_mocap_before_the_first_active_command_is_a_sim_error():
     with pytest.raises(SimError, match="simulate.lead"):
-        simulate_flight(with_sim(lead=0.0, hover_start=0.0), "identification", 1, 1.0)
+        fly(with_sim(lead=0.0, hover_start=0.0), "identification", 1, 1.0)
     # one hover second is enough for the estimator to have frames
-    r = simulate_flight(with_sim(lead=0.0), "identification", 1, 2.0)
+    r = fly(with_sim(lead=0.0), "identification", 1, 2.0)
     assert r.cmd.log_time[0] == r.truth.stamp[0]
 
 
@@ -283,4 +284,4 @@ def test_a_policy_must_command_both_axes():
             return {"x": 0.1}
 
     with pytest.raises(SimError, match="axes x and y"):
-        simulate_flight(CFG, "validation", 1, 2.0, policy=OneAxis())
+        fly(CFG, "validation", 1, 2.0, policy=OneAxis())

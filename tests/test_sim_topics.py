@@ -12,10 +12,10 @@ from typer.testing import CliRunner
 
 from tbmpc_cli.cli import app
 from tbmpc_cli.core.config import load_config
-from tbmpc_cli.logs.dataset import load_dataset
+from tbmpc_cli.stages.ingest import load_dataset
 from tbmpc_cli.logs.reader import read_log
 from tbmpc_cli.logs.states import quat_to_matrix
-from tbmpc_cli.sim.flight import simulate_flight
+from tbmpc_cli.stages.simulate import fly
 from tbmpc_cli.sim.topics import config_layout, matrix_to_quat_wxyz
 
 CFG = "pipelines/ardrone2.yaml"
@@ -55,8 +55,8 @@ def test_matrix_to_quaternion_inverts_quat_to_matrix() -> None:
 
 
 def test_the_shipped_config_writes_the_record_unchanged() -> None:
-    rec = simulate_flight(load_config(CFG), "identification", 1, 2.0)
-    lay = config_layout(rec, load_config(CFG))
+    rec = fly(load_config(CFG), "identification", 1, 2.0)
+    lay = config_layout(rec, load_config(CFG).log)
     assert lay.skip == () and lay.extra == [] and lay.record.pose is rec.pose and lay.record.cmd is rec.cmd
     assert lay.topics == {"pose": {"topic": "/vrpn_client_node/ardrone/pose", "type": "geometry_msgs/msg/PoseStamped"},
                           "command": {"topic": "/cmd_vel", "type": "geometry_msgs/msg/Twist"}}
@@ -78,7 +78,7 @@ def test_another_rigs_topics_frame_and_command_type_ingest_to_the_same_states(tm
     # the pose really is in the rig's Y-up coordinates: raw y is the height (1 m), raw z the world x
     # (up y: world (x, y, z) = (z, -x, y) of the rig with signs [1, -1, 1])
     msg = log.messages["/mocap/rig7/pose"].decode(log.messages["/mocap/rig7/pose"].data[0])
-    rec = simulate_flight(load_config(rig), "identification", 3, 12.0, yaw=float(yaw))
+    rec = fly(load_config(rig), "identification", 3, 12.0, yaw=float(yaw))
     p = msg.pose.position
     np.testing.assert_allclose([p.z, -p.x, p.y], rec.pose.data[0, :3], atol=1e-12)
     assert p.y == pytest.approx(1.0, abs=1e-3)
@@ -107,7 +107,7 @@ def test_negated_twist_with_a_scale_stays_a_twist_in_a_ros1_bag(tmp_path: Path) 
     log = read_log(out, {"/ardrone/cmd_vel"})
     tm = log.messages["/ardrone/cmd_vel"]
     lin = np.array([(m.linear.x, m.linear.y) for m in map(tm.decode, tm.data)])
-    rec = simulate_flight(load_config(rig), "identification", 2, 6.0)
+    rec = fly(load_config(rig), "identification", 2, 6.0)
     np.testing.assert_allclose(lin[:, 0], -rec.cmd.data[:, 0] / 2.0, atol=1e-15)
     np.testing.assert_allclose(lin[:, 1], rec.cmd.data[:, 1] / 2.0, atol=1e-15)
     ds = _ingest(out, rig, tmp_path / "d.npz")
@@ -176,7 +176,7 @@ def test_px4_split_topics_in_ned_ingest_to_the_same_states(tmp_path: Path, fmt: 
     log = read_log(a, {"/fmu/out/vehicle_local_position", "/fmu/out/vehicle_attitude"})
     lp = log.messages["/fmu/out/vehicle_local_position"]
     m = lp.decode(lp.data[0])
-    rec = simulate_flight(load_config(cfg), "identification", 3, 12.0, yaw=0.7)
+    rec = fly(load_config(cfg), "identification", 3, 12.0, yaw=0.7)
     p = rec.pose.data[0, :3]
     np.testing.assert_allclose([m.x, m.y, m.z], [p[1], p[0], -p[2]], atol=1e-6)  # NED: north, east, down
     assert m.timestamp == 10_000_000 and m.xy_valid  # µs since the simulated boot
@@ -195,7 +195,7 @@ def test_px4_split_topics_in_ned_ingest_to_the_same_states(tmp_path: Path, fmt: 
 def test_types_are_chosen_by_the_field_paths(tmp_path: Path) -> None:
     from tbmpc_cli.logs.writer import write_flight
 
-    rec = simulate_flight(load_config(CFG), "identification", 1, 2.0)
+    rec = fly(load_config(CFG), "identification", 1, 2.0)
     write_flight(rec, tmp_path / "default.mcap")
     ref = _ingest(tmp_path / "default.mcap", Path(CFG), tmp_path / "default.npz")
     cases = {("data[0]", "data[1]"): "std_msgs/msg/Float64MultiArray",
@@ -203,7 +203,7 @@ def test_types_are_chosen_by_the_field_paths(tmp_path: Path) -> None:
              ("ctrl.tilt[0]", "ctrl.tilt[1]"): "tbmpc_sim/msg/RigCmd"}
     for (x, y), expected in cases.items():
         cfg = load_config(rig_config(tmp_path, cmd="/rig/cmd", x=x, y=y, up="z", signs="[1, 1, 1]"))
-        lay = config_layout(rec, cfg)
+        lay = config_layout(rec, cfg.log)
         assert lay.topics["command"]["type"] == expected and lay.skip == ("cmd",)
         out = tmp_path / "t.mcap"
         write_flight(lay.record, out, extra=lay.extra, skip=lay.skip)

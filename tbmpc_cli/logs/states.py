@@ -39,6 +39,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from tbmpc_cli.core.config import LogConfig
+
 _PERM = {"z": (0, 1, 2), "y": (2, 0, 1), "x": (1, 2, 0)}
 #: grid samples per block of the heading fit
 _CHUNK = 2048
@@ -79,6 +81,18 @@ def world_attitude(q_raw: np.ndarray, M: np.ndarray, body: np.ndarray | None = N
     """(n, 3, 3) attitudes in the z-up world: ``M R_raw B`` with ``B = Mᵀ`` (mocap: the body axes are
     the mocap's) or ``B = F`` (NED/FRD, see the module docstring)."""
     return M @ quat_to_matrix(q_raw) @ (M.T if body is None else body)
+
+
+def log_frame(lc: LogConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(M, B) of a ``log`` config section: positions in the z-up world are ``M p_raw`` and attitudes
+    ``M R_raw B`` (:func:`world_attitude`): NED/FRD logs, a mocap with another up axis or signs
+    (``log.pose``), or the identity."""
+    if lc.frame == "ned":
+        return NED_TO_ENU.copy(), FRD_TO_FLU.copy()
+    if lc.pose is not None:
+        M = frame_matrix(lc.pose.up_axis, lc.pose.signs)
+        return M, M.T.copy()
+    return np.eye(3), np.eye(3)
 
 
 def wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:

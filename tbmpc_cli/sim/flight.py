@@ -22,12 +22,13 @@ streams (gusts, link, mocap, excitation, start), so a flight is a pure function 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Callable, Optional
 
 import numpy as np
 
 from tbmpc_cli import __version__
-from tbmpc_cli.core.config import Config
+from tbmpc_cli.core.config import SimulateConfig
 from tbmpc_cli.logs.record import FlightRecord, TimedArray
 from tbmpc_cli.sim.disturbance import active_commands, command_delays, gust_series
 from tbmpc_cli.sim.errors import SimError
@@ -41,7 +42,20 @@ MAX_DURATION = 4 * 3600.0
 AXES = ("x", "y")
 
 
-def require_stabilising(cfg: Config) -> None:
+@dataclass(frozen=True)
+class FlightSettings:
+    """What a simulated flight takes from the pipeline config: the simulator's settings, the sampling
+    period τ, the identification law's K (``controller.K``) and, for the log's metadata, where they
+    came from (the config file and the sha256 of its ``tau``, ``controller`` and ``simulate`` sections)."""
+
+    sim: SimulateConfig
+    tau: float
+    K: tuple[float, ...]
+    config: str = "<config>"
+    config_sha256: str = ""
+
+
+def require_stabilising(s: FlightSettings) -> None:
     """Refuse an identification law U = K (X − X_r) that cannot hold the simulated drone.
 
     The truth linearised about hover (the paper's (1), :func:`tbmpc_cli.sim.vehicle.continuous_linearization`)
@@ -49,10 +63,10 @@ def require_stabilising(cfg: Config) -> None:
     ``simulate.delay`` (Åström & Wittenmark §2.3, :func:`discretize`); the closed loop A + B K must be
     Schur at both. This is necessary, not sufficient (the true loop is nonlinear and saturates), but a
     K that fails it flies the drone away. :class:`SimError` (exit 2) names controller.K."""
-    Ac, Bc = continuous_linearization(AxisParams.from_config(cfg.simulate))
-    K = np.asarray(cfg.controller.K, dtype=float)
-    for delay in sorted(set(cfg.simulate.delay)):
-        A, B = discretize(Ac, Bc, cfg.tau, delay)
+    Ac, Bc = continuous_linearization(AxisParams.from_config(s.sim))
+    K = np.asarray(s.K, dtype=float)
+    for delay in sorted(set(s.sim.delay)):
+        A, B = discretize(Ac, Bc, s.tau, delay)
         K_aug = np.zeros((1, A.shape[0]))
         K_aug[0, :3] = K  # the law feeds back the vehicle state only, not the delayed inputs
         rho = float(np.max(np.abs(np.linalg.eigvals(A + B @ K_aug))))
@@ -72,7 +86,7 @@ def _ratio(value: float, key: str, what: str) -> int:
 
 
 def simulate_flight(
-    cfg: Config,
+    settings: FlightSettings,
     scenario: str,
     seed: int,
     duration: float,
@@ -83,24 +97,24 @@ def simulate_flight(
 ) -> FlightRecord:
     """Fly ``scenario`` for ``duration`` seconds of commands and return the :class:`FlightRecord`.
 
-    ``policy`` defaults to the paper's linear law U = K (X_meas − X_r) with K = cfg.controller.K
+    ``policy`` defaults to the paper's linear law U = K (X_meas − X_r) with K = ``settings.K``
     for the identification scenario; the validation scenario needs one (the TBMPC). ``yaw``
     overrides ``simulate.yaw``. ``progress`` is called with the fraction done.
     """
-    sim = cfg.simulate
+    sim, tau = settings.sim, settings.tau
     if scenario not in SCENARIOS:
         raise SimError(f"unknown scenario '{scenario}': use one of {', '.join(SCENARIOS)}")
     if policy is None:
         if scenario == "validation":
             raise SimError("scenario 'validation' needs a controller (a TubePolicy of a controller.json)",
                            remedy="controller")
-        require_stabilising(cfg)
-        policy = LinearFeedback(cfg.controller.K)
+        require_stabilising(settings)
+        policy = LinearFeedback(settings.K)
     designed_tau = getattr(policy, "tau", None)  # a controller artifact's sampling period
-    if designed_tau is not None and abs(designed_tau - cfg.tau) > 1e-12:
+    if designed_tau is not None and abs(designed_tau - tau) > 1e-12:
         raise SimError(
             f"{getattr(policy, 'source', 'the controller')}: key 'tau' is {designed_tau:g} s but the config's tau is "
-            f"{cfg.tau:g} s; fly it with the config it was exported with, or export it again"
+            f"{tau:g} s; fly it with the config it was exported with, or export it again"
         )
     if not (isinstance(seed, int) and seed >= 0):
         raise SimError(f"seed must be an integer >= 0 (got {seed!r})")
@@ -112,14 +126,14 @@ def simulate_flight(
 
     dt = 1.0 / sim.rate
     per_frame = _ratio(sim.rate / sim.mocap_rate, "rate", "rate / mocap_rate")
-    per_cmd = _ratio(sim.rate * cfg.tau, "rate", "rate * tau")
+    per_cmd = _ratio(sim.rate * tau, "rate", "rate * tau")
     n_lead = int(round(sim.lead * sim.rate))
     n_steps = n_lead + int(round(duration * sim.rate)) + 1
     publish = np.arange(n_lead, n_steps, per_cmd, dtype=np.int64)
     n_cmd = len(publish)
     n_frames = (n_steps - 1) // per_frame + 1
     if n_cmd < 1:
-        raise SimError(f"duration {duration} s is shorter than one command period ({cfg.tau} s)")
+        raise SimError(f"duration {duration} s is shorter than one command period ({tau} s)")
 
     streams = np.random.SeedSequence(seed).spawn(5)
     rng_gust, rng_link, rng_mocap, rng_exc, rng_start = (np.random.default_rng(s) for s in streams)
@@ -129,7 +143,7 @@ def simulate_flight(
     delays = command_delays(rng_link, n_cmd, sim.delay)
     active = active_commands(publish, delays, dt, n_steps)
     frames = MocapSchedule.draw(rng_mocap, n_frames, sim)
-    plan = build_scenario(sim, scenario, rng_exc, n_cmd, cfg.tau, duration)
+    plan = build_scenario(sim, scenario, rng_exc, n_cmd, tau, duration)
     p = AxisParams.from_config(sim)
     estimator = MocapEstimator(psi, sim.estimator_window)
 
@@ -232,9 +246,9 @@ def simulate_flight(
             "seed": str(seed),
             "duration": repr(float(duration)),
             "yaw": repr(psi),
-            "tau": repr(cfg.tau),
-            "config": cfg.path or "<config>",
-            "config_sha256": cfg.section_digest("tau", "controller", "simulate"),
+            "tau": repr(tau),
+            "config": settings.config,
+            "config_sha256": settings.config_sha256,
             "policy": type(policy).__name__,
         },
     )

@@ -4,7 +4,7 @@ with the same config read back the flight the simulator flew.
 
 The simulator's :class:`~tbmpc_cli.logs.record.FlightRecord` is in the z-up ENU world with an
 FLU body (REP 103) and carries the command U per heading axis as a Twist. Ingest maps what it
-reads to that world by ``p_world = M p_raw`` and ``R_world = M R_raw B`` (:func:`ingest_frame`):
+reads to that world by ``p_world = M p_raw`` and ``R_world = M R_raw B`` (:func:`tbmpc_cli.logs.states.log_frame`):
 
 * ``log.frame: ned`` (PX4): ``M = T`` with ``T = [[0, 1, 0], [1, 0, 0], [0, 0, −1]]`` (north,
   east, down -> east, north, up) and ``B = diag(1, −1, −1)`` (FRD -> FLU body), as
@@ -38,10 +38,10 @@ from typing import Any, Optional
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from tbmpc_cli.core.config import Config
+from tbmpc_cli.core.config import LogConfig
 from tbmpc_cli.logs.messages import typestore
 from tbmpc_cli.logs.record import FlightRecord
-from tbmpc_cli.logs.states import FRD_TO_FLU, NED_TO_ENU, frame_matrix, quat_to_matrix
+from tbmpc_cli.logs.states import log_frame, quat_to_matrix
 from tbmpc_cli.logs.writer import ExtraTopic, POSE_TYPES
 from tbmpc_cli.sim.errors import SimError
 from tbmpc_cli.sim.px4_msgs import px4_type
@@ -221,18 +221,6 @@ def _set(doc: dict[str, Any], path: FieldPath, value: Any) -> None:
 # --------------------------------------------------------------------------- frames
 
 
-def ingest_frame(cfg: Config) -> tuple[np.ndarray, np.ndarray]:
-    """(M, B) of the config: ingest reads ``p_world = M p_raw``, ``R_world = M R_raw B`` (module docstring)."""
-    lc = cfg.log
-    if getattr(lc, "frame", "enu") == "ned":
-        return NED_TO_ENU.copy(), FRD_TO_FLU.copy()
-    pose = getattr(lc, "pose", None)
-    if pose is not None:
-        M = frame_matrix(pose.up_axis, pose.signs)
-        return M, M.T.copy()
-    return np.eye(3), np.eye(3)
-
-
 def matrix_to_quat_wxyz(R: np.ndarray) -> np.ndarray:
     """(n, 3, 3) rotation matrices -> (n, 4) unit quaternions (w, x, y, z), w ≥ 0
     (:meth:`scipy.spatial.transform.Rotation.from_matrix`)."""
@@ -268,11 +256,10 @@ def _px4_time(t: np.ndarray, start: float) -> np.ndarray:
     return np.round((np.asarray(t) - start + BOOT_OFFSET_S) * 1e6).astype(np.uint64)
 
 
-def config_layout(record: FlightRecord, cfg: Config, ros_version: int = 2) -> Layout:
-    """Lay ``record`` out as ``cfg.log`` reads it (module docstring)."""
-    lc = cfg.log
+def config_layout(record: FlightRecord, lc: LogConfig, ros_version: int = 2) -> Layout:
+    """Lay ``record`` out as the config's ``log`` section ``lc`` reads it (module docstring)."""
     rec = dataclasses.replace(record, topics=dict(record.topics))
-    M, B = ingest_frame(cfg)
+    M, B = log_frame(lc)
     identity = np.array_equal(M, np.eye(3)) and np.array_equal(B, np.eye(3))
     world_p = record.pose.data[:, :3]
     xyzw = record.pose.data[:, 3:7]

@@ -65,8 +65,7 @@ from tbmpc_cli.logs.dataset import AXES, Dataset
 from tbmpc_cli.logs.errors import LogError
 from tbmpc_cli.logs.extract import Stream, extract_command, extract_fields, extract_pose, extract_velocity
 from tbmpc_cli.logs.reader import RawLog, read_log, require_regular
-from tbmpc_cli.logs.states import (FRD_TO_FLU, NED_TO_ENU, circular_mean, frame_matrix, heading_tilts,
-                                   local_quadratic, nlerp, rotate_to_heading, sample_heading, world_attitude,
+from tbmpc_cli.logs.states import (circular_mean, heading_tilts, local_quadratic, log_frame, nlerp, rotate_to_heading, sample_heading, world_attitude,
                                    wxyz_to_xyzw, yaw_of)
 from tbmpc_cli.logs.timebase import Timed, bracket_span, clean, in_gap, make_grid, near, segments
 
@@ -357,16 +356,6 @@ def _pose_states(pose: _Position, tg: np.ndarray, h: float) -> tuple[np.ndarray,
     return pos, vel, used
 
 
-def _frames(cfg: Config) -> tuple[np.ndarray, Optional[np.ndarray]]:
-    """(M, body): world positions ``M p_raw``, attitudes ``M R body`` (body None: Mᵀ)."""
-    lc = cfg.log
-    if lc.frame == "ned":
-        return NED_TO_ENU, FRD_TO_FLU
-    if lc.pose is not None:
-        return frame_matrix(lc.pose.up_axis, lc.pose.signs), None
-    return np.eye(3), None
-
-
 def _resample(ex: _Extracted, cfg: Config, delay: float, warn: Callable[[str], None]) -> dict:
     lc, tau, h, path = cfg.log, cfg.tau, cfg.log.smoothing, ex.path
     pos_stream = ex.pose if ex.pose is not None else ex.position
@@ -374,7 +363,7 @@ def _resample(ex: _Extracted, cfg: Config, delay: float, warn: Callable[[str], N
     cmd_s, vel_s = ex.command, ex.velocity
     present = [s for s in (pos_stream, ex.attitude, cmd_s, vel_s) if s is not None]
     ref_ns = int(min(s.t_ns[0] for s in present))
-    M, body = _frames(cfg)
+    M, body = log_frame(cfg.log)
     if ex.pose is not None:
         pos, att = _clean_position(path, ex.pose, ref_ns, cfg, M, warn, with_q=True)
         assert att is not None

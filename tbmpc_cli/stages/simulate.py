@@ -9,7 +9,7 @@ import numpy as np
 
 from tbmpc_cli.core.config import Config
 from tbmpc_cli.logs.record import FlightRecord
-from tbmpc_cli.sim.flight import simulate_flight
+from tbmpc_cli.sim.flight import FlightSettings, simulate_flight
 from tbmpc_cli.sim.policy import Policy
 
 
@@ -37,6 +37,17 @@ def flight_summary(record: FlightRecord, constraints: Optional[Any] = None) -> d
     return summary
 
 
+def flight_settings(cfg: Config) -> FlightSettings:
+    """What a simulated flight takes from the config (:class:`tbmpc_cli.sim.flight.FlightSettings`)."""
+    return FlightSettings(sim=cfg.simulate, tau=cfg.tau, K=tuple(cfg.controller.K), config=cfg.path or "<config>",
+                          config_sha256=cfg.section_digest("tau", "controller", "simulate"))
+
+
+def fly(cfg: Config, scenario: str, seed: int, duration: float, **kwargs: Any) -> FlightRecord:
+    """:func:`tbmpc_cli.sim.flight.simulate_flight` with the settings of the pipeline config ``cfg``."""
+    return simulate_flight(flight_settings(cfg), scenario, seed, duration, **kwargs)
+
+
 def simulate_to_log(
     cfg: Config,
     scenario: str,
@@ -56,8 +67,8 @@ def simulate_to_log(
     from tbmpc_cli.logs.writer import write_flight  # the file formats live in tbmpc_cli.logs
     from tbmpc_cli.sim.topics import config_layout
 
-    record = simulate_flight(cfg, scenario, seed, duration, policy=policy, yaw=yaw, progress=progress)
-    layout = config_layout(record, cfg, ros_version=1 if fmt in ("bag", "mcap-ros1") else 2)
+    record = fly(cfg, scenario, seed, duration, policy=policy, yaw=yaw, progress=progress)
+    layout = config_layout(record, cfg.log, ros_version=1 if fmt in ("bag", "mcap-ros1") else 2)
     write_flight(layout.record, out, fmt=fmt, storage=storage, extra=layout.extra, skip=layout.skip)  # type: ignore[arg-type]
     summary = {"log": str(out), "format": fmt, "scenario": scenario, "seed": seed, "topics": layout.topics}
     if fmt == "rosbag2":
