@@ -88,23 +88,31 @@ def _choose(tm: TopicMessages, header_ns: np.ndarray | None, time_mode: str) -> 
     return header_ns, "header"
 
 
+def _fixed_stream(path: Path, tm: TopicMessages, time_mode: str, key: str, width: int,
+                  values: Callable[[list[Any]], np.ndarray]) -> Stream:
+    """A stream of a fixed-layout message type: the first ``width`` columns of the vectorised decoder
+    (:mod:`.fastdecode`) when it knows the type, else ``values`` of the decoded messages."""
+    fast = decode_fixed(tm.msgtype, tm.encoding, tm.data)
+    if fast is not None:
+        t_ns, src = _choose(tm, fast[1], time_mode)
+        return Stream(tm.topic, tm.msgtype, t_ns, tm.log_ns, fast[0][:, :width], src)
+    msgs = _decode_all(path, tm, key)
+    t_ns, src = _stamps(path, tm, msgs, time_mode)
+    return Stream(tm.topic, tm.msgtype, t_ns, tm.log_ns, values(msgs).reshape(-1, width), src)
+
+
 def extract_pose(path: Path, tm: TopicMessages, time_mode: str, key: str) -> Stream:
     """(n, 7): position x, y, z and quaternion x, y, z, w in mocap coordinates."""
     if tm.msgtype not in POSE_FIELDS:
         raise LogError(f"{path}: topic '{tm.topic}' ({key}) has type {tm.msgtype}; a pose topic must be "
                        "geometry_msgs/PoseStamped, TransformStamped or nav_msgs/Odometry")
-    fast = decode_fixed(tm.msgtype, tm.encoding, tm.data)
-    if fast is not None:
-        t_ns, src = _choose(tm, fast[1], time_mode)
-        return Stream(tm.topic, tm.msgtype, t_ns, tm.log_ns, fast[0], src)
-    msgs = _decode_all(path, tm, key)
     pos_get, rot_get = attrgetter(POSE_FIELDS[tm.msgtype][0]), attrgetter(POSE_FIELDS[tm.msgtype][1])
-    vals = np.empty((len(msgs), 7))
-    for i, m in enumerate(msgs):
-        p, q = pos_get(m), rot_get(m)
-        vals[i] = (p.x, p.y, p.z, q.x, q.y, q.z, q.w)
-    t_ns, src = _stamps(path, tm, msgs, time_mode)
-    return Stream(tm.topic, tm.msgtype, t_ns, tm.log_ns, vals, src)
+
+    def values(msgs: list[Any]) -> np.ndarray:
+        return np.array([(p.x, p.y, p.z, q.x, q.y, q.z, q.w) for p, q in ((pos_get(m), rot_get(m)) for m in msgs)],
+                        dtype=float)
+
+    return _fixed_stream(path, tm, time_mode, key, 7, values)
 
 
 def extract_velocity(path: Path, tm: TopicMessages, time_mode: str, key: str) -> Stream:
@@ -112,15 +120,9 @@ def extract_velocity(path: Path, tm: TopicMessages, time_mode: str, key: str) ->
     if tm.msgtype not in VELOCITY_FIELDS:
         raise LogError(f"{path}: topic '{tm.topic}' ({key}) has type {tm.msgtype}; a velocity topic must be "
                        "geometry_msgs/TwistStamped (world frame)")
-    fast = decode_fixed(tm.msgtype, tm.encoding, tm.data)
-    if fast is not None:
-        t_ns, src = _choose(tm, fast[1], time_mode)
-        return Stream(tm.topic, tm.msgtype, t_ns, tm.log_ns, fast[0][:, :3], src)
-    msgs = _decode_all(path, tm, key)
     get = attrgetter(VELOCITY_FIELDS[tm.msgtype])
-    vals = np.array([(v.x, v.y, v.z) for v in map(get, msgs)], dtype=float).reshape(-1, 3)
-    t_ns, src = _stamps(path, tm, msgs, time_mode)
-    return Stream(tm.topic, tm.msgtype, t_ns, tm.log_ns, vals, src)
+    return _fixed_stream(path, tm, time_mode, key, 3,
+                         lambda msgs: np.array([(v.x, v.y, v.z) for v in map(get, msgs)], dtype=float))
 
 
 def field_getter(path: Path, topic: str, msgtype: str, spec: str, key: str) -> tuple[Callable[[Any], Any], float]:

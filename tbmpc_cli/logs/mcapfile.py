@@ -331,15 +331,7 @@ def _chunk(buf: memoryview, at: int, end: int, wanted_ids: frozenset[int], known
     q += 8
     if q + rlen > end or usize > MAX_CHUNK_BYTES:
         raise _Corrupt("chunk sizes do not fit the record")
-    raw = buf[q: q + rlen]
-    if compression == "zstd":
-        data = zstandard.ZstdDecompressor().decompress(raw, max_output_size=usize)
-    elif compression == "lz4":
-        data = lz4.frame.LZ4FrameDecompressor().decompress(raw, max_length=usize)
-    elif compression == "":
-        data = raw
-    else:
-        raise _Corrupt(f"unsupported chunk compression '{compression}'")
+    data = _decompress(buf[q: q + rlen], compression, usize, cut=False)
     if len(data) != usize:
         raise _Corrupt(f"chunk decompresses to {len(data)} bytes, expected {usize}")
     if crc != 0 and _crc32(data) != crc:
@@ -355,16 +347,7 @@ def _partial_chunk(buf: memoryview, at: int, stop: int, wanted_ids: frozenset[in
     q += 8
     if q > stop or usize > MAX_CHUNK_BYTES:
         raise _Corrupt("the chunk header is cut")
-    raw = bytes(buf[q:stop])
-    if compression == "zstd":
-        data = _zstd_prefix(raw, usize)
-    elif compression == "lz4":
-        data = lz4.frame.LZ4FrameDecompressor().decompress(raw, max_length=usize)
-    elif compression == "":
-        data = raw
-    else:
-        raise _Corrupt(f"unsupported chunk compression '{compression}'")
-    data = data[:usize]
+    data = _decompress(bytes(buf[q:stop]), compression, usize, cut=True)[:usize]
     return _records(memoryview(data), wanted_ids, known_ids, partial=True), len(data), usize
 
 
@@ -372,6 +355,18 @@ def _partial_chunk(buf: memoryview, at: int, stop: int, wanted_ids: frozenset[in
 #: 256 zstd blocks (RLE blocks of 4 bytes each), 32 MiB, so a crafted chunk cannot make the salvage
 #: allocate much beyond the chunk's declared size
 _ZSTD_PIECE = 1024
+
+
+def _decompress(raw: bytes | memoryview, compression: str, usize: int, cut: bool) -> bytes | memoryview:
+    """A chunk's records, at most ``usize`` bytes; of a chunk ``cut`` at the file end, the output of
+    every complete compressed block before the cut."""
+    if compression == "zstd":
+        return _zstd_prefix(bytes(raw), usize) if cut else zstandard.ZstdDecompressor().decompress(raw, max_output_size=usize)
+    if compression == "lz4":
+        return lz4.frame.LZ4FrameDecompressor().decompress(raw, max_length=usize)
+    if compression == "":
+        return raw
+    raise _Corrupt(f"unsupported chunk compression '{compression}'")
 
 
 def _zstd_prefix(raw: bytes, usize: int) -> bytes:

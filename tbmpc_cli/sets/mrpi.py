@@ -93,16 +93,8 @@ def mrpi_outer(
         M = float(np.max(np.maximum(msum_pos, msum_neg) / scale))
         if alpha0 <= epsilon / (epsilon + M):
             return MRPI(
-                AK=AK,
-                W=W,
-                s=s,
-                alpha=alpha0,
-                epsilon=epsilon,
-                scale=scale,
-                M=M,
-                alpha_history=history,
-                extra_directions=extra_directions,
-                n_directions=n_directions,
+                AK=AK, W=W, s=s, alpha=alpha0, epsilon=epsilon, scale=scale, M=M, alpha_history=history,
+                extra_directions=extra_directions, n_directions=n_directions,
             )
     raise SetsError(
         f"mRPI: Algorithm 1 did not terminate within s = {max_s} (spectral radius of A_K {rho:.5f}, "

@@ -67,8 +67,9 @@ def stated_coverage(artifact: str | Path, depth: int = 3) -> tuple[dict[str, Any
     when no such disturbance.json is found or it states no coverage.
     """
     path = Path(artifact)
-    try:
-        art = load_json_artifact(path, _tbmpc_schema(path))
+    try:  # disturbance.json through its loader; any other artifact only for its frame's provenance
+        schema = _tbmpc_schema(path)
+        art = read_disturbance(path)[1] if schema == SCHEMA else load_json_artifact(path, schema)
     except (TbmpcError, OSError, ValueError):
         return None
     if art.get("schema") == SCHEMA:

@@ -644,14 +644,5 @@ def load_dataset(path: str | Path) -> Dataset:
         raise ArtifactError(f"{p}: cannot tell the sampling period τ (array 'tau' missing or not > 0)")
     standard = {"t", "segment", "valid", "tau", *(f"{k}_{a}" for k in "XU" for a in AXES)}
     extra = {k: v for k, v in z.items() if k not in standard and v.shape == np.shape(z["t"])}
-    return Dataset(
-        t=np.asarray(z["t"], dtype=float),
-        segment=np.asarray(z["segment"]).astype(np.int64),
-        valid=np.asarray(z["valid"]).astype(bool),
-        X=X,
-        U=U,
-        tau=tau,
-        meta=meta,
-        path=p,
-        extra=extra,
-    )
+    return Dataset(t=np.asarray(z["t"], dtype=float), segment=np.asarray(z["segment"]).astype(np.int64),
+                   valid=np.asarray(z["valid"]).astype(bool), X=X, U=U, tau=tau, meta=meta, path=p, extra=extra)

@@ -18,7 +18,7 @@ from tbmpc_cli.core.design import TubeDesign
 from tbmpc_cli.core.errors import SetsError
 from tbmpc_cli.sets.design import design_sets
 from tbmpc_cli.stages.design_file import design_from, design_payload
-from tbmpc_cli.stages.hull import load_disturbance
+from tbmpc_cli.stages.hull import read_disturbance
 from tbmpc_cli.stages.identify import load_model
 
 SCHEMA = "tbmpc.sets/2"
@@ -45,13 +45,13 @@ def read_sets(path: str | Path) -> tuple[TubeDesign, Artifact]:
     return design_from(art, with_law=False, error=SetsError), art
 
 
-def _require_same_model(model_path: str | Path, disturbance_path: str | Path) -> None:
+def _require_same_model(model_path: str | Path, disturbance_path: str | Path, recorded_inputs: Any) -> None:
     """W is the hull of one model's residuals W_k = X_{k+1} − A X_k − B U_k (paper (11)): refuse a
     disturbance.json whose provenance (``inputs``: the model is its only ``.json`` input, beside
     datasets and the config) records a model other than ``model_path``. A hand-written W without
     provenance is taken as it is."""
-    recorded = [i for i in load_json_artifact(disturbance_path, "tbmpc.disturbance/1").get("inputs") or []
-                if isinstance(i, dict) and str(i.get("path", "")).endswith(".json")]
+    recorded = [i for i in recorded_inputs if isinstance(i, dict) and str(i.get("path", "")).endswith(".json")] \
+        if isinstance(recorded_inputs, list) else []
     if recorded and sha256_file(model_path) not in {i.get("sha256") for i in recorded}:
         raise SetsError(
             f"{disturbance_path}: W was made from the residuals of another model ({recorded[-1].get('path')}, "
@@ -65,8 +65,8 @@ def run_sets(model_path: str | Path, disturbance_path: str | Path, cfg: Config, 
     model = load_model(model_path)
     if abs(model.tau - cfg.tau) > 1e-12:
         raise SetsError(f"{model_path}: key 'tau' is {model.tau:g} s but the config's tau is {cfg.tau:g} s; re-identify")
-    W = load_disturbance(disturbance_path)
-    _require_same_model(model_path, disturbance_path)
+    W, doc = read_disturbance(disturbance_path)
+    _require_same_model(model_path, disturbance_path, doc.get("inputs"))
     design = design_sets(model, W, cfg.controller, cfg.constraints, cfg.sets)
     inputs = [model_path, disturbance_path] + ([cfg.path] if cfg.path else [])
     save_sets(out_path, design, inputs)
