@@ -82,6 +82,22 @@ def test_a_config_change_reruns_the_stages_that_read_it_and_after(built):
     assert [status[n] for n in STAGE_NAMES] == ["skipped"] * STAGE_NAMES.index("replay") + ["ran", "ran"]
 
 
+def test_each_stage_is_keyed_on_the_sections_it_read(built):
+    """The sections come from what each stage read while it ran, not from a hand-kept list: the
+    simulator lays the log out by the ``log`` section and states the flight zone of
+    ``constraints``, and a change there re-runs it (and replay, which reads ``log`` too)."""
+    _run(built["cfg"], built["build"])  # up to date with this config (other tests change it)
+    read = {n: json.loads((built["build"] / ".run" / f"{n}.json").read_text())["sections"] for n in STAGE_NAMES}
+    assert {"log", "constraints", "simulate", "controller", "tau"} <= set(read["simulate"])
+    assert set(read["sets"]) == {"tau", "controller", "constraints", "sets"}
+    assert "log" in read["ingest"] and "simulate" not in read["ingest"] and read["report"] == []
+    text = built["cfg_text"] + "simulate:\n  gust_sigma: 0.031\n"  # the default is 0.03
+    _, status, _ = _run(parse_config(text, str(built["tmp"] / "cfg.yaml")), built["build"])
+    first = STAGE_NAMES.index("simulate")
+    assert [status[n] for n in STAGE_NAMES[:first]] == ["skipped"] * first  # none of them reads `simulate`
+    assert all(status[n] == "ran" for n in STAGE_NAMES[first:])
+
+
 def test_a_copied_build_folder_keeps_its_cache(built, tmp_path):
     _run(built["cfg"], built["build"])  # up to date with this config (other tests change it)
     b = tmp_path / "moved"

@@ -21,7 +21,7 @@ from tbmpc_cli.core.artifacts import Artifact, load_json_artifact, write_json_ar
 from tbmpc_cli.core.config import Config
 from tbmpc_cli.core.design import TubeDesign
 from tbmpc_cli.core.errors import DesignError, TbmpcError
-from tbmpc_cli.core.polytope import Polytope
+from tbmpc_cli.sets.design import constraint_sets
 from tbmpc_cli.stages.design_file import design_from, design_payload, verify_design
 from tbmpc_cli.stages.sets import load_sets
 
@@ -89,9 +89,8 @@ def design_for_config(design: TubeDesign, cfg: Config, where: str = "sets.json")
                 f"{where}: was designed with {key} = {np.asarray(found).ravel().tolist()} but {cfg_name} "
                 f"key 'controller.{key}' is {np.asarray(want, dtype=float).ravel().tolist()}; rerun tbmpc sets with this config"
             )
-    k = cfg.constraints
-    X_cfg = Polytope.from_box([k.position[0], -k.velocity, -k.angle], [k.position[1], k.velocity, k.angle])
-    if not (_same(design.X.support(X_cfg.H), X_cfg.h) and _same(design.U.support(np.array([[1.0], [-1.0]])), [k.input, k.input])):
+    X_cfg, U_cfg, _, _ = constraint_sets(cfg.constraints)
+    if not (_same(design.X.support(X_cfg.H), X_cfg.h) and _same(design.U.support(U_cfg.H), U_cfg.h)):
         raise ControllerError(
             f"{where}: its constraint sets X, U differ from {cfg_name} key 'constraints'; rerun tbmpc sets with this config"
         )

@@ -2,7 +2,7 @@
 
 A stage is skipped when nothing it depends on changed: the key of a stage is
 the sha256 of each input file (directories hashed file by file), the digest of
-the config sections it reads and the tool version; its record
+the config sections it reads (noted while it runs: :class:`SectionsRead`) and the tool version; its record
 (``BUILD/.run/STAGE.json``, written only after all its outputs) also holds the
 inputs' modification times, so a touched input re-runs the stage (as make
 would) and, since the stage rewrites its outputs, everything after it. A stage
@@ -21,13 +21,14 @@ build folder ``build/NAME`` needs a ``name`` without a path separator or
 
 from __future__ import annotations
 
+import dataclasses
 import glob
 import hashlib
 import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable, Sequence
 
 from tbmpc_cli import __version__
 from tbmpc_cli.core.artifacts import Output, atomic_path, guard_outputs, out_dir, out_file, sha256_file
@@ -57,7 +58,6 @@ class Context:
 @dataclass
 class Stage:
     name: str
-    sections: tuple[str, ...]
     inputs: Callable[[Context], list[Path]]
     outputs: Callable[[Context], list[Path]]
     run: Callable[[Context], str]
@@ -196,20 +196,19 @@ def _files(*names: str) -> Callable[[Context], list[Path]]:
 
 
 STAGES: list[Stage] = [
-    Stage("ingest", ("tau", "log", "axes"), lambda c: list(c.logs), _files("dataset.npz", "dataset.json"), _ingest),
-    Stage("sweep", ("tau", "axes", "identification", "controller", "constraints", "sets"),
-          _files("dataset.npz"), _files("sweep.json", "model.json", "heatmap.png"), _sweep),
-    Stage("hull", ("tau", "log", "axes", "identification"), lambda c: [c.p("dataset.npz"), c.p("model.json"), *_holdout(c)],
+    Stage("ingest", lambda c: list(c.logs), _files("dataset.npz", "dataset.json"), _ingest),
+    Stage("sweep", _files("dataset.npz"), _files("sweep.json", "model.json", "heatmap.png"), _sweep),
+    Stage("hull", lambda c: [c.p("dataset.npz"), c.p("model.json"), *_holdout(c)],
           _files("disturbance.json"), _hull),
-    Stage("sets", ("tau", "controller", "constraints", "sets"), _files("model.json", "disturbance.json"),
+    Stage("sets", _files("model.json", "disturbance.json"),
           _files("sets.json"), _sets),
-    Stage("export", ("tau", "axes", "controller", "run"), _files("sets.json"),
+    Stage("export", _files("sets.json"),
           lambda c: [c.p("controller.json")] + ([c.p("c")] if _c_code(c.cfg) else []), _export),
-    Stage("simulate", ("tau", "controller", "simulate", "run"), _files("controller.json"),
+    Stage("simulate", _files("controller.json"),
           lambda c: [c.validation_log], _simulate),
-    Stage("replay", ("tau", "log", "axes"), lambda c: [c.validation_log, c.p("controller.json")],
+    Stage("replay", lambda c: [c.validation_log, c.p("controller.json")],
           _files("replay.json", "figures"), _replay),
-    Stage("report", (), _files("model.json", "sweep.json", "heatmap.png", "disturbance.json", "sets.json",
+    Stage("report", _files("model.json", "sweep.json", "heatmap.png", "disturbance.json", "sets.json",
                                "controller.json", "replay.json", "figures"),
           _files("report.md", "report.html", "terminal_sets.png"), _report),
 ]
@@ -223,7 +222,27 @@ def _record_path(c: Context, stage: Stage) -> Path:
     return c.build / ".run" / f"{stage.name}.json"
 
 
-def _state(c: Context, stage: Stage) -> dict:
+#: the config's top-level sections (its YAML keys)
+CONFIG_SECTIONS = frozenset(f.name for f in dataclasses.fields(Config)) - {"path", "raw"}
+
+
+class SectionsRead:
+    """The config as one stage sees it: every attribute passes through, and the top-level sections
+    the stage reads are noted in ``read``. The cache keys on exactly those sections, so no list of
+    what each stage reads is kept by hand (a stage that starts to read a section is keyed on it at
+    its next run)."""
+
+    def __init__(self, cfg: Config) -> None:
+        self._cfg = cfg
+        self.read: set[str] = set()
+
+    def __getattr__(self, name: str) -> Any:
+        if name in CONFIG_SECTIONS:
+            self.read.add(name)
+        return getattr(self._cfg, name)
+
+
+def _state(c: Context, stage: Stage, sections: Sequence[str]) -> dict:
     inputs = {}
     for p in stage.inputs(c):
         if not p.exists():
@@ -232,9 +251,10 @@ def _state(c: Context, stage: Stage) -> dict:
     key = hashlib.sha256(json.dumps({
         "version": __version__,
         "inputs": {k: v["sha256"] for k, v in inputs.items()},
-        "config": c.cfg.section_digest(*stage.sections),
+        "sections": sorted(sections),
+        "config": c.cfg.section_digest(*sorted(sections)),
     }, sort_keys=True).encode()).hexdigest()
-    return {"key": key, "inputs": inputs}
+    return {"key": key, "inputs": inputs, "sections": sorted(sections)}
 
 
 def _name(c: Context, p: Path) -> str:
@@ -252,14 +272,22 @@ def _mtime(p: Path) -> int:
     return p.stat().st_mtime_ns
 
 
-def _up_to_date(c: Context, stage: Stage, state: dict) -> bool:
+def _read_record(c: Context, stage: Stage) -> dict | None:
+    """The stage's record of its last run (None when there is none or it is unreadable)."""
     rec_path = _record_path(c, stage)
     if not rec_path.is_file():
-        return False
+        return None
     try:
         rec = json.loads(rec_path.read_text())
     except ValueError:
-        return False
+        return None
+    sections = rec.get("sections") if isinstance(rec, dict) else None
+    if not (isinstance(sections, list) and all(isinstance(s, str) and s in CONFIG_SECTIONS for s in sections)):
+        return None
+    return rec
+
+
+def _up_to_date(c: Context, stage: Stage, state: dict, rec: dict) -> bool:
     if rec.get("key") != state["key"]:
         return False
     if any(rec.get("inputs", {}).get(k, {}).get("mtime_ns") != v["mtime_ns"] for k, v in state["inputs"].items()):
@@ -324,14 +352,15 @@ def run_pipeline(
     for stage in stages:
         forced |= stage.name == start
         t = time.perf_counter()
-        state = _state(ctx, stage)
-        if not forced and _up_to_date(ctx, stage, state):
+        rec = None if forced else _read_record(ctx, stage)
+        if rec is not None and _up_to_date(ctx, stage, _state(ctx, stage, rec["sections"]), rec):
             result.stages.append(StageReport(stage.name, "skipped", time.perf_counter() - t))
             say(f"{stage.name:<9} skipped (inputs unchanged)")
             continue
         say(f"{stage.name:<9} running ...")
-        summary = stage.run(ctx)
-        _write_record(ctx, stage, state)
+        seen = SectionsRead(cfg)
+        summary = stage.run(dataclasses.replace(ctx, cfg=seen))  # type: ignore[arg-type]
+        _write_record(ctx, stage, _state(ctx, stage, seen.read))
         dt = time.perf_counter() - t
         result.stages.append(StageReport(stage.name, "ran", dt, summary))
         say(f"{stage.name:<9} done in {dt:.1f} s: {summary}")
