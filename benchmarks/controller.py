@@ -12,7 +12,8 @@ Measured per run: the Python runtime ``TubeMPC.step`` (a waypoint change's ``set
 counted in the step it precedes) with DAQP (the default) and OSQP, median / p99 / max step time,
 DAQP's or OSQP's iterations (median / p99 / max), fallbacks, clipped steps and refused waypoints;
 the generated C controller (DAQP; ``tbmpc_driver --bench`` fed the states the Python runtime
-visited; ``tbmpc_set_reference`` counted in the step as well) for both laws; and the baseline:
+visited, ``--c-repeats`` times, the run with the median p99 reported and the range of the p99s;
+``tbmpc_set_reference`` counted in the step as well) for both laws; and the baseline:
 the same QP re-built with cvxpy and solved (Clarabel) at states of the manoeuvre,
 with the ratios of the medians. Then the same manoeuvres with two busy processes beside them
 (``python -c "while True: pass"``), and the acceptance of 169 waypoint jumps from rest at 13
@@ -187,9 +188,17 @@ class CDriver:
         subprocess.run(["make", "-s", "-j2", f"CC={cc}", f"CFLAGS={cflags}"], cwd=self.folder, check=True,
                        capture_output=True)
 
-    def bench(self, cmds: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def bench(self, cmds: list[str], repeats: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Step times (s; an accepted waypoint's set_reference added to its step), iterations (all
-        rounds), Ū, and the rounds after the first (a deferred row was violated: tbmpc_controller.c)."""
+        rounds), Ū, and the rounds after the first (a deferred row was violated: tbmpc_controller.c),
+        of the run whose p99 is the median of ``repeats`` runs of the same states (a single run's p99
+        moves by a few µs with what else the shared machine does); ``self.p99s`` keeps every run's."""
+        runs = [self._bench_once(cmds) for _ in range(max(1, repeats))]
+        p99 = [float(np.percentile(r[0], 99)) for r in runs]
+        self.p99s = sorted(p99)
+        return runs[int(np.argsort(p99)[len(p99) // 2])]
+
+    def _bench_once(self, cmds: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         r = subprocess.run([str(self.folder / "tbmpc_driver"), "x", "--bench"], input="\n".join(cmds) + "\n",
                            capture_output=True, text=True, check=True)
         times, iters, ubar, rounds, pending = [], [], [], [], 0.0
@@ -270,9 +279,10 @@ def section(args, c: dict[str, CDriver], title: str, base: bool) -> dict:
                 res[(scenario, law, solver, "run")] = run
             if law in c:
                 run = res[(scenario, law, "daqp", "run")]
-                t, it, ub, rounds = c[law].bench(run.cmds)
+                t, it, ub, rounds = c[law].bench(run.cmds, args.c_repeats)
                 dev = float(np.abs(ub - run.ubar).max())
-                res[(scenario, law, "C")] = line(f"C      {law:<8} daqp", t, it, f"   max |Ū_C − Ū_Python| {dev:.1e}, "
+                spread = f"p99 of {len(c[law].p99s)} runs {c[law].p99s[0] * 1e6:.1f}–{c[law].p99s[-1] * 1e6:.1f} µs, "
+                res[(scenario, law, "C")] = line(f"C      {law:<8} daqp", t, it, f"   {spread}max |Ū_C − Ū_Python| {dev:.1e}, "
                                                  f"deferred rows re-added at {int((rounds > 0).sum())} steps")
         if base and scenario == "manoeuvre":
             for law in LAWS:
@@ -313,7 +323,7 @@ def offset_weights(args, weights: list[float], tmp: Path) -> None:
         cdrv = CDriver(art, tmp / f"T{T:g}") if shutil.which("make") else None
         c = ""
         if cdrv is not None:
-            t, _, _, _ = cdrv.bench(run.cmds)
+            t, _, _, _ = cdrv.bench(run.cmds, args.c_repeats)
             c = f"C p99 {np.percentile(t, 99) * 1e6:6.1f} µs, "
         small = settle_time(art, 0.4, 0.55, 0.01)
         far = settle_time(art, lo + 0.02, hi - 0.02, 0.001)
@@ -330,6 +340,7 @@ def main() -> None:
     ap.add_argument("--jump-every", type=int, default=100)
     ap.add_argument("--baseline-steps", type=int, default=150)
     ap.add_argument("--no-load", action="store_true", help="skip the runs with two busy processes")
+    ap.add_argument("--c-repeats", type=int, default=5, help="runs of the C driver over the same states; the median run (by p99) is reported")
     ap.add_argument("--guarantee", type=int, default=0, metavar="EPISODES")
     ap.add_argument("--offset-weights", default="30,40,60,1000", metavar="T,T,...",
                     help="offset weights of the tracking law to compare (C p99 against the response); '' skips")
