@@ -53,7 +53,7 @@ import controller_helpers as h  # noqa: E402
 from tbmpc_cli.controller.condensed import condense_design
 from tbmpc_cli import TubeMPC  # noqa: E402
 from tbmpc_cli.core.design import TubeDesign  # noqa: E402
-from tbmpc_cli.controller.codegen import generate_c_code  # noqa: E402
+from tbmpc_cli.stages.export import generate_c_code  # noqa: E402
 
 LAWS = ("tracking", "paper")
 SOLVERS = ("daqp", "osqp")

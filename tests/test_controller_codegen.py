@@ -30,7 +30,8 @@ from tbmpc_cli.controller.condensed import condense_design
 from tbmpc_cli import TubeMPC
 from tbmpc_cli.controller import ControllerError
 from tbmpc_cli.core.design import TubeDesign
-from tbmpc_cli.controller.codegen import REFUSE_SOLVER, generate_c_code
+from tbmpc_cli.controller.codegen import REFUSE_SOLVER
+from tbmpc_cli.stages.export import generate_c_code
 
 CC = shutil.which("cc") or shutil.which("gcc")
 MAKE = shutil.which("make")

@@ -1,6 +1,7 @@
 """The embedded C controller: the law of :class:`tbmpc_cli.controller.runtime.TubeMPC` in C, on DAQP.
 
-``generate_c_code(art, folder)`` writes, atomically (a failed export leaves no folder):
+``c_sources(art)`` gives the files of the C controller, by relative path (written into a folder,
+atomically, by :func:`tbmpc_cli.stages.export.generate_c_code`):
 
 * ``tbmpc_data.h`` — the constants of the law, as exact C99 hexadecimal floats: the condensed QP
   of the exported law (:mod:`.condensed`: H, F, F_r, G, S, S_r, L_λ, b_lo,0, b_hi,0, the margin),
@@ -29,12 +30,10 @@ from __future__ import annotations
 
 import inspect
 from importlib import resources
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from tbmpc_cli.core.artifacts import atomic_path
 from tbmpc_cli.controller import ControllerError
 from tbmpc_cli.core.design import TubeDesign
 from tbmpc_cli.controller.condensed import CondensedQP, INF, condense_design
@@ -234,34 +233,25 @@ def data_header(art: TubeDesign, qp: CondensedQP) -> str:
     return "\n".join(lines)
 
 
-def _copy_tree(src: "Traversable", dst: Path) -> None:
-    dst.mkdir(exist_ok=True)
+def _package_files(src: "Traversable", prefix: str = "") -> dict[str, bytes]:
+    files: dict[str, bytes] = {}
     for item in src.iterdir():
         if item.name.startswith((".", "__")) or item.name.endswith(".o"):
             continue
         if item.is_dir():
-            _copy_tree(item, dst / item.name)
+            files.update(_package_files(item, f"{prefix}{item.name}/"))
         else:
-            (dst / item.name).write_bytes(item.read_bytes())
+            files[f"{prefix}{item.name}"] = item.read_bytes()
+    return files
 
 
-def generate_c_code(art: TubeDesign, folder: str | Path) -> list[str]:
-    """Write the embedded C controller of ``art`` (module docstring) into ``folder``, atomically,
-    replacing an older folder. Returns the relative paths of the files written. Refuses
-    (:class:`ControllerError`, nothing written) a controller whose solver is not DAQP."""
+def c_sources(art: TubeDesign) -> dict[str, bytes]:
+    """The embedded C controller of ``art`` (module docstring): each file's contents by its path
+    relative to the folder, the package-data sources and the generated ``tbmpc_data.h``. Refuses
+    (:class:`ControllerError`) a controller whose solver is not DAQP."""
     if art.solver.name != "daqp":
         raise ControllerError(f"{REFUSE_SOLVER} (this controller uses {art.solver.name}); "
                               "set controller.solver: daqp, or export without the C code")
-    target = Path(folder)
-    if target.exists() and not target.is_dir():
-        raise ControllerError(f"{target}: exists and is not a directory; choose another folder for the C code")
-    header = data_header(art, condense_design(art))
-    try:
-        with atomic_path(target, directory=True) as tmp:
-            tmp.mkdir()
-            _copy_tree(resources.files("tbmpc_cli.controller").joinpath(SOURCES), tmp)
-            (tmp / "tbmpc_data.h").write_text(header, encoding="utf-8")
-            written = sorted(p.relative_to(tmp).as_posix() for p in tmp.rglob("*") if p.is_file())
-    except OSError as err:
-        raise ControllerError(f"{target}: cannot write the C code ({err})") from err
-    return written
+    files = _package_files(resources.files("tbmpc_cli.controller").joinpath(SOURCES))
+    files["tbmpc_data.h"] = data_header(art, condense_design(art)).encode("utf-8")
+    return dict(sorted(files.items()))

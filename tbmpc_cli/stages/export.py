@@ -17,7 +17,8 @@ import numpy as np
 
 from tbmpc_cli.controller import ControllerError
 from tbmpc_cli.controller.settings import controller_design
-from tbmpc_cli.core.artifacts import Artifact, load_json_artifact, write_json_artifact
+from tbmpc_cli.controller.codegen import c_sources
+from tbmpc_cli.core.artifacts import Artifact, atomic_path, load_json_artifact, write_json_artifact
 from tbmpc_cli.core.config import Config
 from tbmpc_cli.core.design import TubeDesign
 from tbmpc_cli.core.errors import DesignError, TbmpcError
@@ -64,6 +65,24 @@ def read_controller(path: str | Path) -> tuple[TubeDesign, Artifact]:
 def _same(a: Any, b: Any, tol: float = 1e-9) -> bool:
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     return a.size == b.size and bool(np.all(np.abs(a.ravel() - b.ravel()) <= tol * (1 + np.abs(b.ravel()))))
+
+
+def generate_c_code(art: TubeDesign, folder: str | Path) -> list[str]:
+    """Write the embedded C controller of ``art`` (:func:`tbmpc_cli.controller.codegen.c_sources`) into
+    ``folder``, atomically, replacing an older folder; return the relative paths written. Nothing is
+    written when the controller is refused (:class:`ControllerError`)."""
+    files = c_sources(art)
+    target = Path(folder)
+    if target.exists() and not target.is_dir():
+        raise ControllerError(f"{target}: exists and is not a directory; choose another --c-code folder")
+    try:
+        with atomic_path(target, directory=True) as tmp:
+            for rel, data in files.items():
+                (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+                (tmp / rel).write_bytes(data)
+    except OSError as err:
+        raise ControllerError(f"{target}: cannot write the C code ({err})") from err
+    return list(files)
 
 
 def design_for_config(design: TubeDesign, cfg: Config, where: str = "sets.json") -> TubeDesign:
@@ -155,7 +174,7 @@ def export_controller(
     art = design_for_config(design, cfg, where=str(sets_path))
     files: list[str] = []
     if c_code is not None:
-        from tbmpc_cli.controller.codegen import REFUSE_SOLVER, generate_c_code
+        from tbmpc_cli.controller.codegen import REFUSE_SOLVER
 
         if art.solver.name != "daqp":
             raise ControllerError(f"{cfg.path or 'config'}: key 'controller.solver' is {art.solver.name}: "
