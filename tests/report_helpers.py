@@ -116,7 +116,8 @@ def write_build(folder, *, kick: dict[int, np.ndarray] | None = None, optional: 
     from tbmpc_cli.stages.hull import save_disturbance
     from tbmpc_cli.core.model import LinearModel
     from tbmpc_cli.stages.identify import save_model
-    from tbmpc_cli.replay.figures import draw_figures, save_figure, _new_figure
+    from tbmpc_cli.stages.figures import draw_figures, save_figure
+    from tbmpc_cli.replay.figures import _new_figure
     from tbmpc_cli.stages.sets import save_sets
 
     root = Path(folder)

@@ -16,7 +16,8 @@ import pytest
 from typer.testing import CliRunner
 
 from tbmpc_cli.cli import app
-from tbmpc_cli.ident.heatmap import INFEASIBLE_GREY, NO_SET_GREY, colour_scale, plot_sweep
+from tbmpc_cli.ident.heatmap import INFEASIBLE_GREY, NO_SET_GREY, colour_scale
+from tbmpc_cli.stages.figures import plot_sweep
 from tbmpc_cli.ident.sweep import HullOptions, SweepCell, SweepResult
 
 VIRIDIS = matplotlib.colormaps["viridis"]

@@ -13,16 +13,16 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 from scipy.spatial import ConvexHull
 
 import report_helpers as rh
+from tbmpc_cli.replay.data import FIGURES
 from tbmpc_cli.replay.figures import (
-    FIGURES,
     FigureError,
-    draw_figures,
     fig_disturbance,
     fig_time,
     fig_trajectory,
     fig_tube,
     waypoints,
 )
+from tbmpc_cli.stages.figures import draw_figures
 
 
 @pytest.fixture(scope="module")

@@ -274,7 +274,7 @@ def test_redraw_from_replay_series_equals_the_flight(build, tmp_path):
 
 
 def test_svg_figures_are_linked_and_embedded(build, tmp_path):
-    from tbmpc_cli.replay.figures import draw_figures
+    from tbmpc_cli.stages.figures import draw_figures
 
     root = tmp_path / "b"
     shutil.copytree(build["root"], root)

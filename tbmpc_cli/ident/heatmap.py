@@ -15,12 +15,14 @@ cell is circled.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from tbmpc_cli.core.artifacts import atomic_path
 from tbmpc_cli.ident.sweep import SweepResult
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 #: feasible widths spanning more than this factor get a logarithmic colour scale
 LOG_RATIO = 10.0
@@ -41,7 +43,7 @@ class ColourScale:
 
 @dataclass
 class HeatmapInfo:
-    """What :func:`plot_sweep` drew: the scale, the cell counts, and each cell's centre in image
+    """What :func:`draw_sweep` drew: the scale, the cell counts, and each cell's centre in image
     pixels (row from the top, column from the left; (len(alphas), len(betas), 2)) for checks."""
 
     scale: ColourScale | None
@@ -66,8 +68,9 @@ def colour_scale(width: np.ndarray, feasible: np.ndarray) -> ColourScale | None:
     return ColourScale(lo, hi, lo > 0 and hi / lo > LOG_RATIO)
 
 
-def plot_sweep(result: SweepResult, path: str | Path) -> HeatmapInfo:
-    """Write the heat-map PNG atomically (module docstring) and return what was drawn."""
+def draw_sweep(result: SweepResult) -> tuple["Figure", HeatmapInfo]:
+    """The heat-map (module docstring) and what was drawn; the caller saves the figure (at its dpi,
+    so that ``centres`` are the cells' pixels) and closes it (``matplotlib.pyplot.close``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -82,7 +85,7 @@ def plot_sweep(result: SweepResult, path: str | Path) -> HeatmapInfo:
     a, b = np.asarray(result.alphas), np.asarray(result.betas)
     scale = colour_scale(width, feas)
     fig, ax = plt.subplots(figsize=(6.4, 5.4), dpi=110)
-    try:
+    try:  # closed here only when drawing fails
         # the greys first (an image of category codes), the feasible widths on top
         grey = np.where(no_set, 0.0, 1.0)
         ax.imshow(grey, origin="lower", aspect="auto", vmin=0.0, vmax=1.0,
@@ -129,9 +132,8 @@ def plot_sweep(result: SweepResult, path: str | Path) -> HeatmapInfo:
         px = ax.transData.transform(np.column_stack([jj.ravel(), ii.ravel()]).astype(float))
         height = fig.canvas.get_width_height()[1]
         centres = np.stack([height - px[:, 1], px[:, 0]], axis=1).reshape(ni, nj, 2)
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, format="png")
-    finally:
+    except BaseException:
         plt.close(fig)
-    return HeatmapInfo(scale=scale, feasible=n_feas, infeasible=int(infeas.sum()), no_set=int(no_set.sum()),
+        raise
+    return fig, HeatmapInfo(scale=scale, feasible=n_feas, infeasible=int(infeas.sum()), no_set=int(no_set.sum()),
                        centres=centres)

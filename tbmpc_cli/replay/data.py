@@ -62,7 +62,7 @@ class AxisTrace:
 
 
 SECTIONS = ("disturbance", "tube", "state_constraints", "input_constraints")
-#: file stems of the replay's figures (tbmpc_cli.replay.figures.draw_figures; Fig. 3 needs both axes), here so
+#: file stems of the replay's figures (tbmpc_cli.replay.figures.figure_makers; Fig. 3 needs both axes), here so
 #: that naming them does not import matplotlib
 FIGURES = ("fig1_disturbance", "fig2_tube", "fig3_trajectory", "fig4_x", "fig4_y")
 #: the per-axis arrays of ``series`` in replay.json (written by tbmpc_cli.stages.replay, read by the report)

@@ -22,8 +22,7 @@ triangles of the set's vertices (for Z: half-space intersection by
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -34,11 +33,10 @@ from mpl_toolkits.mplot3d import Axes3D  # also registers the "3d" projection
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 from scipy.spatial import ConvexHull, QhullError
 
-from tbmpc_cli.core.artifacts import atomic_path
 from tbmpc_cli.core.design import TubeDesign
 from tbmpc_cli.core.errors import TbmpcError
 from tbmpc_cli.replay.checks import TOLERANCE, polytope_distance
-from tbmpc_cli.replay.data import FIGURES, AxisTrace
+from tbmpc_cli.replay.data import AxisTrace
 from tbmpc_cli.core.tube import MRPI
 from tbmpc_cli.core.polytope import Polytope
 
@@ -302,32 +300,13 @@ def fig_terminal_sets(Xbar: Polytope, Xf0: Polytope, omega: Polytope, waypoints:
     return fig
 
 
-def save_figure(fig: Figure, path: str | Path, fmt: str = "png") -> Path:
-    """Write ``fig`` atomically (temp name in the folder, then rename) as PNG or SVG."""
-    if fmt not in FORMATS:
-        raise FigureError(f"figure format '{fmt}' is not supported (use one of {', '.join(FORMATS)})")
-    p = Path(path)
-    with atomic_path(p) as tmp:
-        fig.savefig(tmp, format=fmt)
-    return p
-
-
-def draw_figures(
-    traces: Mapping[str, AxisTrace], art: TubeDesign, folder: str | Path, fmt: str = "png"
-) -> dict[str, Path]:
-    """Draw Figs. 1–4 into ``folder`` as ``fig1_disturbance``, ``fig2_tube``, ``fig3_trajectory``,
-    ``fig4_<axis>`` (``.png`` or ``.svg``); each file is written atomically. Fig. 3 needs both axes
-    and is left out (not an error) when the replay has one axis only. Returns stem -> path."""
-    if fmt not in FORMATS:
-        raise FigureError(f"figure format '{fmt}' is not supported (use one of {', '.join(FORMATS)})")
+def figure_makers(traces: Mapping[str, AxisTrace], art: TubeDesign) -> dict[str, Callable[[], Figure]]:
+    """Figs. 1–4 of the replay, by file stem (``fig1_disturbance``, ``fig2_tube``, ``fig3_trajectory``,
+    ``fig4_<axis>``), each drawn when called (the stage saves and clears them one by one). Fig. 3
+    needs both axes and is left out (not an error) when the replay has one axis only."""
     if not traces:
         raise FigureError("no axis to draw: the replay produced no trace")
-    out = Path(folder)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise FigureError(f"{out}: cannot create the figures folder ({err.strerror})") from err
-    makers = {
+    makers: dict[str, Callable[[], Figure]] = {
         "fig1_disturbance": lambda: fig_disturbance(art.W, traces),
         "fig2_tube": lambda: fig_tube(art.Z, traces, art.mrpi),
     }
@@ -335,13 +314,4 @@ def draw_figures(
         makers["fig3_trajectory"] = lambda: fig_trajectory(traces, art.X, art.Xbar)
     for axis, tr in traces.items():
         makers[f"fig4_{axis}"] = lambda tr=tr, axis=axis: fig_time(tr, art, axis)
-    written: dict[str, Path] = {}
-    for stem, make in makers.items():
-        fig = make()
-        try:
-            written[stem] = save_figure(fig, out / f"{stem}.{fmt}", fmt)
-        except OSError as err:
-            raise FigureError(f"{out / f'{stem}.{fmt}'}: cannot write the figure ({err.strerror})") from err
-        finally:
-            fig.clear()
-    return written
+    return makers

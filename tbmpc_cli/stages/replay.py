@@ -219,7 +219,7 @@ def run_replay(
     made = fig_dir is not None and not fig_dir.exists()
     try:
         if fig_dir is not None:
-            from tbmpc_cli.replay.figures import draw_figures
+            from tbmpc_cli.stages.figures import draw_figures
 
             result.figures = draw_figures(traces, art, fig_dir, fmt=fmt)
         write_json_artifact(out, SCHEMA, payload, inputs=[log, controller, *([cfg.path] if cfg.path else [])])

@@ -179,7 +179,7 @@ def read_build(folder: str | Path, figures: str | Path | None = None, *, redraw:
     b.disturbance = loaded["disturbance.json"][1] if "disturbance.json" in loaded else None
     fig_dir = Path(figures) if figures is not None else root / "figures"
     if redraw:
-        from tbmpc_cli.replay.figures import draw_figures
+        from tbmpc_cli.stages.figures import draw_figures
 
         draw_figures(replay.traces, b.controller, fig_dir)
     _find_images(b, root, fig_dir, default=figures is None)

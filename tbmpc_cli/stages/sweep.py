@@ -81,7 +81,7 @@ def run_sweep(
     save_sweep(out, result, prov)
     save_model(model_path, chosen.model, prov)
     if plot is not None:
-        from tbmpc_cli.ident.heatmap import plot_sweep
+        from tbmpc_cli.stages.figures import plot_sweep
 
         plot_sweep(result, plot)
     return SweepRun(sweep=result, chosen=chosen, model_path=model_path)
