@@ -45,7 +45,7 @@ is the common refinement of the summands' fans: G. Ziegler, *Lectures on
 Polytopes*, Prop. 7.12), hence θ(w) = max(0, max_F (n_Fᵀw − h_W(n_F)) / h_B(n_F))
 over the facets F of the Qhull hull of W's vertices ⊕ B's corners, with
 h_B(n) = Σ_j σ_j |n_j|. (The tests compare it with the HiGHS LP distance of
-:func:`tbmpc_cli.sets.mrpi.sum_of_hulls_distance`.) With d_(1) ≥ d_(2) ≥ … the
+:func:`tbmpc_cli.core.tube.sum_of_hulls_distance`.) With d_(1) ≥ d_(2) ≥ … the
 held-out distances and k = ⌊(1 − p) n⌋ misses allowed, θ = d_(k+1) (0 when at
 most k are positive): then at most k residuals have d > θ. W is finally built
 on all the data, a superset of every fold's, so the margin errs on the safe side.

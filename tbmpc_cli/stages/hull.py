@@ -118,7 +118,7 @@ def run_hull(
     warn: Callable[[str], None] | None = None,
 ) -> Disturbance:
     """``tbmpc hull``: W = conv of the model's residuals on the dataset (trimmed / inflated / calibrated
-    to a coverage), with its coverage report (:mod:`.coverage`; ``holdout``: datasets or logs counted
+    to a coverage), with its coverage report (:mod:`tbmpc_cli.ident.coverage`; ``holdout``: datasets or logs counted
     against W, never used for it), written to ``disturbance.json``."""
     ds = load_inputs(inputs, cfg, warn)
     model = load_model(model_path)

@@ -11,7 +11,7 @@ through :func:`tbmpc_cli.logs.reader.read_log` only:
    quaternion, a twist or an acceleration, or ``position[0..2]``), *velocity* (``vx, vy, vz``,
    ``velocity[0..2]``, TwistStamped), *attitude* (a 4-array ``q``, w first), *command*
    (Twist, TwistStamped, or a topic named like a command or setpoint, :data:`COMMAND_NAME`);
-3. **frame and up axis**, and **command signs**, from the motion (:mod:`.inspect_motion`);
+3. **frame and up axis**, and **command signs**, from the motion (:mod:`tbmpc_cli.logs.inspect_motion`);
 4. the suggested ``log:`` section (:func:`log_section`, rendered by :func:`render_log_yaml`).
 
 With several logs each is inspected and the first whose frame and command are found gives

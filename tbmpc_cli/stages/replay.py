@@ -1,11 +1,11 @@
 """``tbmpc replay``: ingest a validation log, rebuild or read the nominal trajectory, run the
-four checks (:mod:`.checks`), write ``replay.json`` and the figures.
+four checks (:mod:`tbmpc_cli.replay.checks`), write ``replay.json`` and the figures.
 
 ``replay.json`` (schema ``tbmpc.replay/1``) holds the four sections of docs/design.md §2
 (``disturbance``, ``tube``, ``state_constraints``, ``input_constraints``), the
 ``tolerance``, the ``log``, the ``axes``, ``nominal`` (its source and, when the log
 has it, the largest difference between the logged and the rebuilt nominal
-trajectory), and ``series``: per axis the arrays of :class:`.data.AxisTrace`, so
+trajectory), and ``series``: per axis the arrays of :class:`tbmpc_cli.replay.data.AxisTrace`, so
 that figures and reports are redrawn from the file alone. ``coverage``: the observed
 fraction of the flight's residuals outside W next to the fraction ``tbmpc hull``
 predicted for it (the disturbance.json the controller was made from, found through
@@ -96,7 +96,7 @@ def _decode(raw, topic: str) -> tuple[np.ndarray, list[Any]]:
 
 def nominal_on_grid(log: Path, ds: Dataset, art: TubeDesign, axes: tuple[str, ...],
                     warn: Warn = None) -> tuple[Nominal, float | None]:
-    """The nominal trajectory on the dataset grid, logged or rebuilt (:mod:`.nominal`). Logged rows
+    """The nominal trajectory on the dataset grid, logged or rebuilt (:mod:`tbmpc_cli.replay.nominal`). Logged rows
     with NaN or Inf leave their grid steps uncontrolled (a warning says how many)."""
     src = ds.meta["sources"][0]
     t0_ns = int(src["grid_start_ns"])
