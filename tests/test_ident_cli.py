@@ -86,7 +86,7 @@ def test_sweep_then_hull_then_sets(data: Path, tmp_path: Path) -> None:
     r = run("hull", data / "dataset.npz", "--model", model, "--config", CONFIG, "--out", dist)
     assert r.exit_code == 0, r.output
     assert "bounding box" in r.output
-    W = load_disturbance(dist)
+    W = load_disturbance(dist).W
     stated = re.search(r"W = conv of \d+ residuals \(\d+ recorded\): (\d+) vertices, (\d+) facets", r.output)
     assert stated, r.output  # the file holds the hull the command described
     assert W.vertices.shape == (int(stated[1]), 3) and W.H.shape == (int(stated[2]), 3) and len(W.vertices) >= 4

@@ -211,7 +211,7 @@ def test_hull_holdout_counts_equal_an_independent_count(tmp_path: Path) -> None:
     # point location over its vertices, and by LP for the residuals it puts outside
     Wh = _residuals(held, model)
     assert h["n"] == len(Wh) == 2 * int(held.pair_mask().sum())
-    W = load_disturbance(out)
+    W = load_disturbance(out).W
     out_W = Delaunay(W.vertices).find_simplex(Wh) < 0
     assert h["outside"] == int(out_W.sum()) and not any(in_hull_lp(w, W.vertices) for w in Wh[out_W])
     train = _residuals(ident, model)

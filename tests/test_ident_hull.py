@@ -102,7 +102,7 @@ def test_disturbance_json_round_trip_and_refusals(tmp_path, cloud: np.ndarray) -
     doc = json.loads(p.read_text())
     assert doc["schema"] == "tbmpc.disturbance/1" and doc["n_points"] == 5000
     assert {"H", "h", "vertices"} <= set(doc["W"])
-    W = load_disturbance(p)
+    W = load_disturbance(p).W
     np.testing.assert_allclose(W.support(DIRS), d.W.support(DIRS), rtol=1e-15, atol=0)
     # tampering is refused (checksum), a wrong schema is refused, a hand-written box is accepted
     doc["W"]["h"][0] *= 2
@@ -115,7 +115,7 @@ def test_disturbance_json_round_trip_and_refusals(tmp_path, cloud: np.ndarray) -
     box = Polytope.from_box([-1e-3, -1e-2, -1e-2], [1e-3, 1e-2, 1e-2])
     hand = {"schema": "tbmpc.disturbance/1", "n_points": 0, "W": {"H": box.H.tolist(), "h": box.h.tolist()}}
     p.write_text(json.dumps(hand))
-    assert load_disturbance(p).support(np.array([0, 1.0, 0])) == pytest.approx(1e-2)
+    assert load_disturbance(p).W.support(np.array([0, 1.0, 0])) == pytest.approx(1e-2)
     hand["W"] = {"H": [[1.0, 0.0]], "h": [1.0]}
     p.write_text(json.dumps(hand))
     with pytest.raises(TbmpcError, match="key 'W'.*'H'"):

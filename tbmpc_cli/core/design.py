@@ -111,6 +111,8 @@ class TubeDesign:
     #: the slack condition (8) requires of every row
     margin: float = 0.0
     timings: dict[str, float] = field(default_factory=dict)
+    #: the provenance recorded in the file it was loaded from (``inputs``: path and sha256), else empty
+    inputs: list[dict[str, Any]] = field(default_factory=list, compare=False, repr=False)
     # ------------------------------------------------ the online law (controller.json)
     axes: tuple[str, ...] = ("x", "y")
     #: "tracking" (Limon et al. 2010) or "paper" (QP (10) with λ X̄f(0) ⊕ {X_r})

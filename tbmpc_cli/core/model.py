@@ -23,6 +23,8 @@ class LinearModel:
     n_samples: int = 0
     residual_rms: np.ndarray | None = None  # (3,)
     extra: dict[str, Any] = field(default_factory=dict)
+    #: the provenance recorded in the file it was loaded from (``inputs``: path and sha256), else empty
+    inputs: list[dict[str, Any]] = field(default_factory=list, compare=False, repr=False)
 
     def payload(self) -> dict[str, Any]:
         doc: dict[str, Any] = {"tau": self.tau, "A": self.A, "B": self.B.reshape(3, 1), "n_samples": self.n_samples}

@@ -124,6 +124,12 @@ def _solver(doc: Artifact) -> SolverSettings:
     return SolverSettings(**kwargs)
 
 
+def recorded_inputs(art: Artifact) -> list[dict[str, Any]]:
+    """The provenance an artifact records (``inputs``: path and sha256 of what it was made from)."""
+    raw = art.get("inputs")
+    return [i for i in raw if isinstance(i, dict)] if isinstance(raw, list) else []
+
+
 def design_from(art: Artifact, with_law: bool, error: Callable[[str], TbmpcError] = ArtifactError) -> TubeDesign:
     """The design of a loaded ``sets.json`` / ``controller.json`` (``with_law``), checked by
     :func:`verify_design`; every problem names the file and the key."""
@@ -168,6 +174,7 @@ def design_from(art: Artifact, with_law: bool, error: Callable[[str], TbmpcError
         condition8=[r for r in rows if isinstance(r, dict)] if isinstance(rows, list) else [],
         margin=art.number("condition8_margin") if "condition8_margin" in art else 0.0,
         timings=dict(art.doc.get("timings") or {}),
+        inputs=recorded_inputs(art),
         **law,
     )
     verify_design(d, str(art.path), error)

@@ -18,7 +18,7 @@ import numpy as np
 from tbmpc_cli.controller import ControllerError
 from tbmpc_cli.controller.settings import controller_design
 from tbmpc_cli.controller.codegen import c_sources
-from tbmpc_cli.core.artifacts import Artifact, atomic_path, load_json_artifact, write_json_artifact
+from tbmpc_cli.core.artifacts import atomic_path, load_json_artifact, write_json_artifact
 from tbmpc_cli.core.config import Config
 from tbmpc_cli.core.design import TubeDesign
 from tbmpc_cli.core.errors import DesignError, TbmpcError
@@ -41,12 +41,8 @@ def save_controller(path: str | Path, d: TubeDesign, inputs: Sequence[str | Path
 
 
 def load_controller(path: str | Path) -> TubeDesign:
-    """Load and check ``controller.json``; every problem is a :class:`ControllerError` naming file and key."""
-    return read_controller(path)[0]
-
-
-def read_controller(path: str | Path) -> tuple[TubeDesign, Artifact]:
-    """:func:`load_controller` with the file's frame (its recorded ``inputs``), from one read."""
+    """Load and check ``controller.json`` (``inputs``: its provenance); every problem is a
+    :class:`ControllerError` naming file and key."""
     try:
         doc = load_json_artifact(path, [SCHEMA, *OLD_SCHEMAS])
         if doc.schema in OLD_SCHEMAS:
@@ -55,7 +51,7 @@ def read_controller(path: str | Path) -> tuple[TubeDesign, Artifact]:
                                   "export the controller again (tbmpc export) from a sets.json of this version")
         if "checksum" not in doc:
             raise ControllerError(f"{path}: missing key 'checksum'; a controller must be written by tbmpc export")
-        return design_from(doc, with_law=True), doc
+        return design_from(doc, with_law=True)
     except ControllerError:
         raise
     except TbmpcError as err:  # ArtifactError / SetsError of the frame: already names file and key

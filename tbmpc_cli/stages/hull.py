@@ -14,6 +14,7 @@ Minimal hand-written form (e.g. a box)::
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
@@ -25,6 +26,7 @@ from tbmpc_cli.ident.coverage import disturbance_set
 from tbmpc_cli.ident.errors import IdentError
 from tbmpc_cli.ident.hull import Disturbance
 from tbmpc_cli.ident.sweep import HullOptions
+from tbmpc_cli.stages.design_file import recorded_inputs
 from tbmpc_cli.stages.identify import load_model
 from tbmpc_cli.stages.inputs import hull_options, load_inputs, provenance, select_axes
 
@@ -41,13 +43,21 @@ def save_disturbance(
     write_json_artifact(path, SCHEMA, payload, inputs)
 
 
-def load_disturbance(path: str | Path) -> Polytope:
-    """W from ``disturbance.json``; bounded, 3-dimensional, containing its vertices (else error naming the key)."""
-    return read_disturbance(path)[0]
+@dataclass
+class DisturbanceFile:
+    """``disturbance.json`` as loaded: W, and the checked document (``n_points``, the hull report with
+    its ``coverage``, the recorded ``inputs``)."""
+
+    W: Polytope
+    doc: Artifact
+
+    @property
+    def inputs(self) -> list[dict[str, Any]]:
+        return recorded_inputs(self.doc)
 
 
-def read_disturbance(path: str | Path) -> tuple[Polytope, Artifact]:
-    """:func:`load_disturbance` with the file's frame (``n_points``, ``coverage``, the recorded ``inputs``), from one read."""
+def load_disturbance(path: str | Path) -> DisturbanceFile:
+    """``disturbance.json``: W bounded, 3-dimensional, containing its vertices (else an error naming the key)."""
     art = load_json_artifact(path, SCHEMA)
     raw = art.mapping("W")
     W = Polytope.from_dict(raw, where=f"{art.path}: key 'W'", dim=3)
@@ -55,7 +65,7 @@ def read_disturbance(path: str | Path) -> tuple[Polytope, Artifact]:
         raise IdentError(f"{art.path}: key 'W': more than {MAX_FACETS} rows or vertices; not a disturbance set of tbmpc")
     if W.vertices is None and not W.is_bounded():
         raise IdentError(f"{art.path}: key 'W': the polytope is unbounded; W must be a bounded set (regenerate it with `tbmpc hull`)")
-    return W, art
+    return DisturbanceFile(W, art)
 
 
 def stated_coverage(artifact: str | Path, depth: int = 3) -> tuple[dict[str, Any], Path] | None:
@@ -69,7 +79,7 @@ def stated_coverage(artifact: str | Path, depth: int = 3) -> tuple[dict[str, Any
     path = Path(artifact)
     try:  # disturbance.json through its loader; any other artifact only for its frame's provenance
         schema = _tbmpc_schema(path)
-        art = read_disturbance(path)[1] if schema == SCHEMA else load_json_artifact(path, schema)
+        art = load_disturbance(path).doc if schema == SCHEMA else load_json_artifact(path, schema)
     except (TbmpcError, OSError, ValueError):
         return None
     if art.get("schema") == SCHEMA:

@@ -18,9 +18,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Callable, Sequence
 
-from tbmpc_cli.core.artifacts import Artifact, load_json_artifact, write_json_artifact
+from tbmpc_cli.core.artifacts import load_json_artifact, write_json_artifact
 from tbmpc_cli.core.config import Config
 from tbmpc_cli.core.model import LinearModel
+from tbmpc_cli.stages.design_file import recorded_inputs
 from tbmpc_cli.ident.identify import Identification, identify
 from tbmpc_cli.stages.inputs import load_inputs, provenance, select_axes
 
@@ -32,11 +33,7 @@ def save_model(path: str | Path, model: LinearModel, inputs: Sequence[str | Path
 
 
 def load_model(path: str | Path) -> LinearModel:
-    return read_model(path)[0]
-
-
-def read_model(path: str | Path) -> tuple[LinearModel, Artifact]:
-    """:func:`load_model` with the file's frame (its recorded ``inputs``), from one read."""
+    """``model.json``'s model, with the provenance it records (``inputs``)."""
     art = load_json_artifact(path, SCHEMA)
     A = art.array("A", (3, 3))
     B = art.array("B")
@@ -50,8 +47,9 @@ def read_model(path: str | Path) -> tuple[LinearModel, Artifact]:
         B=B.reshape(3, 1),
         n_samples=art.integer("n_samples", minimum=0) if "n_samples" in art else 0,
         residual_rms=rms,
+        inputs=recorded_inputs(art),
         **opt,
-    ), art
+    )
 
 
 def run_identify(

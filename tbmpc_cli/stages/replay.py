@@ -49,7 +49,6 @@ from tbmpc_cli.replay.nominal import (
     align,
     heading_frame,
     logged_nominal,
-    phase_starts,
     rebuild_nominal,
 )
 

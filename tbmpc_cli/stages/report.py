@@ -50,11 +50,11 @@ from tbmpc_cli.replay.errors import ReplayError
 from tbmpc_cli.report import ReportError
 from tbmpc_cli.report.compose import FIGURE_CAPTIONS, Build, Wording, compose, terminal_sets_figure
 from tbmpc_cli.report.document import Image, render_html, render_markdown
-from tbmpc_cli.stages.export import read_controller
-from tbmpc_cli.stages.hull import read_disturbance
-from tbmpc_cli.stages.identify import read_model
+from tbmpc_cli.stages.export import load_controller
+from tbmpc_cli.stages.hull import load_disturbance
+from tbmpc_cli.stages.identify import load_model
 from tbmpc_cli.stages.replay import figure_names, load_replay
-from tbmpc_cli.stages.sets import read_sets
+from tbmpc_cli.stages.sets import load_sets
 from tbmpc_cli.stages.sweep import load_sweep
 
 MAX_IMAGE_BYTES = 32 << 20
@@ -70,18 +70,18 @@ WORDING = Wording(
 )
 
 
-def _read_sweep(path: Path) -> tuple[Artifact, Artifact]:
-    art = load_sweep(path)
-    return art, art
-
-
-#: the optional JSON artifacts, each read once by its stage's loader: (the loaded object, the file's frame)
-OPTIONAL_JSON: dict[str, Callable[[Path], tuple[Any, Artifact]]] = {
-    "model.json": read_model,
-    "sweep.json": _read_sweep,
-    "disturbance.json": read_disturbance,
-    "controller.json": read_controller,
+#: the optional JSON artifacts, each read once by its stage's loader
+OPTIONAL_JSON: dict[str, Callable[[Path], Any]] = {
+    "model.json": load_model,
+    "sweep.json": load_sweep,
+    "disturbance.json": load_disturbance,
+    "controller.json": load_controller,
 }
+
+
+def _inputs(loaded: Any) -> Any:
+    """The provenance a loaded artifact records (``inputs``)."""
+    return loaded.get("inputs") if isinstance(loaded, Artifact) else loaded.inputs
 
 
 @dataclass
@@ -152,11 +152,11 @@ def read_build(folder: str | Path, figures: str | Path | None = None, *, redraw:
     if not root.is_dir():
         raise ReportError(f"{root}: not a directory; give the build directory (with sets.json and replay.json)")
     replay_path = root / "replay.json"
-    loaded: dict[str, tuple[Any, Artifact]] = {}
+    loaded: dict[str, Any] = {}
     if redraw:  # the flight's arrays and the design they are drawn with
         replay = _required(replay_path, load_replay, "tbmpc replay")
-        loaded["controller.json"] = _required(root / "controller.json", read_controller, "tbmpc export")
-    sets, sets_doc = _required(root / "sets.json", read_sets, "tbmpc sets")
+        loaded["controller.json"] = _required(root / "controller.json", load_controller, "tbmpc export")
+    sets = _required(root / "sets.json", load_sets, "tbmpc sets")
     if not redraw:
         replay = (_required(replay_path, lambda p: load_replay(p, series=False), "tbmpc replay")
                   if replay_path.exists() or replay_path.is_symlink() else None)
@@ -174,21 +174,20 @@ def read_build(folder: str | Path, figures: str | Path | None = None, *, redraw:
             loaded[name] = read(p)
         except TbmpcError as err:
             b.missing[name] = f"unreadable: {err}"
-    obj = {name: got[0] for name, got in loaded.items()}
-    b.model, b.sweep, b.controller = obj.get("model.json"), obj.get("sweep.json"), obj.get("controller.json")
-    b.disturbance = loaded["disturbance.json"][1] if "disturbance.json" in loaded else None
+    b.model, b.sweep, b.controller = loaded.get("model.json"), loaded.get("sweep.json"), loaded.get("controller.json")
+    b.disturbance = loaded["disturbance.json"].doc if "disturbance.json" in loaded else None
     fig_dir = Path(figures) if figures is not None else root / "figures"
     if redraw:
         from tbmpc_cli.stages.figures import draw_figures
 
         draw_figures(replay.traces, b.controller, fig_dir)
     _find_images(b, root, fig_dir, default=figures is None)
-    b.stale = _stale(root, "sets.json", sets_doc.get("inputs"))
+    b.stale = _stale(root, "sets.json", sets.inputs)
     if replay is not None:
         b.stale += _stale(root, "replay.json", replay.inputs)
     for name in OPTIONAL_JSON:
         if name in loaded:
-            b.stale += _stale(root, name, loaded[name][1].get("inputs"))
+            b.stale += _stale(root, name, _inputs(loaded[name]))
     return b
 
 

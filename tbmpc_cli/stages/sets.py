@@ -12,13 +12,13 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Sequence
 
-from tbmpc_cli.core.artifacts import Artifact, load_json_artifact, sha256_file, write_json_artifact
+from tbmpc_cli.core.artifacts import load_json_artifact, sha256_file, write_json_artifact
 from tbmpc_cli.core.config import Config
 from tbmpc_cli.core.design import TubeDesign
 from tbmpc_cli.core.errors import SetsError
 from tbmpc_cli.sets.design import design_sets
 from tbmpc_cli.stages.design_file import design_from, design_payload
-from tbmpc_cli.stages.hull import read_disturbance
+from tbmpc_cli.stages.hull import load_disturbance
 from tbmpc_cli.stages.identify import load_model
 
 SCHEMA = "tbmpc.sets/2"
@@ -32,17 +32,12 @@ def save_sets(path: str | Path, d: TubeDesign, inputs: Sequence[str | Path] = ()
 
 
 def load_sets(path: str | Path) -> TubeDesign:
-    """Load ``sets.json`` and re-verify its design (module docstring)."""
-    return read_sets(path)[0]
-
-
-def read_sets(path: str | Path) -> tuple[TubeDesign, Artifact]:
-    """:func:`load_sets` with the file's frame (its recorded ``inputs``), from one read."""
+    """Load ``sets.json`` and re-verify its design (module docstring); ``inputs`` is its provenance."""
     art = load_json_artifact(path, [SCHEMA, *OLD_SCHEMAS])
     if art.schema in OLD_SCHEMAS:
         raise SetsError(f"{art.path}: schema '{art.schema}' was written by an earlier tbmpc ({OLD_SCHEMAS[art.schema]}); "
                         f"this version reads '{SCHEMA}': rerun tbmpc sets")
-    return design_from(art, with_law=False, error=SetsError), art
+    return design_from(art, with_law=False, error=SetsError)
 
 
 def _require_same_model(model_path: str | Path, disturbance_path: str | Path, recorded_inputs: Any) -> None:
@@ -65,8 +60,9 @@ def run_sets(model_path: str | Path, disturbance_path: str | Path, cfg: Config, 
     model = load_model(model_path)
     if abs(model.tau - cfg.tau) > 1e-12:
         raise SetsError(f"{model_path}: key 'tau' is {model.tau:g} s but the config's tau is {cfg.tau:g} s; re-identify")
-    W, doc = read_disturbance(disturbance_path)
-    _require_same_model(model_path, disturbance_path, doc.get("inputs"))
+    dist = load_disturbance(disturbance_path)
+    W = dist.W
+    _require_same_model(model_path, disturbance_path, dist.inputs)
     design = design_sets(model, W, cfg.controller, cfg.constraints, cfg.sets)
     inputs = [model_path, disturbance_path] + ([cfg.path] if cfg.path else [])
     save_sets(out_path, design, inputs)
