@@ -8,7 +8,7 @@ import html
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -103,9 +103,9 @@ def mime(path: Path) -> str:
     return "image/svg+xml" if path.suffix == ".svg" else "image/png"
 
 
-def render_html(blocks: Sequence[Block]) -> str:
-    """A self-contained HTML page: the images (already located and checked by the report stage)
-    embedded as base64 ``data:`` URIs (PNG or SVG)."""
+def render_html(blocks: Sequence[Block], images: Mapping[Path, bytes]) -> str:
+    """A self-contained HTML page: the images embedded as base64 ``data:`` URIs (PNG or SVG), their
+    bytes in ``images`` by the blocks' paths (read by the report stage, which located and checked them)."""
     e = html.escape
     title = next((b.text for b in blocks if isinstance(b, Heading)), "TBMPC report")
     parts = [f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{e(title)}</title>"
@@ -120,7 +120,7 @@ def render_html(blocks: Sequence[Block]) -> str:
             body = "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in row) + "</tr>" for row in blk.rows)
             parts.append(f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>")
         elif isinstance(blk, Image):
-            data = base64.b64encode(blk.path.read_bytes()).decode("ascii")
+            data = base64.b64encode(images[blk.path]).decode("ascii")
             parts.append(f"<figure><img alt=\"{e(blk.caption)}\" src=\"data:{mime(blk.path)};base64,{data}\">"
                          f"<figcaption>{e(blk.caption)}</figcaption></figure>")
     parts.append("</body></html>\n")

@@ -31,7 +31,6 @@ now in the directory) is stated too.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -260,9 +259,9 @@ def write_report(build_dir: str | Path, out: str | Path | None = None, html_out:
             raise ReportError(f"{fig_path}: cannot write the figure ({describe_os_error(err)})") from err
         texts = {md_path: md_text}
         if html_path is not None:  # the page embeds the figure from its temporary file
-            texts[html_path] = render_html([dataclasses.replace(blk, path=tmps[0])
-                                            if isinstance(blk, Image) and blk.path == fig_path else blk
-                                            for blk in blocks])
+            images = {blk.path: (tmps[0] if blk.path == fig_path else blk.path).read_bytes()
+                      for blk in blocks if isinstance(blk, Image)}  # the figure from its temporary file
+            texts[html_path] = render_html(blocks, images)
         for path, tmp in zip(pages, tmps[1:]):
             try:
                 tmp.write_text(texts[path], encoding="utf-8")
