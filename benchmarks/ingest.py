@@ -35,6 +35,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
 
+from logs_helpers import CFG  # noqa: E402  (the ingest tests' config: tests/logs_helpers.py)
 from logs_synth import synth_record  # noqa: E402  (tests/logs_synth.py: analytic trajectory, known truth)
 from tbmpc_cli.core.config import parse_config  # noqa: E402
 from tbmpc_cli.logs.extract import extract_command, extract_pose  # noqa: E402
@@ -42,15 +43,6 @@ from tbmpc_cli.stages.ingest import ingest_logs  # noqa: E402
 from tbmpc_cli.logs.reader import read_log  # noqa: E402
 from tbmpc_cli.logs.writer import ExtraTopic, write_flight  # noqa: E402
 
-CFG = """
-name: bench
-tau: 0.05
-log:
-  pose: {topic: /vrpn_client_node/ardrone/pose, up_axis: z}
-  command: {topic: /cmd_vel, x: linear.x, y: linear.y, scale: 1.0}
-controller: {K: [-0.5, -0.4, -1.0], N: 30, Q: [0.8, 1.2, 1.0], R: 5.0}
-constraints: {position: [-0.6, 1.8], velocity: 1.0, angle: 0.3, input: 0.56}
-"""
 W, H = 640, 360
 
 

@@ -14,6 +14,8 @@ Usage: .venv/bin/python benchmarks/sets.py [LOG_OR_DATASET ...]
 
 from __future__ import annotations
 
+import argparse
+
 import os
 import platform
 import subprocess
@@ -73,8 +75,10 @@ def moas_unpruned(AK: np.ndarray, C: np.ndarray, c: np.ndarray, max_iter: int = 
 
 
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("logs", nargs="*", type=Path, help="logs or datasets for W (default: data/*.mcap)")
     cfg = load_config(CONFIG)
-    logs = [Path(p) for p in sys.argv[1:]] or sorted((ROOT / "data").glob("*.mcap"))
+    logs = ap.parse_args().logs or sorted((ROOT / "data").glob("*.mcap"))
     if not logs:
         sys.exit("no sample logs in data/ (make data) and none given")
     cpu = next((ln.split(":", 1)[1].strip() for ln in Path("/proc/cpuinfo").read_text().splitlines()
