@@ -4,7 +4,7 @@
 The commands run in-process on the artifacts of the real stages
 (:func:`robustness_helpers.pristine_build`), each writing into a fresh folder.
 (Progress bars — ingest, sweep-alpha-beta, simulate — draw only on a TTY
-(``Output.progress``); they are checked by reading the code, not here.)
+(``Output.progress``); here only the bar itself is checked: the fraction done fills it.)
 """
 
 from __future__ import annotations
@@ -229,3 +229,27 @@ def test_interrupt_while_writing_keeps_the_old_artifact(tmp_path: Path, monkeypa
     assert r.stderr.strip().splitlines() == ["interrupted; earlier artifacts are untouched"]
     assert out.read_bytes() == before
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_progress_bar_is_full_when_the_fraction_done_reaches_one(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The bar takes the progress protocol's fraction (0..1, as the sweep reports its rows) and is
+    full at 1.0; disabled, it gives no callback."""
+    import rich.progress
+
+    from tbmpc_cli.stages.progress import progress_bar
+
+    seen: list[list[float]] = []
+    stop = rich.progress.Progress.stop
+    monkeypatch.setattr(rich.progress.Progress, "stop",
+                        lambda self: (seen.append([t.percentage for t in self.tasks]), stop(self))[1])
+    with progress_bar("sweep", False) as none:
+        assert none is None
+    with progress_bar("sweep", True) as progress:
+        assert progress is not None
+        for done in (1 / 3, 2 / 3):
+            progress(done)
+    assert seen[-1] == [pytest.approx(200 / 3)]
+    with progress_bar("sweep", True) as progress:
+        for done in (1 / 3, 2 / 3, 1.0):
+            progress(done)
+    assert seen[-1] == [100.0]

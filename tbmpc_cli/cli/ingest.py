@@ -34,8 +34,8 @@ def ingest_cmd(
     guard_outputs([out_file(out_path, "--out", ".npz", "the dataset"),
                    out_file(json_path(out_path), "--out", ".json", "the dataset's description")], [config, *logs])
     cfg = load_config(config)
-    with progress_bar("reading logs", 1.0, out.progress) as bar:
-        ds = ingest_logs(logs, cfg, recover=recover, progress=bar.set if bar else None, on_warning=out.warn,
+    with progress_bar("reading logs", out.progress) as progress:
+        ds = ingest_logs(logs, cfg, recover=recover, progress=progress, on_warning=out.warn,
                          estimate_delay=estimate_delay)
     save_dataset(out_path, ds, inputs=[config, *logs])
     c = ds.meta["counts"]

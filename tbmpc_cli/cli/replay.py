@@ -71,9 +71,9 @@ def replay_cmd(
     fmt = "svg" if svg else "png"
     guard_outputs([out_file(out_path, "--out", ".json", "replay.json"),
                    out_dir(figures, "--figures", "the figures", files=figure_names(fmt))], [log, controller, config])
-    with progress_bar("reading the log", 1.0, out.progress) as bar:
+    with progress_bar("reading the log", out.progress) as progress:
         result = run_replay(log, controller, load_config(config), out_path, figures=figures,
-                            fmt=fmt, on_warning=out.warn, progress=bar.set if bar else None)
+                            fmt=fmt, on_warning=out.warn, progress=progress)
     out.result({"out": str(out_path), **result.summary()}, _human(result, out_path))
     if not result.ok:
         failed = [n for n in SECTIONS if not result.sections[n].ok]

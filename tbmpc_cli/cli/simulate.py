@@ -56,8 +56,7 @@ def simulate_cmd(
         from tbmpc_cli.controller.policy import TubePolicy
 
         policy = TubePolicy(load_controller(controller), source=str(controller))
-    with progress_bar("simulating", 1.0, out.progress) as bar:
-        progress = bar.set if bar else None
+    with progress_bar("simulating", out.progress) as progress:
         s = simulate_to_log(cfg, scenario, seed, duration, out_path, fmt=fmt, storage=storage, yaw=yaw,
                             policy=policy, progress=progress)
     zone = "inside" if s.get("inside_flight_zone", True) else "OUTSIDE"

@@ -79,9 +79,8 @@ def sweep_cmd(
         inflate=parse_margin(inflate),
         warn=out.warn,
     )
-    n = len(alphas or cfg.identification.sweep.grid("alpha")) * len(betas or cfg.identification.sweep.grid("beta"))
-    with progress_bar("sweep", n, out.progress) as bar:
-        run = run_sweep(inputs, cfg, out_path, progress=bar.advance if bar else None, **kwargs)
+    with progress_bar("sweep", out.progress) as progress:
+        run = run_sweep(inputs, cfg, out_path, progress=progress, **kwargs)
     summary = {"out": str(out_path), "model": str(run.model_path), **{k: v for k, v in run.sweep.payload().items() if k != "cells"}}
     summary["chosen"] = run.chosen.summary()
     out.result(summary, _human(run, out_path, plot))

@@ -88,8 +88,8 @@ def _ingest(c: Context) -> str:
     from tbmpc_cli.stages.ingest import save_dataset
     from tbmpc_cli.stages.ingest import ingest_logs
 
-    with progress_bar("reading logs", 1.0, c.progress) as bar:
-        ds = ingest_logs(c.logs, c.cfg, on_warning=c.warn, progress=bar.set if bar else None)
+    with progress_bar("reading logs", c.progress) as progress:
+        ds = ingest_logs(c.logs, c.cfg, on_warning=c.warn, progress=progress)
     save_dataset(c.p("dataset.npz"), ds, inputs=c.logs)
     return f"{len(ds.t)} samples, {int(ds.valid.sum())} valid, from {len(c.logs)} log(s)"
 
@@ -97,10 +97,9 @@ def _ingest(c: Context) -> str:
 def _sweep(c: Context) -> str:
     from tbmpc_cli.stages.sweep import run_sweep
 
-    sweep = c.cfg.identification.sweep
-    with progress_bar("sweep", len(sweep.grid("alpha")) * len(sweep.grid("beta")), c.progress) as bar:
+    with progress_bar("sweep", c.progress) as progress:
         r = run_sweep([c.p("dataset.npz")], c.cfg, c.p("sweep.json"), model_out=c.p("model.json"),
-                      plot=c.p("heatmap.png"), jobs=c.cfg.run.jobs, warn=c.warn, progress=bar.advance if bar else None)
+                      plot=c.p("heatmap.png"), jobs=c.cfg.run.jobs, warn=c.warn, progress=progress)
     m = r.chosen.model
     return f"alpha = {m.alpha:.4g}, beta = {m.beta:.4g} chosen of {len(r.sweep.cells)} cells"
 
@@ -148,9 +147,9 @@ def _simulate(c: Context) -> str:
     from tbmpc_cli.stages.simulate import simulate_to_log
 
     v = c.cfg.run.validation
-    with progress_bar("simulating", 1.0, c.progress) as bar:
+    with progress_bar("simulating", c.progress) as progress:
         s = simulate_to_log(c.cfg, "validation", v.seed, v.duration, c.validation_log,
-                            policy=TubePolicy(load_controller(c.p("controller.json")), source=str(c.p("controller.json"))), progress=bar.set if bar else None)
+                            policy=TubePolicy(load_controller(c.p("controller.json")), source=str(c.p("controller.json"))), progress=progress)
     return f"validation flight, seed {v.seed}, {v.duration:g} s" + (f": {s['summary']}" if "summary" in s else "")
 
 
