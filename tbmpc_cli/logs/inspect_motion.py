@@ -94,6 +94,18 @@ class Motion:
 
 
 @dataclass
+class Grid:
+    """The motion on the grid under one candidate: heading-frame tilts and accelerations."""
+
+    t: np.ndarray
+    tilt: np.ndarray  # (n, 2)
+    acc: np.ndarray  # (n, 2)
+    speed: np.ndarray  # (n,) horizontal
+    vz: np.ndarray
+    cos_tilt: np.ndarray
+
+
+@dataclass
 class FrameScore:
     candidate: Candidate
     corr: tuple[float, float]
@@ -103,6 +115,8 @@ class FrameScore:
     vertical_rms: float
     horizontal_rms: float
     rejected: str = ""
+    #: the motion on the grid under this candidate (the command correlations use the chosen one's)
+    grid: Optional[Grid] = field(default=None, repr=False, compare=False)
 
     @property
     def score(self) -> float:
@@ -116,15 +130,15 @@ class FrameScore:
 
 
 @dataclass
-class Grid:
-    """The motion on the grid under one candidate: heading-frame tilts and accelerations."""
+class RawGrid:
+    """What every candidate shares: the velocity and acceleration (n, 3) and the attitude (n, 4:
+    x, y, z, w) on the grid in raw coordinates. ``M`` is linear (a signed permutation), so the
+    fits and the interpolation are made once, and each candidate rotates their results."""
 
     t: np.ndarray
-    tilt: np.ndarray  # (n, 2)
-    acc: np.ndarray  # (n, 2)
-    speed: np.ndarray  # (n,) horizontal
-    vz: np.ndarray
-    cos_tilt: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    q: np.ndarray
 
 
 def _corr(a: np.ndarray, b: np.ndarray) -> float:
@@ -144,28 +158,34 @@ def grid_times(m: Motion) -> np.ndarray:
     return start + GRID_DT * np.arange(int((end - start) / GRID_DT) + 1)
 
 
-def on_grid(m: Motion, c: Candidate, tg: np.ndarray) -> Grid:
-    """Heading-frame tilts and accelerations on ``tg`` under candidate ``c`` (module docstring)."""
-    p = m.p @ c.M.T
+def raw_grid(m: Motion, tg: np.ndarray) -> RawGrid:
+    """The motion at the grid times ``tg`` in raw coordinates (:class:`RawGrid`, module docstring)."""
     if m.v is not None and m.t_v is not None:
-        vw = np.stack([np.interp(tg, m.t_v, (m.v @ c.M.T)[:, i]) for i in range(3)], axis=1)
+        v = np.stack([np.interp(tg, m.t_v, m.v[:, i]) for i in range(3)], axis=1)
     else:
-        _, vw, used = local_quadratic(m.t_p, p, tg, VELOCITY_HALF_WIDTH)
-        vw[used < 3] = np.nan
-    _, aw, _ = local_quadratic(tg, np.nan_to_num(vw), tg, ACCEL_HALF_WIDTH)
-    R = world_attitude(nlerp(m.q, m.t_q, tg), c.M, c.B)
+        _, v, used = local_quadratic(m.t_p, m.p, tg, VELOCITY_HALF_WIDTH)
+        v[used < 3] = np.nan
+    _, a, _ = local_quadratic(tg, np.nan_to_num(v), tg, ACCEL_HALF_WIDTH)
+    return RawGrid(tg, v, a, nlerp(m.q, m.t_q, tg))
+
+
+def on_grid(raw: RawGrid, c: Candidate) -> Grid:
+    """Heading-frame tilts and accelerations on the grid under candidate ``c`` (module docstring)."""
+    vw, aw = raw.v @ c.M.T, raw.a @ c.M.T
+    R = world_attitude(raw.q, c.M, c.B)
     ah = rotate_to_heading(aw, yaw_of(R))
-    return Grid(tg, heading_tilts(R), ah[:, :2], np.hypot(vw[:, 0], vw[:, 1]), vw[:, 2],
+    return Grid(raw.t, heading_tilts(R), ah[:, :2], np.hypot(vw[:, 0], vw[:, 1]), vw[:, 2],
                 np.clip(R[:, 2, 2], -1.0, 1.0))
 
 
-def score_frame(m: Motion, c: Candidate, tg: np.ndarray) -> FrameScore:
-    g = on_grid(m, c, tg)
+def score_frame(raw: RawGrid, c: Candidate) -> FrameScore:
+    g = on_grid(raw, c)
     tilt = np.arccos(g.cos_tilt)
     rest = (g.speed < REST_SPEED) & (np.abs(g.vz) < REST_SPEED)
     corr = tuple(_corr(GRAVITY * np.tan(g.tilt[:, i]), g.acc[:, i]) for i in range(2))
     fs = FrameScore(c, corr, float(np.median(tilt)), float(np.median(tilt[rest])) if rest.sum() >= 5 else None,
-                    int(rest.sum()), float(np.sqrt(np.nanmean(g.vz ** 2))), float(np.sqrt(np.nanmean(g.speed ** 2))))
+                    int(rest.sum()), float(np.sqrt(np.nanmean(g.vz ** 2))), float(np.sqrt(np.nanmean(g.speed ** 2))),
+                    grid=g)
     if fs.median_tilt > MAX_TILT:
         fs.rejected = (f"the body z axis is {np.degrees(fs.median_tilt):.0f}° from this vertical (median): "
                        "not a hovering multirotor's attitude")
@@ -180,7 +200,8 @@ def choose_frame(m: Motion) -> tuple[Optional[FrameScore], list[FrameScore]]:
     tg = grid_times(m)
     if len(tg) == 0:
         return None, []
-    scores = [score_frame(m, c, tg) for c in CANDIDATES]
+    raw = raw_grid(m, tg)
+    scores = [score_frame(raw, c) for c in CANDIDATES]
     best = max(scores, key=lambda s: s.score)
     return (None if best.rejected else best), scores
 

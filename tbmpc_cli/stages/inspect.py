@@ -38,7 +38,7 @@ from tbmpc_cli.logs.errors import LogError
 from tbmpc_cli.logs.extract import POSE_FIELDS
 from tbmpc_cli.logs.fastdecode import decode_fixed
 from tbmpc_cli.logs.inspect_motion import (MIN_COMMAND_CORR, MIN_SUPPORT, FieldCorr, FrameScore, Motion,
-                                           assign_axes, choose_frame, command_correlations, grid_times, on_grid)
+                                           assign_axes, choose_frame, command_correlations)
 from tbmpc_cli.logs.reader import RawLog, TopicMessages, read_log
 from tbmpc_cli.logs.states import wxyz_to_xyzw
 
@@ -379,8 +379,8 @@ def _suggest(ins: LogInspection) -> None:
     fields = {(t.topic, f): (t.t, v) for t in cands for f, v in command_fields(t).items()}
     pick: dict[str, Optional[FieldCorr]] = {"x": None, "y": None}
     if fs is not None and fields:
-        grid = on_grid(motion, fs.candidate, grid_times(motion))
-        corrs = command_correlations(grid, fields)
+        assert fs.grid is not None
+        corrs = command_correlations(fs.grid, fields)
         pick = _pick_command(cands, corrs)
     ins.command = pick
     fx, fy = pick["x"], pick["y"]
