@@ -253,3 +253,17 @@ def test_vectorised_columns_equal_the_per_message_ones() -> None:
         assert set(cols) == set(fast.columns) and all(kinds[k] == "f" for k in cols)
         for k in cols:
             np.testing.assert_array_equal(cols[k], fast.columns[k])
+
+
+def test_write_config_is_guarded_by_the_stage_itself(tmp_path: Path) -> None:
+    """inspect_logs (no CLI guard in front) refuses the template it reads and a log, even with force."""
+    from tbmpc_cli.core.errors import TbmpcError
+    from tbmpc_cli.stages.inspect import DEFAULT_TEMPLATE, inspect_logs
+
+    template = tmp_path / "template.yaml"
+    template.write_text(Path(CFG).read_text())
+    for out, kwargs in ((template, {"template": template}), (DEFAULT_TEMPLATE, {})):
+        before = out.read_text()
+        with pytest.raises(TbmpcError, match="is the input"):
+            inspect_logs([SAMPLES[0]], write_config=out, force=True, **kwargs)
+        assert out.read_text() == before

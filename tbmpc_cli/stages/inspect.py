@@ -32,7 +32,7 @@ from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 
-from tbmpc_cli.core.artifacts import atomic_path
+from tbmpc_cli.core.artifacts import atomic_path, guard_outputs, out_file
 from tbmpc_cli.core.errors import ConfigError, TbmpcError
 from tbmpc_cli.logs.errors import LogError
 from tbmpc_cli.logs.extract import POSE_FIELDS
@@ -532,21 +532,13 @@ def starter_config(template: str | Path, section_yaml: str, logs: Sequence[str |
     return "\n".join(out) + "\n"
 
 
-def _check_output(out: Path, logs: Sequence[Path], force: bool) -> None:
-    """Refuse, before any log is read, a --write-config path that cannot or must not be written."""
-    where = f"--write-config {out}"
-    if out.suffix.lower() not in (".yaml", ".yml"):
-        raise InspectError(f"{where}: a pipeline config is written there, so the name must end in .yaml or .yml")
-    if any(out.resolve() == p.resolve() for p in logs):
-        raise InspectError(f"{where}: is one of the logs; give another path")
-    if out.exists() or out.is_symlink():
-        if not out.is_file():
-            raise InspectError(f"{where}: exists and is not a regular file; give another path")
-        if not force:
-            raise InspectError(f"{where}: exists; pass --force to replace it, or give another path")
-    blocker = next((q for q in out.parents if q.exists() and not q.is_dir()), None)
-    if blocker is not None:
-        raise InspectError(f"{where}: {blocker} is a file, not a folder; give another path")
+def _check_output(out: Path, inputs: Sequence[Path], force: bool) -> None:
+    """Refuse, before any log is read, a --write-config path that cannot or must not be written
+    (:func:`tbmpc_cli.core.artifacts.guard_outputs`: its suffix, one of the ``inputs``, not a regular
+    file, a parent that is a file), or an existing config without ``force``."""
+    guard_outputs([out_file(out, "--write-config", (".yaml", ".yml"), "a pipeline config")], inputs)
+    if out.exists() and not force:
+        raise InspectError(f"--write-config {out}: exists; pass --force to replace it, or give another path")
 
 
 def _name_of(paths: Sequence[Path]) -> str:
@@ -567,8 +559,9 @@ def inspect_logs(paths: Sequence[str | Path], *, template: str | Path | None = N
         raise InspectError("no log given; pass one or more .mcap/.ulg/.bag files or ROS 2 bag directories")
     logs = [Path(p) for p in paths]
     out_path = Path(write_config) if write_config is not None else None
+    tp = Path(template) if template is not None else DEFAULT_TEMPLATE
     if out_path is not None:
-        _check_output(out_path, logs, force)
+        _check_output(out_path, [*logs, tp], force)
     found = [inspect_log(p, recover=recover) for p in logs]
     lead = next((i for i in found if i.frame is not None and "command" in i.section and i.command.get("x")), found[0])
     if not ({"pose", "position"} & set(lead.section)):
@@ -585,7 +578,6 @@ def inspect_logs(paths: Sequence[str | Path], *, template: str | Path | None = N
     yaml_text = render_log_yaml(lead.section, _comments(lead))
     yaml_text = (f"# log section suggested by tbmpc inspect from {', '.join(str(p) for p in logs)}\n"
                  "# (more log keys: window, airborne, command.delay, ...: README, Bringing your own logs)\n" + yaml_text)
-    tp = Path(template) if template is not None else DEFAULT_TEMPLATE
     config_text = starter_config(tp, yaml_text, logs, _name_of(logs))
     try:
         cfg = parse_config(config_text, source=str(out_path or "<starter config>"))
