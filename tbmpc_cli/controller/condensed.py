@@ -96,7 +96,8 @@ class CondensedQP:
         passes; NaN fails every comparison."""
         v = np.concatenate((z[: self.ms], self.G @ z))
         slack = self.margin + tol
-        return bool(np.all(v >= lo - slack) and np.all(v <= hi + slack))
+        # the arrays' own .all() (the np.all wrapper costs a few µs per call on the step's path)
+        return bool((v >= lo - slack).all() and (v <= hi + slack).all())
 
     def terminal_input(self, z: np.ndarray, xN: np.ndarray, K: np.ndarray, r: float) -> float:
         """The terminal law at X̄_N: K (X̄_N − x̄_s) + ū_s (tracking, θ = z[N]) or K (X̄_N − X_r) (paper)."""

@@ -200,7 +200,7 @@ class TubeMPC:
         clipped = not (self._u_lo <= U <= self._u_hi)
         if clipped:
             U = min(max(U, self._u_lo), self._u_hi)
-        excess = max(0.0, float(np.max(self._ZH @ e - self._Zh)))
+        excess = max(0.0, float((self._ZH @ e - self._Zh).max()))
         self._x = self._A @ xb + self._B * ubar
         self._u = ubar
         self.steps += 1
@@ -277,6 +277,6 @@ def _state(x) -> np.ndarray:
         arr = np.asarray(x, dtype=float)
     except (TypeError, ValueError):
         raise ValueError("state must be 3 numbers [position, velocity, tilt]") from None
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+    if arr.shape != (3,) or not np.isfinite(arr).all():
         raise ValueError(f"state must be 3 finite numbers [position, velocity, tilt], got {x!r}")
     return arr

@@ -87,7 +87,7 @@ class DaqpSolver:
         t = time.perf_counter()
         z, _, flag, info = m.solve()
         dt = time.perf_counter() - t
-        return Solution(ok=flag in (1, 2), status=_DAQP_STATUS.get(int(flag), f"exit flag {flag}"),
+        return Solution(ok=flag in (1, 2), status=_DAQP_STATUS.get(int(flag)) or f"exit flag {flag}",
                         iterations=int(info["iterations"]), solve_time=dt, z=z)
 
 
