@@ -28,7 +28,6 @@ C code is generated for the default solver, DAQP, only (``controller.solver: daq
 
 from __future__ import annotations
 
-import inspect
 from importlib import resources
 from typing import TYPE_CHECKING
 
@@ -38,7 +37,7 @@ from tbmpc_cli.controller import ControllerError
 from tbmpc_cli.core.design import TubeDesign
 from tbmpc_cli.controller.condensed import CondensedQP, INF, condense_design
 from tbmpc_cli.controller.runtime import CHECK_TOL
-from tbmpc_cli.controller.solvers import DaqpSolver
+from tbmpc_cli.controller.solvers import DAQP_DUAL_TOL, DAQP_PRIMAL_TOL, DaqpSolver
 
 if TYPE_CHECKING:
     from importlib.resources.abc import Traversable
@@ -59,12 +58,6 @@ def _array(name: str, values: np.ndarray) -> str:
     flat = np.asarray(values, dtype=float).ravel()
     body = ",\n  ".join(", ".join(_hex(v) for v in flat[i : i + 4]) for i in range(0, len(flat), 4))
     return f"static const double {name}[{max(len(flat), 1)}] = {{\n  {body or '0.0'}\n}};\n"
-
-
-def _daqp_defaults() -> tuple[float, float]:
-    """primal_tol and dual_tol of the Python runtime's DAQP (:class:`DaqpSolver`'s defaults)."""
-    p = inspect.signature(DaqpSolver.__init__).parameters
-    return float(p["primal_tol"].default), float(p["dual_tol"].default)
 
 
 #: the nominal manoeuvre that orders DAQP's rows (:func:`daqp_rows`): far waypoint jumps across the
@@ -169,7 +162,6 @@ def data_header(art: TubeDesign, qp: CondensedQP) -> str:
         raise ControllerError("cannot write the C code: the QP's rows G are not the prediction the C plan check forms")
     rows, ends = daqp_rows(art, qp)
     order = np.concatenate([np.arange(qp.ms), qp.ms + rows])  # DAQP's row i is the QP's row order[i]
-    primal_tol, dual_tol = _daqp_defaults()
     r_lo, r_hi = art.waypoint_range
     axes = ", ".join(f'"{a}"' for a in art.axes)
     lines = [
@@ -189,8 +181,8 @@ def data_header(art: TubeDesign, qp: CondensedQP) -> str:
         f"#define TBMPC_NZH {len(art.Z.h)}",
         f"#define TBMPC_TAU {_hex(art.tau)}",
         f"#define TBMPC_MAX_ITER {int(art.solver.max_iter)}",
-        f"#define TBMPC_PRIMAL_TOL {_hex(primal_tol)}",
-        f"#define TBMPC_DUAL_TOL {_hex(dual_tol)}",
+        f"#define TBMPC_PRIMAL_TOL {_hex(DAQP_PRIMAL_TOL)}",
+        f"#define TBMPC_DUAL_TOL {_hex(DAQP_DUAL_TOL)}",
         f"#define TBMPC_MARGIN {_hex(qp.margin)}",
         f"#define TBMPC_CHECK_TOL {_hex(CHECK_TOL)}",
         f"#define TBMPC_INF {_hex(INF)}",

@@ -30,7 +30,6 @@ import numpy as np
 from tbmpc_cli.controller.condensed import INF, CondensedQP
 
 
-
 @dataclass
 class Solution:
     ok: bool
@@ -46,6 +45,10 @@ class QPSolver(Protocol):
     def reset(self) -> None: ...
 
 
+#: DAQP's primal and dual tolerances, of the runtime and of the generated C code (:mod:`.codegen`)
+DAQP_PRIMAL_TOL = 1e-9
+DAQP_DUAL_TOL = 1e-12
+
 _DAQP_STATUS = {1: "solved", 2: "solved (soft)", -1: "infeasible", -2: "cycling", -3: "unbounded",
                 -4: "iteration limit", -5: "nonconvex", -6: "initial working set overdetermined",
                 -7: "time limit reached"}
@@ -54,11 +57,11 @@ _DAQP_STATUS = {1: "solved", 2: "solved (soft)", -1: "infeasible", -2: "cycling"
 class DaqpSolver:
     """DAQP's persistent workspace (``daqp.Model``): set up once (H factorised), updated per step."""
 
-    def __init__(self, qp: CondensedQP, *, max_iter: int, primal_tol: float = 1e-9, dual_tol: float = 1e-12):
+    def __init__(self, qp: CondensedQP, *, max_iter: int):
         import daqp  # deferred: importing the controller package stays cheap
 
         self._qp = qp
-        self._settings = {"iter_limit": int(max_iter), "primal_tol": primal_tol, "dual_tol": dual_tol}
+        self._settings = {"iter_limit": int(max_iter), "primal_tol": DAQP_PRIMAL_TOL, "dual_tol": DAQP_DUAL_TOL}
         self._model = daqp.Model()
         self._model.settings = self._settings
         lo = np.clip(qp.b_lo0, -INF, INF)
