@@ -164,3 +164,38 @@ def test_from_design_refuses_other_constraints(files):
     other = dataclasses.replace(cfg, constraints=dataclasses.replace(cfg.constraints, input=0.5))
     with pytest.raises(ControllerError, match="constraints"):
         design_for_config(h.paper_design(), other)
+
+
+def test_export_verifies_the_math_once_and_the_writer_checks_the_law(files, tmp_path, monkeypatch):
+    """load_sets re-verifies the design's math; save_controller checks only what export changed
+    (the law's settings) and the cheap consistency, so the math runs once per export."""
+    import dataclasses
+
+    from tbmpc_cli.stages import design_file
+    from tbmpc_cli.stages.export import save_controller
+
+    calls = {"tightening": 0, "tracking": 0}
+    real_tight, real_track = design_file.verify_tightening, design_file.verify_tracking
+
+    def tight(*a, **k):
+        calls["tightening"] += 1
+        return real_tight(*a, **k)
+
+    def track(*a, **k):
+        calls["tracking"] += 1
+        return real_track(*a, **k)
+
+    monkeypatch.setattr(design_file, "verify_tightening", tight)
+    monkeypatch.setattr(design_file, "verify_tracking", track)
+    out = tmp_path / "c.json"
+    export_controller(files["sets"], h.paper_config(), out)
+    assert calls == {"tightening": 1, "tracking": 1}
+    load_controller(out)  # the loader re-verifies the file it reads
+    assert calls == {"tightening": 2, "tracking": 2}
+    art = h.paper_controller()
+    bad = tmp_path / "bad.json"
+    for change, message in (({"T": -1.0}, "key 'T'"), ({"axes": ("x", "z")}, "key 'axes'"),
+                            ({"solver": dataclasses.replace(art.solver, eps=0.5)}, "key 'solver'")):
+        with pytest.raises(ControllerError, match=message):
+            save_controller(bad, dataclasses.replace(art, **change))
+        assert not bad.exists()

@@ -11,7 +11,10 @@ solution of docs/design.md §3, A_K not Schur, X̄/Ū not in the [I; −I] form 
 runtime relies on, Z's faces not the support values of its generators) — and
 the math of the design is re-verified (:mod:`tbmpc_cli.sets.verify`: X̄ ⊆
 X ⊖ Z, Ū ⊆ U ⊖ K Z, both terminal sets inside the constraints and invariant),
-since a checksum is no protection against a deliberate edit.
+since a checksum is no protection against a deliberate edit: the loaders run
+:func:`verify_design`. The writer of ``controller.json`` runs only the cheap part,
+:func:`check_design` (the cross-checks and the law's settings), on a design
+that was computed or already re-verified when it was loaded.
 """
 
 from __future__ import annotations
@@ -181,9 +184,11 @@ def design_from(art: Artifact, with_law: bool, error: Callable[[str], TbmpcError
     return d
 
 
-def verify_design(d: TubeDesign, where: str, error: Callable[[str], TbmpcError] = ArtifactError) -> None:
-    """The cross-checks the runtime relies on and the design's math (module docstring); raise
-    ``error`` naming ``where`` and the key."""
+def check_design(d: TubeDesign, where: str, error: Callable[[str], TbmpcError] = ArtifactError) -> None:
+    """The cheap cross-checks the runtime relies on (module docstring) and the online law's settings,
+    small matrices only: what :func:`tbmpc_cli.stages.export.save_controller` checks before writing, on a
+    design whose sets are either computed or already re-verified on load. Raise ``error`` naming ``where``
+    and the key."""
 
     def fail(key: str, msg: str) -> TbmpcError:
         return error(f"{where}: key '{key}': {msg}")
@@ -219,8 +224,6 @@ def verify_design(d: TubeDesign, where: str, error: Callable[[str], TbmpcError] 
     lam0 = d.terminal_lambda(np.zeros(3))
     if not lam0 >= 1 - 1e-6:
         raise fail("Xf0", f"X̄f(0) is not inside X̄ and Ū (λ(0) = {lam0:.4g} < 1); regenerate sets.json")
-    if not np.allclose(d.mrpi.support(d.Z.H), d.Z.h, rtol=1e-9, atol=1e-12):
-        raise fail("Z", "faces are not the support values of (1−α)⁻¹ ⊕ A_K^i W; regenerate the file")
     if d.law not in LAWS:
         raise fail("law", f"expected one of {', '.join(LAWS)}, got {d.law!r}")
     if not (d.T > 0 and np.isfinite(d.T)):
@@ -232,6 +235,14 @@ def verify_design(d: TubeDesign, where: str, error: Callable[[str], TbmpcError] 
         raise fail("solver", "eps in (0, 0.01), max_iter >= 1, time_limit >= 0, margin in [0, 0.01) are required")
     if not (s.rho > 0 and s.sigma > 0 and 0 < s.alpha < 2 and s.scaling >= 0 and s.check_termination >= 1):
         raise fail("solver", "rho > 0, sigma > 0, 0 < alpha < 2, scaling >= 0, check_termination >= 1 are required")
+
+
+def verify_design(d: TubeDesign, where: str, error: Callable[[str], TbmpcError] = ArtifactError) -> None:
+    """What a loader checks: :func:`check_design`, then the design's math from Z's generators (module
+    docstring; :mod:`tbmpc_cli.sets.verify`), since a checksum is no protection against a deliberate edit."""
+    check_design(d, where, error)
+    if not np.allclose(d.mrpi.support(d.Z.H), d.Z.h, rtol=1e-9, atol=1e-12):
+        raise error(f"{where}: key 'Z': faces are not the support values of (1−α)⁻¹ ⊕ A_K^i W; regenerate the file")
     try:  # the math of the design, not its checksum (tbmpc_cli.sets.verify)
         verify_tightening(d.mrpi, d.K, d.X, d.U, d.Xbar, d.Ubar, where)
         verify_terminal(d.AK, d.K, d.Xbar, d.Ubar, d.Xf0, where)

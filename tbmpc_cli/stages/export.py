@@ -23,7 +23,7 @@ from tbmpc_cli.core.config import Config
 from tbmpc_cli.core.design import TubeDesign
 from tbmpc_cli.core.errors import DesignError, TbmpcError
 from tbmpc_cli.sets.design import constraint_sets
-from tbmpc_cli.stages.design_file import design_from, design_payload, verify_design
+from tbmpc_cli.stages.design_file import check_design, design_from, design_payload
 from tbmpc_cli.stages.sets import load_sets
 
 SCHEMA = "tbmpc.controller/3"
@@ -35,8 +35,15 @@ OLD_SCHEMAS = {
 
 
 def save_controller(path: str | Path, d: TubeDesign, inputs: Sequence[str | Path] = ()) -> dict[str, Any]:
-    """Check and write ``controller.json`` atomically; return the document written."""
-    verify_design(d, str(path), ControllerError)
+    """Write ``controller.json`` atomically; return the document written.
+
+    Checked first: the design's consistency and the online law's settings
+    (:func:`.design_file.check_design`), not its math again — ``d`` comes from
+    :func:`load_sets`, which re-verified it, or from
+    :func:`tbmpc_cli.sets.design.design_sets`, which computed it, and only the
+    law's settings have changed since; :func:`load_controller` re-verifies the math.
+    """
+    check_design(d, str(path), ControllerError)
     return write_json_artifact(path, SCHEMA, design_payload(d, with_law=True), inputs)
 
 
