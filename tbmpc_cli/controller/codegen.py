@@ -150,8 +150,7 @@ def data_header(art: TubeDesign, qp: CondensedQP) -> str:
     in DAQP's row order (:func:`daqp_rows`): the simple bounds, then row ``TBMPC_ROWS[i]`` of G as
     DAQP's general row i; ``TBMPC_TIER_END`` ends its tiers."""
     N = art.N
-    PhiN = qp.Phi[3 * (N - 2) : 3 * (N - 1)] if N > 1 else np.eye(3)
-    GamN = qp.Gam[3 * (N - 2) : 3 * (N - 1), : N - 1] if N > 1 else np.zeros((3, 0))
+    PhiN, GamN = qp.tail_prediction()  # the fallback's (tbmpc_controller.c: fallback_plan)
     Hterm, Htheta = qp.Hterm, qp.Htheta  # the terminal rows of G: [H_x Γ_N, H_θ] (Ω_t) or H_f Γ_N (X̄f(0))
     # the C plan check forms G z by the propagation these rows stand for (tbmpc_controller.c: check)
     G_prop = np.zeros_like(qp.G)

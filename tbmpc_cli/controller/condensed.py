@@ -99,6 +99,15 @@ class CondensedQP:
         # the arrays' own .all() (the np.all wrapper costs a few µs per call on the step's path)
         return bool((v >= lo - slack).all() and (v <= hi + slack).all())
 
+    def tail_prediction(self) -> tuple[np.ndarray, np.ndarray]:
+        """Φ_{N−1} (3, 3) and Γ_{N−1}'s first N − 1 columns (3, N − 1): X̄_{N−1} = Φ_{N−1} X̄_0 + Γ_{N−1} U[:N−1],
+        the state after the N − 1 tail moves of the fallback's shifted plan (the identity and no
+        columns for N = 1)."""
+        N = self.N
+        if N == 1:
+            return np.eye(3), np.zeros((3, 0))
+        return self.Phi[3 * (N - 2) : 3 * (N - 1)], self.Gam[3 * (N - 2) : 3 * (N - 1), : N - 1]
+
     def terminal_input(self, z: np.ndarray, xN: np.ndarray, K: np.ndarray, r: float) -> float:
         """The terminal law at X̄_N: K (X̄_N − x̄_s) + ū_s (tracking, θ = z[N]) or K (X̄_N − X_r) (paper)."""
         if self.law == "tracking":

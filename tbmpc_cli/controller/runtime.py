@@ -87,14 +87,12 @@ class TubeMPC:
         self.solver = make_solver(art, self.cqp)
         # the paper law's trial solves run on a second copy, so that a refused waypoint leaves no trace
         self.probe = make_solver(art, self.cqp) if self.law == "paper" else None
-        N = art.N
         self._K = art.K[0].copy()
         self._B = art.B[:, 0].copy()
         self._A = art.A
         self._u_lo, self._u_hi = float(-art.U.h[1]), float(art.U.h[0])
         self._ZH, self._Zh = art.Z.H, art.Z.h
-        self._PhiN = self.cqp.Phi[3 * (N - 2) : 3 * (N - 1)] if N > 1 else np.eye(3)
-        self._GamN = self.cqp.Gam[3 * (N - 2) : 3 * (N - 1), : N - 1] if N > 1 else np.zeros((3, 0))
+        self._PhiN, self._GamN = self.cqp.tail_prediction()
         self._x: np.ndarray | None = None
         self._u: float = float("nan")
         self._r = float("nan")
