@@ -199,3 +199,15 @@ def test_export_verifies_the_math_once_and_the_writer_checks_the_law(files, tmp_
         with pytest.raises(ControllerError, match=message):
             save_controller(bad, dataclasses.replace(art, **change))
         assert not bad.exists()
+
+
+def test_from_design_refuses_an_infeasible_design_exit_1():
+    import dataclasses
+
+    from tbmpc_cli.core.errors import DesignError
+
+    d = h.paper_design()
+    rows = [dict(r, slack=-1e-3) if i == 0 else r for i, r in enumerate(d.condition8)]
+    with pytest.raises(DesignError, match=r"sets\.json: condition \(8\) fails") as err:
+        design_for_config(dataclasses.replace(d, condition8=rows), h.paper_config())
+    assert err.value.exit_code == 1

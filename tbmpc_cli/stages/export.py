@@ -92,14 +92,13 @@ def design_for_config(design: TubeDesign, cfg: Config, where: str = "sets.json")
     """The controller of ``design`` for the pipeline config (N, τ, axes and the solver settings come
     from ``cfg.controller``).
 
-    Refuses (``ControllerError``, exit 2) a design made with another K, Q, R or
-    other constraints than the config, and (``DesignError``, exit 1) a design
-    for which condition (8) fails.
+    Refuses (``ControllerError``, exit 2) a design made with another τ, K, Q, R
+    or other constraints than the config, and (``DesignError``, exit 1, by
+    :func:`tbmpc_cli.controller.settings.controller_design`) a design for which
+    condition (8) fails.
     """
     c = cfg.controller
     cfg_name = cfg.path or "config"
-    if not design.feasible:
-        raise DesignError(f"{where}: condition (8) fails (Z ⊄ X or K Z ⊄ U); there is no controller to export")
     tau = float(design.tau)
     if abs(tau - cfg.tau) > 1e-12:  # A, B (and so every set) are for the design's sampling period
         raise ControllerError(f"{where}: key 'tau' is {tau:g} s but {cfg_name} key 'tau' is {cfg.tau:g} s; "
