@@ -10,12 +10,11 @@ import typer
 from tbmpc_cli.core.artifacts import guard_outputs, out_dir, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.core.config import load_config
-from tbmpc_cli.stages.export import load_controller
 from tbmpc_cli.stages.progress import progress_bar
 from tbmpc_cli.stages.simulate import simulate_to_log
+from tbmpc_cli.logs.writer import FORMATS
+from tbmpc_cli.sim.errors import SimError
 from tbmpc_cli.sim.scenario import SCENARIOS
-
-FORMATS = ("mcap", "mcap-ros1", "bag", "rosbag2")
 
 
 @app.command("simulate")
@@ -39,8 +38,6 @@ def simulate_cmd(
     Example: tbmpc simulate --config pipelines/ardrone2.yaml --seed 1 --duration 120 --out build/ident.mcap
     (a validation flight with the controller: --scenario validation --controller build/controller.json)
     """
-    from tbmpc_cli.sim.errors import SimError
-
     if scenario not in SCENARIOS:
         raise SimError(f"--scenario: unknown scenario '{scenario}'; use one of {', '.join(SCENARIOS)}")
     if fmt not in FORMATS:
@@ -51,14 +48,9 @@ def simulate_cmd(
                else out_file(out_path, "--out", ".bag" if fmt == "bag" else ".mcap", f"a {fmt} log"))
     guard_outputs([log_out], [config, controller])
     cfg = load_config(config)
-    policy = None
-    if controller is not None:
-        from tbmpc_cli.controller.policy import TubePolicy
-
-        policy = TubePolicy(load_controller(controller), source=str(controller))
     with progress_bar("simulating", out.progress) as progress:
         s = simulate_to_log(cfg, scenario, seed, duration, out_path, fmt=fmt, storage=storage, yaw=yaw,
-                            policy=policy, progress=progress)
+                            controller=controller, progress=progress)
     zone = "inside" if s.get("inside_flight_zone", True) else "OUTSIDE"
     out.result(
         s,

@@ -34,7 +34,6 @@ from tbmpc_cli import __version__
 from tbmpc_cli.core.artifacts import Output, atomic_path, guard_outputs, out_dir, out_file, sha256_file
 from tbmpc_cli.core.config import Config, check_name
 from tbmpc_cli.core.errors import CheckFailed, ConfigError
-from tbmpc_cli.stages.export import load_controller
 from tbmpc_cli.stages.progress import progress_bar
 from tbmpc_cli.replay.data import SECTIONS
 
@@ -143,13 +142,12 @@ def _c_code(cfg: Config) -> bool:
 
 
 def _simulate(c: Context) -> str:
-    from tbmpc_cli.controller.policy import TubePolicy
     from tbmpc_cli.stages.simulate import simulate_to_log
 
     v = c.cfg.run.validation
     with progress_bar("simulating", c.progress) as progress:
         s = simulate_to_log(c.cfg, "validation", v.seed, v.duration, c.validation_log,
-                            policy=TubePolicy(load_controller(c.p("controller.json")), source=str(c.p("controller.json"))), progress=progress)
+                            controller=c.p("controller.json"), progress=progress)
     return f"validation flight, seed {v.seed}, {v.duration:g} s" + (f": {s['summary']}" if "summary" in s else "")
 
 

@@ -43,6 +43,14 @@ def flight_settings(cfg: Config) -> FlightSettings:
                           config_sha256=cfg.section_digest("tau", "controller", "simulate"))
 
 
+def tube_policy(controller: str | Path) -> Policy:
+    """The simulator's policy that flies the Tube-Based MPC of ``controller`` (a controller.json)."""
+    from tbmpc_cli.controller.policy import TubePolicy
+    from tbmpc_cli.stages.export import load_controller
+
+    return TubePolicy(load_controller(controller), source=str(controller))
+
+
 def fly(cfg: Config, scenario: str, seed: int, duration: float, **kwargs: Any) -> FlightRecord:
     """:func:`tbmpc_cli.sim.flight.simulate_flight` with the settings of the pipeline config ``cfg``."""
     return simulate_flight(flight_settings(cfg), scenario, seed, duration, **kwargs)
@@ -57,16 +65,17 @@ def simulate_to_log(
     *,
     fmt: str = "mcap",
     storage: str = "sqlite3",
-    policy: Optional[Policy] = None,
+    controller: str | Path | None = None,
     yaw: Optional[float] = None,
     progress: Optional[Callable[[float], None]] = None,
 ) -> dict[str, Any]:
-    """Fly, write the log atomically (tbmpc_cli.logs.writer) with the config's topics, message types,
-    frame and command signs (:mod:`tbmpc_cli.sim.topics`) and return :func:`flight_summary` plus the
-    path and the topics written."""
+    """Fly (with ``controller``: the Tube-Based MPC of that controller.json, :func:`tube_policy`), write
+    the log atomically (tbmpc_cli.logs.writer) with the config's topics, message types, frame and command
+    signs (:mod:`tbmpc_cli.sim.topics`) and return :func:`flight_summary` plus the path and the topics written."""
     from tbmpc_cli.logs.writer import write_flight  # the file formats live in tbmpc_cli.logs
     from tbmpc_cli.sim.topics import config_layout
 
+    policy = tube_policy(controller) if controller is not None else None
     record = fly(cfg, scenario, seed, duration, policy=policy, yaw=yaw, progress=progress)
     layout = config_layout(record, cfg.log, ros_version=1 if fmt in ("bag", "mcap-ros1") else 2)
     write_flight(layout.record, out, fmt=fmt, storage=storage, extra=layout.extra, skip=layout.skip)  # type: ignore[arg-type]
