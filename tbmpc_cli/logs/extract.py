@@ -22,7 +22,7 @@ import re
 from dataclasses import dataclass, field
 from operator import attrgetter
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Optional
 
 import numpy as np
 
@@ -125,16 +125,33 @@ def extract_velocity(path: Path, tm: TopicMessages, time_mode: str, key: str) ->
                          lambda msgs: np.array([(v.x, v.y, v.z) for v in map(get, msgs)], dtype=float))
 
 
-def field_getter(path: Path, topic: str, msgtype: str, spec: str, key: str) -> tuple[Callable[[Any], Any], float]:
-    """A getter for the dotted field path ``spec`` and its sign (a leading ``-`` negates)."""
-    if not _PATH.match(spec):
-        raise LogError(f"{path}: {key} = '{spec}' is not a field path (write e.g. linear.x, -roll or data[1])")
-    sign = -1.0 if spec.startswith("-") else 1.0
+#: one field path: ((name, index or None), ...) and the sign of a leading ``-``
+FieldParts = tuple[tuple[tuple[str, Optional[int]], ...], float]
+
+
+def parse_field_path(spec: Any) -> Optional[FieldParts]:
+    """The parts and sign of the dotted field path ``spec`` (``-attitude.q``, ``data[1]``), or None
+    for text that is not one. The one parser of field paths: ingest's getters here and the
+    simulator's layout (:class:`tbmpc_cli.sim.topics.FieldPath`)."""
+    if not isinstance(spec, str) or not _PATH.match(spec):
+        return None
     parts = []
-    for part in spec.lstrip("-").split("."):
-        m = re.match(r"^(\w+)(?:\[(\d+)\])?$", part)
-        assert m is not None
-        parts.append((m.group(1), None if m.group(2) is None else int(m.group(2))))
+    for part in spec.lstrip("-").split("."):  # name or name[i], by _PATH
+        name, _, index = part.partition("[")
+        parts.append((name, int(index[:-1]) if index else None))
+    return tuple(parts), -1.0 if spec.startswith("-") else 1.0
+
+
+def _parsed(path: Path, spec: str, key: str) -> FieldParts:
+    parsed = parse_field_path(spec)
+    if parsed is None:
+        raise LogError(f"{path}: {key} = '{spec}' is not a field path (write e.g. linear.x, -roll or data[1])")
+    return parsed
+
+
+def field_getter(path: Path, spec: str, key: str) -> tuple[Callable[[Any], Any], float]:
+    """A getter for the dotted field path ``spec`` and its sign (a leading ``-`` negates)."""
+    parts, sign = _parsed(path, spec, key)
 
     def get(msg: Any) -> Any:
         v = msg
@@ -175,12 +192,9 @@ def _column(path: Path, tm: TopicMessages, spec: str, key: str) -> np.ndarray:
 def field_values(path: Path, tm: TopicMessages, msgs: list[Any], spec: str, key: str) -> np.ndarray:
     """(n,) numbers or (n, k) arrays of the field path ``spec`` (sign applied); a
     geometry_msgs/Quaternion-like value (x, y, z, w attributes) comes back as (n, 4) w, x, y, z."""
-    if not _PATH.match(spec):
-        raise LogError(f"{path}: {key} = '{spec}' is not a field path (write e.g. linear.x, -roll or data[1])")
-    sign = -1.0 if spec.startswith("-") else 1.0
     if tm.columns is not None:
-        return sign * _column(path, tm, spec, key)
-    get, _ = field_getter(path, tm.topic, tm.msgtype, spec, key)
+        return _parsed(path, spec, key)[1] * _column(path, tm, spec, key)
+    get, sign = field_getter(path, spec, key)
     try:
         first = get(msgs[0]) if msgs else 0.0
         if all(hasattr(first, a) for a in "xyzw") and not isinstance(first, np.ndarray):
@@ -236,7 +250,7 @@ def extract_command(path: Path, tm: TopicMessages, time_mode: str, fields: dict[
     msgs = _decode_all(path, tm, key)
     cols = []
     for axis, spec in fields.items():
-        get, sign = field_getter(path, tm.topic, tm.msgtype, spec, f"{key}.{axis}")
+        get, sign = field_getter(path, spec, f"{key}.{axis}")
         try:
             raw = [get(m) for m in msgs[:1]]
             if raw and (isinstance(raw[0], (bool, str, bytes)) or not isinstance(raw[0], (int, float, np.number))):

@@ -39,6 +39,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from tbmpc_cli.core.config import LogConfig
+from tbmpc_cli.logs.extract import parse_field_path
 from tbmpc_cli.logs.messages import typestore
 from tbmpc_cli.logs.record import FlightRecord
 from tbmpc_cli.logs.states import log_frame, quat_to_matrix
@@ -48,7 +49,6 @@ from tbmpc_cli.sim.px4_msgs import px4_type
 
 #: the boot time of the simulated PX4 (its ``timestamp`` fields count µs from boot)
 BOOT_OFFSET_S = 10.0
-_PATH = re.compile(r"^-?[A-Za-z_][A-Za-z0-9_]*(\[\d+\])?(\.[A-Za-z_][A-Za-z0-9_]*(\[\d+\])?)*$")
 _NUMERIC = {"bool", "byte", "char", "int8", "uint8", "int16", "uint16", "int32", "uint32", "int64", "uint64",
             "float32", "float64"}
 #: standard types tried in this order for a topic that is not a PX4 one
@@ -70,14 +70,10 @@ class FieldPath:
 
     @classmethod
     def parse(cls, spec: str, key: str) -> "FieldPath":
-        if not isinstance(spec, str) or not _PATH.match(spec):
+        parsed = parse_field_path(spec)
+        if parsed is None:
             raise SimError(f"key '{key}' = {spec!r} is not a field path (write e.g. linear.x, -roll_body or data[1])")
-        parts = []
-        for part in spec.lstrip("-").split("."):
-            m = re.match(r"^(\w+)(?:\[(\d+)\])?$", part)
-            assert m is not None
-            parts.append((m.group(1), None if m.group(2) is None else int(m.group(2))))
-        return cls(spec, tuple(parts), -1.0 if spec.startswith("-") else 1.0)
+        return cls(spec, *parsed)
 
 
 @dataclass
