@@ -26,11 +26,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from tbmpc_cli.stages.inputs import hull_options
-from tbmpc_cli.stages.sweep import tube_settings
+from tbmpc_cli.stages.sweep import tube_settings  # noqa: E402
 from tbmpc_cli.core.config import load_config  # noqa: E402
 from tbmpc_cli.ident.coverage import disturbance_set  # noqa: E402
-from tbmpc_cli.stages.inputs import load_inputs, select_axes  # noqa: E402
+from tbmpc_cli.stages.inputs import hull_options, load_inputs, select_axes  # noqa: E402
 from tbmpc_cli.ident.identify import identify  # noqa: E402
 from tbmpc_cli.ident.sweep import sweep_alpha_beta  # noqa: E402
 from tbmpc_cli.stages.simulate import simulate_to_log  # noqa: E402

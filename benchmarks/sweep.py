@@ -28,13 +28,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from tbmpc_cli.stages.sweep import tube_settings
-from tbmpc_cli.stages.inputs import hull_options
+from tbmpc_cli.stages.sweep import tube_settings  # noqa: E402
 from tbmpc_cli.core.config import load_config  # noqa: E402
-from tbmpc_cli.stages.inputs import load_inputs, select_axes  # noqa: E402
+from tbmpc_cli.stages.inputs import hull_options, load_inputs, select_axes  # noqa: E402
 from tbmpc_cli.ident.coverage import disturbance_set  # noqa: E402
 from tbmpc_cli.ident.identify import identify  # noqa: E402
-from tbmpc_cli.ident.sweep import HullOptions, sweep_alpha_beta
+from tbmpc_cli.ident.sweep import sweep_alpha_beta  # noqa: E402
 from ident_helpers import sweep_naive  # noqa: E402
 from tbmpc_cli.sets.design import design_sets  # noqa: E402
 from tbmpc_cli.core.errors import TbmpcError  # noqa: E402
@@ -75,9 +74,10 @@ def main() -> int:
     print(f"data: {what}; {int(ds.pair_mask().sum()) * len(axes)} one-step pairs over axes {axes}")
     print(f"grid: {n} × {n} = {n * n} cells, epsilon = {cfg.sets.epsilon:g}")
 
-    fast2, t_fast2 = timed(lambda: sweep_alpha_beta(ds, tube_settings(cfg), axes=axes, alphas=a, betas=b, jobs=2, hull=hull_options(cfg)))
-    fast1, t_fast1 = timed(lambda: sweep_alpha_beta(ds, tube_settings(cfg), axes=axes, alphas=a, betas=b, jobs=1, hull=hull_options(cfg)))
-    naive, t_naive = timed(lambda: sweep_naive(ds, tube_settings(cfg), axes=axes, alphas=a, betas=b, hull=hull_options(cfg)))
+    tube, hull = tube_settings(cfg), hull_options(cfg)  # the pipeline's tubes and W of a cell, as the sweep builds them
+    fast2, t_fast2 = timed(lambda: sweep_alpha_beta(ds, tube, axes=axes, alphas=a, betas=b, jobs=2, hull=hull))
+    fast1, t_fast1 = timed(lambda: sweep_alpha_beta(ds, tube, axes=axes, alphas=a, betas=b, jobs=1, hull=hull))
+    naive, t_naive = timed(lambda: sweep_naive(ds, tube, axes=axes, alphas=a, betas=b, hull=hull))
     same = all(
         f.feasible == g.feasible and (f.z_position_width is None or abs(f.z_position_width - g.z_position_width) <= 1e-8 * f.z_position_width)
         for f, g in zip(fast2.cells, naive.cells)
@@ -85,7 +85,6 @@ def main() -> int:
 
     cells = fast2.cells[:: max(1, len(fast2.cells) // args.cells_pipeline)][: args.cells_pipeline]
     t0 = time.perf_counter()
-    hull = hull_options(cfg)  # the pipeline's W of a cell, as the sweep builds it
     for c in cells:
         m = identify(ds, alpha=c.alpha, beta=c.beta, axes=axes).model
         W = disturbance_set(ds, m, axes, trim_quantile=hull.trim_quantile, inflate=hull.inflate, coverage=hull.coverage).W
