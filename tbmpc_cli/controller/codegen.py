@@ -86,7 +86,6 @@ def _profile(art: TubeDesign, qp: CondensedQP) -> np.ndarray:
             lam = art.terminal_lambda(np.array([r, 0.0, 0.0])) if qp.law == "paper" else 0.0
             if lam >= 0.0 and (qp.law != "paper" or lam > 1e-9):
                 fr, lo_r, hi_r = qp.reference_terms(r, lam)
-                lo_r = np.clip(lo_r, -INF, INF)
                 lo, hi = qp.bounds(x, lo_r, hi_r)
                 if solver.solve(qp.F @ x + fr, lo, hi).ok:
                     terms = (fr, lo_r, hi_r)

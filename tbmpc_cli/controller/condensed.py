@@ -81,8 +81,11 @@ class CondensedQP:
     # ------------------------------------------------------------------ online vectors
 
     def reference_terms(self, r: float, lam: float = 0.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The parts of f, b_lo, b_hi that change with the reference: (F_r r, b_lo,0 + S_r r, b_hi,0 + S_r r + L_λ λ)."""
-        return self.Fr * r, self.b_lo0 + self.Sr * r, self.b_hi0 + self.Sr * r + self.Llam * lam
+        """The parts of f, b_lo, b_hi that change with the reference: (F_r r, b_lo,0 + S_r r, b_hi,0 + S_r r + L_λ λ),
+        b_lo clipped to ±INF (its one-sided rows stay −INF)."""
+        lo = self.b_lo0 + self.Sr * r
+        np.clip(lo, -INF, INF, out=lo)
+        return self.Fr * r, lo, self.b_hi0 + self.Sr * r + self.Llam * lam
 
     def bounds(self, x0: np.ndarray, lo_r: np.ndarray, hi_r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The QP's bound vectors at X̄_0 = x0 from the reference parts (:meth:`reference_terms`)."""

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tbmpc_cli.core.design import TubeDesign
-from tbmpc_cli.controller.condensed import CondensedQP, INF, condense_design
+from tbmpc_cli.controller.condensed import CondensedQP, condense_design
 from tbmpc_cli.controller.solvers import DaqpSolver, OsqpSolver, QPSolver, Solution
 
 #: tolerance of the plan check (the QP is tightened by ``solver.margin`` ≫ this)
@@ -224,7 +224,6 @@ class TubeMPC:
 
     def _set_terms(self, r: float, lam: float) -> None:
         self._fr, self._lo_r, self._hi_r = self.cqp.reference_terms(r, 0.0 if np.isnan(lam) else lam)
-        np.clip(self._lo_r, -INF, INF, out=self._lo_r)
         self._r, self._lam = r, lam
 
     def _solve(self, solver: QPSolver, x0: np.ndarray, time_limit: float) -> tuple[Solution, bool]:

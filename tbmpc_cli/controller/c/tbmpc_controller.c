@@ -140,7 +140,7 @@ static int admissible(double r) {
     return TBMPC_R_LO <= r && r <= TBMPC_R_HI;
 }
 
-/* _set_terms: CondensedQP.reference_terms(r, lam), lo_r clipped to +-INF */
+/* _set_terms: CondensedQP.reference_terms(r, lam) (lo_r clipped to +-INF) */
 static void set_terms(tbmpc_t *c, double r, double lam) {
     double l = isnan(lam) ? 0.0 : lam;
     for (int i = 0; i < TBMPC_M; i++) {
