@@ -127,6 +127,8 @@ def test_cli_export_refuses_config_that_does_not_match_the_sets(files, tmp_path)
         ("AK inconsistent", lambda d: d["AK"][0].__setitem__(0, 0.5), "key 'AK'"),
         ("P not Lyapunov", lambda d: d["P"][2].__setitem__(2, 100.0), "key 'P'"),
         ("unknown solver setting", lambda d: d["solver"].update(polish=True), "unknown setting 'polish'"),
+        ("solver eps", lambda d: d["solver"].update(eps=0.5), "key 'solver': setting 'eps' must be in (0, 0.01)"),
+        ("solver margin", lambda d: d["solver"].update(margin=-1e-3), "setting 'margin' must be in [0, 0.01)"),
         ("horizon", lambda d: d.update(N=0), "key 'N'"),
         ("Xbar not a box", lambda d: d["Xbar"].update(H=d["Xbar"]["H"][::-1]), "key 'Xbar'"),
     ],
@@ -195,7 +197,7 @@ def test_export_verifies_the_math_once_and_the_writer_checks_the_law(files, tmp_
     art = h.paper_controller()
     bad = tmp_path / "bad.json"
     for change, message in (({"T": -1.0}, "key 'T'"), ({"axes": ("x", "z")}, "key 'axes'"),
-                            ({"solver": dataclasses.replace(art.solver, eps=0.5)}, "key 'solver'")):
+                            ({"solver": dataclasses.replace(art.solver, eps=0.5)}, "setting 'eps' must be in")):
         with pytest.raises(ControllerError, match=message):
             save_controller(bad, dataclasses.replace(art, **change))
         assert not bad.exists()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -38,12 +39,16 @@ def test_paper_config_has_the_design_keys():
         (("  position: [-0.6, 1.8]", "  position: [1.8, -0.6]"), "key 'constraints.position'"),
         (("axes: [x, y]", "axes: [x, x]"), "key 'axes'"),
         (("  epsilon: 1.0e-4", "  epsilon: 1e-4\n  epsilonn: 2"), "unknown key 'sets.epsilonn'"),
+        (("  R: 5.0 ", "  R: 5.0\n  qp_eps: 0.5"), "key 'controller.qp_eps': must be in (0, 0.01)"),
+        (("  R: 5.0 ", "  R: 5.0\n  qp_max_iter: 0"), "key 'controller.qp_max_iter': must be >= 1"),
+        (("  R: 5.0 ", "  R: 5.0\n  qp_time_limit: -1"), "key 'controller.qp_time_limit': must be >= 0"),
+        (("  R: 5.0 ", "  R: 5.0\n  qp_margin: 0.01"), "key 'controller.qp_margin': must be in [0, 0.01)"),
     ],
 )
 def test_bad_values_are_named(edit, match):
     text = BASE.replace(*edit)
     assert text != BASE
-    with pytest.raises(ConfigError, match=match.replace("(", r"\(").replace("[", r"\[")):
+    with pytest.raises(ConfigError, match=re.escape(match)):
         parse_config(text, "cfg.yaml")
 
 

@@ -22,7 +22,7 @@ import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Optional, Union
+from typing import Any, Callable, Literal, Optional, Union
 
 import yaml
 
@@ -46,6 +46,15 @@ MAX_MRPI_S = 100_000
 MAX_MOAS_ITER = 10_000
 #: most grid samples of one log: its duration / tau (2e6 is 27 h at tau = 0.05 s, ~200 MB of arrays)
 MAX_GRID_SAMPLES = 2_000_000
+#: the online QP's settings the config gives (controller.qp_*), by their name in controller.json's
+#: ``solver`` (:class:`tbmpc_cli.core.design.SolverSettings`): config key, rule, message. The one
+#: statement of these bounds, checked on the config and on every controller.json loaded.
+QP_SETTINGS: dict[str, tuple[str, Callable[[float], bool], str]] = {
+    "eps": ("qp_eps", lambda v: 0 < v < 1e-2, "must be in (0, 0.01)"),
+    "max_iter": ("qp_max_iter", lambda v: v >= 1, "must be >= 1"),
+    "time_limit": ("qp_time_limit", lambda v: v >= 0, "must be >= 0 (0 disables it)"),
+    "margin": ("qp_margin", lambda v: 0 <= v < 1e-2, "must be in [0, 0.01)"),
+}
 
 
 # --------------------------------------------------------------------------- sections
@@ -236,10 +245,8 @@ class ControllerConfig:
         _require(all(q > 0 for q in self.Q), f"{where}.Q", "diagonal weights must be > 0")
         _require(self.R > 0, f"{where}.R", "must be > 0")
         _require(self.T > 0, f"{where}.T", "the offset weight must be > 0")
-        _require(0 < self.qp_eps < 1e-2, f"{where}.qp_eps", "must be in (0, 0.01)")
-        _require(self.qp_max_iter >= 1, f"{where}.qp_max_iter", "must be >= 1")
-        _require(self.qp_time_limit >= 0, f"{where}.qp_time_limit", "must be >= 0 (0 disables it)")
-        _require(0 <= self.qp_margin < 1e-2, f"{where}.qp_margin", "must be in [0, 0.01)")
+        for key, ok, msg in QP_SETTINGS.values():
+            _require(ok(getattr(self, key)), f"{where}.{key}", msg)
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,7 @@ from typing import Any, Callable
 import numpy as np
 
 from tbmpc_cli.core.artifacts import Artifact, check_array
+from tbmpc_cli.core.config import QP_SETTINGS
 from tbmpc_cli.core.design import LAWS, SOLVERS, SolverSettings, TrackingSet, TubeDesign
 from tbmpc_cli.core.errors import ArtifactError, SetsError, TbmpcError
 from tbmpc_cli.core.polytope import Polytope
@@ -231,8 +232,9 @@ def check_design(d: TubeDesign, where: str, error: Callable[[str], TbmpcError] =
     s = d.solver
     if s.name not in SOLVERS:
         raise fail("solver", f"'name' must be one of {', '.join(SOLVERS)}, got {s.name!r}")
-    if not (0 < s.eps < 1e-2 and s.max_iter >= 1 and s.time_limit >= 0 and 0 <= s.margin < 1e-2):
-        raise fail("solver", "eps in (0, 0.01), max_iter >= 1, time_limit >= 0, margin in [0, 0.01) are required")
+    for name, (_, ok, msg) in QP_SETTINGS.items():  # the config's bounds (controller.qp_*)
+        if not ok(getattr(s, name)):
+            raise fail("solver", f"setting '{name}' {msg}, got {getattr(s, name)!r}")
     if not (s.rho > 0 and s.sigma > 0 and 0 < s.alpha < 2 and s.scaling >= 0 and s.check_termination >= 1):
         raise fail("solver", "rho > 0, sigma > 0, 0 < alpha < 2, scaling >= 0, check_termination >= 1 are required")
 
