@@ -8,6 +8,10 @@ part of the design in-process, then the whole `tbmpc sets` command as a
 subprocess (interpreter start-up included), and, as the baseline in the same
 run, the straightforward path: Z's supports one direction and one power at a
 time in Python, and Gilbert–Tan without row pruning (every row of C A_K^t added).
+Then the re-verification of the file written (docs/design.md §4, *Re-verification
+on load*): ``load_sets`` as a whole, each of its checks on a fresh copy of the
+design (Z's generators formed anew), and ``tbmpc export`` in-process, which
+verifies the math once.
 
 Usage: .venv/bin/python benchmarks/sets.py [LOG_OR_DATASET ...]
 """
@@ -15,13 +19,13 @@ Usage: .venv/bin/python benchmarks/sets.py [LOG_OR_DATASET ...]
 from __future__ import annotations
 
 import argparse
-
 import os
 import platform
 import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -34,13 +38,16 @@ from tbmpc_cli.core.config import load_config  # noqa: E402
 from tbmpc_cli.stages.inputs import load_inputs  # noqa: E402
 from tbmpc_cli.stages.hull import save_disturbance  # noqa: E402
 from tbmpc_cli.ident.coverage import disturbance_set  # noqa: E402
-from tbmpc_cli.core.model import LinearModel
+from tbmpc_cli.core.model import LinearModel  # noqa: E402
 from tbmpc_cli.stages.identify import save_model  # noqa: E402
 from tbmpc_cli.sets.design import constraint_sets, design_sets, state_scale, tighten  # noqa: E402
 from tbmpc_cli.sets.moas import moas  # noqa: E402
 from tbmpc_cli.sets.mrpi import mrpi_outer  # noqa: E402
 from tbmpc_cli.core.polytope import Polytope  # noqa: E402
 from tbmpc_cli.core import paper  # noqa: E402
+from tbmpc_cli.sets.verify import verify_terminal, verify_tightening, verify_tracking  # noqa: E402
+from tbmpc_cli.stages.export import export_controller, load_controller  # noqa: E402
+from tbmpc_cli.stages.sets import load_sets  # noqa: E402
 
 CONFIG = ROOT / "pipelines" / "ardrone2.yaml"
 A, B = paper.A, paper.B  # the paper's published model
@@ -72,6 +79,42 @@ def moas_unpruned(AK: np.ndarray, C: np.ndarray, c: np.ndarray, max_iter: int = 
         bounds.append(c)
         At = AK @ At
     raise RuntimeError("not determined")
+
+
+def _median_ms(fn, runs: int = 7) -> float:
+    out = []
+    for _ in range(runs):
+        t = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t)
+    return 1e3 * float(np.median(out))
+
+
+def verify_times(tmp: Path, cfg) -> None:
+    """Median times of loading (and so re-verifying) the sets.json just written, of each check, and
+    of the export."""
+    sets = tmp / "sets.json"
+    d = load_sets(sets)
+
+    def fresh():  # the loaded design with Z's generators not yet formed (as load_sets meets it)
+        return replace(d, mrpi=replace(d.mrpi))
+
+    parts = {
+        "Z faces (incl. forming the generators)": lambda: (lambda e: e.mrpi.support(e.Z.H))(fresh()),
+        "tightening (incl. forming the generators)": lambda: (lambda e: verify_tightening(
+            e.mrpi, e.K, e.X, e.U, e.Xbar, e.Ubar, "b"))(fresh()),
+        "X̄f(0)": lambda: verify_terminal(d.AK, d.K, d.Xbar, d.Ubar, d.Xf0, "b"),
+        "Ω_t": lambda: verify_tracking(d.A, d.B, d.K, d.Xbar, d.Ubar, d.tracking, "b"),
+    }
+    print(f"re-verification of sets.json (median of 7; Ω_t {len(d.tracking.omega.h)} rows, "
+          f"X̄f(0) {len(d.Xf0.h)} rows, s = {d.mrpi.s}):")
+    for name, fn in parts.items():
+        print(f"  {name:<42} {_median_ms(fn):8.1f} ms")
+    print(f"  {'load_sets (parse and every check)':<42} {_median_ms(lambda: load_sets(sets)):8.1f} ms")
+    out = tmp / "controller.json"
+    print(f"  {'tbmpc export (in-process, no C code)':<42} "
+          f"{_median_ms(lambda: export_controller(sets, cfg, out)):8.1f} ms")
+    print(f"  {'load_controller':<42} {_median_ms(lambda: load_controller(out)):8.1f} ms")
 
 
 def main() -> None:
@@ -113,6 +156,7 @@ def main() -> None:
             check=True,
         )
         times["tbmpc sets (subprocess)"] = time.perf_counter() - t
+        verify_times(Path(tmp), cfg)
 
     # baseline: the straightforward path, same inputs
     Z = mrpi_outer(d.AK, W, cfg.sets.epsilon, scale=state_scale(cfg.constraints), extra_directions=d.K)
