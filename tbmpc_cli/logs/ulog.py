@@ -12,6 +12,8 @@ Before pyulog runs, the message framing is walked once (:func:`scan`): a file wh
 last message runs past its end is *truncated* (a power loss, a copy cut short). pyulog
 silently stops at the cut and skips corrupt messages (``file_corruption``); here either
 is an error naming the file, unless ``recover``, which keeps what pyulog read and says so.
+With no topic wanted (a listing: ``tbmpc inspect`` asks which topics there are) pyulog parses
+the definitions only: the topics are those of the ``A`` messages the walk found.
 
 Times: the ``timestamp`` field of each message (µs since PX4 boot, one clock for every
 topic; pyulog's ``timestamp`` column) becomes int64 nanoseconds; ULog has no separate
@@ -85,7 +87,7 @@ def read_ulog(p: Path, wanted: set[str], recover: bool) -> tuple[dict[str, str],
     sink = io.StringIO()  # pyulog prints its warnings on stdout
     try:
         with contextlib.redirect_stdout(sink):
-            ulog = ULog(str(p), message_name_filter_list=sorted(bases))
+            ulog = ULog(str(p), message_name_filter_list=sorted(bases), parse_header_only=not wanted)
     except (ULogException, struct.error, ValueError, KeyError, IndexError, UnicodeDecodeError, OverflowError) as err:
         raise LogError(f"{p}: not a readable ULog ({type(err).__name__}: {err}); the file is damaged") from err
     if ulog.file_corruption:
