@@ -45,11 +45,13 @@ def ingest_settings(cfg: Config) -> IngestSettings:
 
 def ingest_logs(paths: Sequence[str | Path], cfg: Config, *, recover: bool = False,
                 progress: Optional[Callable[[float], None]] = None, on_warning: Warn = None,
-                estimate_delay: bool = False) -> Dataset:
+                estimate_delay: bool = False, read: Optional[Sequence[tuple[RawLog, str]]] = None) -> Dataset:
     """Ingest ``paths`` (MCAP files, ULog files, ROS 1 bags, ROS 2 bag directories) with ``cfg.log`` into a
     Dataset. ``estimate_delay``: estimate the input delay from the tilt row and apply it (``meta["input_delay"]``).
     ``progress`` is called with the fraction of the logs' bytes read (the progress protocol of every
-    long stage, :mod:`tbmpc_cli.stages.progress`)."""
+    long stage, :mod:`tbmpc_cli.stages.progress`). ``read``: the logs already read, with their sha256
+    (:func:`read_hashed`, one per path, holding at least the configured topics: ``tbmpc inspect``
+    checks its suggestion with the logs it read), which are not read again."""
     if not paths:
         raise LogError("no log given; pass one or more .mcap/.ulg/.bag files or ROS 2 bag directories")
     warnings: list[str] = []
@@ -65,7 +67,9 @@ def ingest_logs(paths: Sequence[str | Path], cfg: Config, *, recover: bool = Fal
         if progress is not None:  # fraction over the logs: log i counts from i/n to (i + 1)/n
             def done(read: int, total: int, i: int = i) -> None:
                 progress((i + (read / total if total else 1.0)) / len(paths))
-        logs.append(_extract_one(Path(path), cfg, recover, warn, done))
+        raw, sha = read[i] if read is not None else read_hashed(Path(path), {t for t, _ in _roles(cfg).values()},
+                                                                 recover=recover, progress=done)
+        logs.append(_extract_one(Path(path), raw, sha, cfg, warn))
     if progress is not None:
         progress(1.0)
     opts = ingest_settings(cfg)
@@ -109,19 +113,25 @@ def _roles(cfg: Config) -> dict[str, tuple[str, str]]:
     return roles
 
 
-def _extract_one(path: Path, cfg: Config, recover: bool, warn: Callable[[str], None], progress) -> Extracted:
-    lc = cfg.log
-    roles = _roles(cfg)
+def read_hashed(path: Path, wanted: set[str], *, recover: bool = False,
+                progress: Optional[Callable[[int, int], None]] = None) -> tuple[RawLog, str]:
+    """(the ``wanted`` topics of the log at ``path``, its sha256): :func:`tbmpc_cli.logs.reader.read_log`
+    with the log hashed on the other core meanwhile (refused first if it is a FIFO or a device)."""
     require_regular(path)
     stop = threading.Event()
-    with ThreadPoolExecutor(max_workers=1) as pool:  # sha256 of the log on the other core while reading it
+    with ThreadPoolExecutor(max_workers=1) as pool:
         digest = pool.submit(sha256_file, path, stop)
         try:
-            raw = read_log(path, {t for t, _ in roles.values()}, recover=recover, progress=progress)
+            raw = read_log(path, wanted, recover=recover, progress=progress)
         except BaseException:
             stop.set()  # the reader failed: the hashing thread stops with it
             raise
-        sha = digest.result()
+        return raw, digest.result()
+
+
+def _extract_one(path: Path, raw: RawLog, sha: str, cfg: Config, warn: Callable[[str], None]) -> Extracted:
+    lc = cfg.log
+    roles = _roles(cfg)
     for w in raw.warnings:
         warn(w)
     for role, (topic, key) in roles.items():

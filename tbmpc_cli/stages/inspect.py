@@ -18,7 +18,8 @@ With several logs each is inspected and the first whose frame and command are fo
 the suggestion; a log that disagrees is noted. The suggestion is checked by ingesting every
 log with the full starter config (:func:`starter_config`: a template config, by default
 ``pipelines/ardrone2.yaml``, with its ``log:`` section replaced and ``run.logs`` set to the
-logs); ``--write-config`` writes that config atomically.
+logs), from the messages inspect read (each log is listed, then read once and hashed meanwhile:
+:func:`tbmpc_cli.stages.ingest.read_hashed`); ``--write-config`` writes that config atomically.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ from tbmpc_cli.logs.fastdecode import decode_fixed
 from tbmpc_cli.logs.inspect_motion import (MIN_COMMAND_CORR, MIN_SUPPORT, FieldCorr, FrameScore, Motion,
                                            assign_axes, choose_frame, command_correlations)
 from tbmpc_cli.logs.reader import RawLog, TopicMessages, read_log
+from tbmpc_cli.stages.ingest import read_hashed
 from tbmpc_cli.logs.states import wxyz_to_xyzw
 
 #: types listed but never read (their payloads are large and carry no state)
@@ -236,6 +238,8 @@ class LogInspection:
     format: str
     duration: float
     topics: list[TopicData]
+    #: the log as read (every topic not in BULKY_TYPES) and its sha256: the check ingests it without reading again
+    read: tuple[RawLog, str] = field(repr=False)
     frame: Optional[FrameScore] = None
     frames: list[FrameScore] = field(default_factory=list)
     command: dict[str, Optional[FieldCorr]] = field(default_factory=dict)
@@ -304,7 +308,7 @@ def inspect_log(path: str | Path, *, recover: bool = False) -> LogInspection:
     p = Path(path)
     listing = read_log(p, set(), recover=recover)
     wanted = {t for t, ty in listing.topics.items() if ty not in BULKY_TYPES}
-    raw: RawLog = read_log(p, wanted, recover=recover) if wanted else listing
+    raw, sha = read_hashed(p, wanted, recover=recover)
     firsts = [int(tm.log_ns[0]) for tm in raw.messages.values() if len(tm.log_ns)]
     if not firsts:
         raise InspectError(f"{p}: no messages in any topic ({len(raw.topics)} topic(s) declared); nothing to inspect")
@@ -319,7 +323,7 @@ def inspect_log(path: str | Path, *, recover: bool = False) -> LogInspection:
         td.roles = roles_of(td)
         topics.append(td)
     last = max((t.span[1] for t in topics if len(t.t)), default=0.0)
-    ins = LogInspection(p, raw.format, float(last), topics, notes=list(raw.warnings))
+    ins = LogInspection(p, raw.format, float(last), topics, (raw, sha), notes=list(raw.warnings))
     _suggest(ins)
     return ins
 
@@ -585,7 +589,7 @@ def inspect_logs(paths: Sequence[str | Path], *, template: str | Path | None = N
         raise InspectError(f"the suggested config does not load ({err}); inspect's suggestion is wrong here: "
                            "write the log section by hand (README: Bringing your own logs)") from err
     try:
-        ds = ingest_logs(logs, cfg, recover=recover)
+        ds = ingest_logs(logs, cfg, recover=recover, read=[i.read for i in found])
         c = ds.meta["counts"]
         check = {"ok": c["usable_pairs"] > 0, "samples": c["samples"], "valid": c["valid"],
                  "usable_pairs": c["usable_pairs"], "flagged": c["flagged"]}
