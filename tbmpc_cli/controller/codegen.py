@@ -36,7 +36,7 @@ import numpy as np
 from tbmpc_cli.controller import ControllerError
 from tbmpc_cli.core.design import TubeDesign
 from tbmpc_cli.controller.condensed import CondensedQP, INF, condense_design
-from tbmpc_cli.controller.runtime import CHECK_TOL
+from tbmpc_cli.controller.runtime import CHECK_TOL, LAMBDA_MIN
 from tbmpc_cli.controller.solvers import DAQP_DUAL_TOL, DAQP_PRIMAL_TOL, DaqpSolver
 
 if TYPE_CHECKING:
@@ -84,7 +84,7 @@ def _profile(art: TubeDesign, qp: CondensedQP) -> np.ndarray:
         r, terms = ends[j % 2], None
         for _ in range(6):
             lam = art.terminal_lambda(np.array([r, 0.0, 0.0])) if qp.law == "paper" else 0.0
-            if lam >= 0.0 and (qp.law != "paper" or lam > 1e-9):
+            if qp.law != "paper" or lam > LAMBDA_MIN:
                 fr, lo_r, hi_r = qp.reference_terms(r, lam)
                 lo, hi = qp.bounds(x, lo_r, hi_r)
                 if solver.solve(qp.F @ x + fr, lo, hi).ok:
@@ -183,6 +183,7 @@ def data_header(art: TubeDesign, qp: CondensedQP) -> str:
         f"#define TBMPC_DUAL_TOL {_hex(DAQP_DUAL_TOL)}",
         f"#define TBMPC_MARGIN {_hex(qp.margin)}",
         f"#define TBMPC_CHECK_TOL {_hex(CHECK_TOL)}",
+        f"#define TBMPC_LAMBDA_MIN {_hex(LAMBDA_MIN)}",
         f"#define TBMPC_INF {_hex(INF)}",
         f"#define TBMPC_U_LO {_hex(-art.U.h[1])}",
         f"#define TBMPC_U_HI {_hex(art.U.h[0])}",

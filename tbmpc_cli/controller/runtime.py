@@ -44,6 +44,8 @@ from tbmpc_cli.controller.solvers import DaqpSolver, OsqpSolver, QPSolver, Solut
 
 #: tolerance of the plan check (the QP is tightened by ``solver.margin`` ≫ this)
 CHECK_TOL = 1e-12
+#: the paper law refuses a waypoint whose λ(X_r) is not above this: no terminal set λ X̄f(0) ⊕ {X_r} left
+LAMBDA_MIN = 1e-9
 
 
 @dataclass(frozen=True)
@@ -237,7 +239,7 @@ class TubeMPC:
     def _paper_reference(self, r: float) -> None:
         """The paper law's waypoint change: λ(X_r) in closed form, then a trial solve on the probe."""
         lam = self.art.terminal_lambda(np.array([r, 0.0, 0.0]))
-        if not lam > 1e-9:
+        if not lam > LAMBDA_MIN:
             raise ValueError(f"waypoint {r:g} m is not admissible: λ(X_r) = {lam:.3g} leaves no terminal set")
         saved = (self._fr, self._lo_r, self._hi_r, self._r, self._lam)
         self._set_terms(r, lam)

@@ -274,7 +274,7 @@ static int check(const tbmpc_t *c) {
 #if !TBMPC_LAW_TRACKING
 static int paper_reference(tbmpc_t *c, double r) {
     double lam = tbmpc_lambda(r);
-    if (!(lam > 1e-9)) return TBMPC_REF_NO_TERMINAL;
+    if (!(lam > TBMPC_LAMBDA_MIN)) return TBMPC_REF_NO_TERMINAL;
     double lo_r[TBMPC_M], hi_r[TBMPC_M];
     double saved_r = c->r, saved_lam = c->lam;
     memcpy(lo_r, c->lo_r, sizeof(lo_r));

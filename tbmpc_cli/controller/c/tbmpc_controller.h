@@ -45,7 +45,7 @@
 /* status codes */
 #define TBMPC_OK 0
 #define TBMPC_REF_OUTSIDE 1      /* waypoint not finite or outside the admissible range */
-#define TBMPC_REF_NO_TERMINAL 2  /* paper law: lambda(X_r) <= 1e-9, no terminal set at X_r */
+#define TBMPC_REF_NO_TERMINAL 2  /* paper law: lambda(X_r) <= TBMPC_LAMBDA_MIN, no terminal set at X_r */
 #define TBMPC_UNREACHABLE 3      /* no checked plan: paper law waypoint not reachable in N steps,
                                     or tbmpc_reset's x0 outside the domain of attraction */
 #define TBMPC_E_STATE 4          /* the state has a NaN or an infinity */
