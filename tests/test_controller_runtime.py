@@ -68,7 +68,7 @@ def test_nominal_moves_equal_an_independent_qp_solution(base, law, solver, tol):
     worst = 0.0
     checked = 0
     for k, x, xb, u in closed_loop(ctl, art, 200, refs, seed=0):
-        # DAQP solves exactly; OSQP (fixed ρ, ADMM) may stop at its iteration budget right after a far
+        # DAQP solves exactly; OSQP (ADMM, ρ adapted) may stop at its iteration budget right after a far
         # jump of the tracking law, and the step then falls back to the checked shifted plan
         assert solver == "osqp" or not ctl.last.fallback
         if (k % 8 == 0 or k in refs) and not ctl.last.fallback:

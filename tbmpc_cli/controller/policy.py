@@ -6,7 +6,7 @@
 * ``command(t, states, references)``: a scheduled waypoint that differs from the tracked
   one is tried with ``set_reference``, again every :data:`RETRY_STEPS` steps until it is
   admissible (the tracked waypoint lags the schedule meanwhile), then ``U = TubeMPC.step(X_meas)``;
-* the QP runs without OSQP's wall-clock limit (``solver.time_limit``): in simulation the
+* the QP runs without the solver's wall-clock limit (``solver.time_limit``): in simulation the
   flight must be deterministic per seed, whatever the machine's load;
 * ``reference()`` and ``nominal()`` give what the flight logs on ``/tbmpc/reference`` and
   ``/tbmpc/nominal``: the tracked waypoint and (X̄_k, Ū_k) of the last command.
@@ -24,7 +24,7 @@ from tbmpc_cli.controller.runtime import TubeMPC
 
 SIM_AXES = ("x", "y")
 #: a waypoint refused by set_reference is tried again after this many steps (0.25 s at τ = 0.05 s):
-#: each refusal costs a QP solve to OSQP's iteration cap, and the simulator runs it untimed
+#: each refusal of the paper law costs a trial solve (the tracking law refuses in closed form)
 RETRY_STEPS = 5
 
 
@@ -59,7 +59,7 @@ class TubePolicy:
                     ctl.reset(x0, reference=hold)
                 except ValueError as err:
                     raise ControllerError(
-                        f"{self.source}: axis {a}: QP (10) is infeasible from the measured state "
+                        f"{self.source}: axis {a}: the {art.law} law's QP is infeasible from the measured state "
                         f"{np.round(x0, 3).tolist()} ({err}); the flight starts outside the feasible region"
                     ) from err
 

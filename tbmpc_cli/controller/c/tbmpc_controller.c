@@ -97,7 +97,7 @@ void tbmpc_waypoint_range(double *lo, double *hi) {
 }
 
 double tbmpc_lambda(double r) {
-    /* ControllerArtifact.terminal_lambda (tbmpc_cli.sets.design.terminal_lambda) with U_r = 0 */
+    /* TubeDesign.terminal_lambda (tbmpc_cli/core/design.py) with U_r = 0 */
     const double xr[3] = {r, 0.0, 0.0};
     double num[8], den[8];
     for (int i = 0; i < 6; i++) {
