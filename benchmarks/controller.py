@@ -104,11 +104,9 @@ def busy(n: int):
 
 
 def artifact(law: str, solver: str = "daqp") -> TubeDesign:
-    art = h.paper_controller()
-    art.law = law
-    # no wall-clock limit: the figures measure the solve, not the limit (the C code has no clock)
-    art.solver = dataclasses.replace(art.solver, name=solver, time_limit=0.0)
-    return art
+    """The demo controller of ``law`` on ``solver``, without the wall-clock limit: the figures measure
+    the solve, not the limit (the C code has no clock)."""
+    return h.law_controller(law, name=solver)
 
 
 @dataclasses.dataclass
@@ -133,8 +131,8 @@ def waypoints(lo: float, hi: float, n: int, seed: int) -> list[float]:
 def fly(art: TubeDesign, scenario: str, steps: int, jump_every: int, seed: int = 0) -> Run:
     ctl = TubeMPC(art, axis="x")
     rng = np.random.default_rng(seed)
-    V, Hx, hx = art.W.vertices, art.X.H, art.X.h
-    lo, hi = TubeMPC(artifact("tracking")).waypoint_range  # the same waypoints for both laws
+    V = art.W.vertices
+    lo, hi = artifact("tracking").waypoint_range  # the same waypoints for both laws
     mid = 0.5 * (lo + hi)
     x = np.array([mid, 0.0, 0.0])
     ctl.reset(x, reference=mid)
@@ -167,8 +165,7 @@ def fly(art: TubeDesign, scenario: str, steps: int, jump_every: int, seed: int =
         clipped += s.clipped
         x_next = art.A @ x + art.B[:, 0] * u
         if scenario == "manoeuvre":
-            i = int(np.argmin((hx - Hx @ x_next) / hx))
-            w = V[np.argmax(V @ Hx[i])]
+            w = h.adversary(art, x_next)
         else:
             w = V[rng.integers(len(V))] * rng.uniform(0.3, 1.0)
         x = x_next + w
@@ -314,7 +311,7 @@ def settle_time(art: TubeDesign, start: float, goal: float, tol: float) -> float
 
 def offset_weights(args, weights: list[float], tmp: Path) -> None:
     """The tracking law's offset weight T: its C p99 over the manoeuvre against the response."""
-    lo, hi = TubeMPC(artifact("tracking")).waypoint_range
+    lo, hi = artifact("tracking").waypoint_range
     print(f"\noffset weight T of the tracking law (manoeuvre as above; load {load()}):")
     for T in weights:
         art = artifact("tracking")
@@ -348,7 +345,7 @@ def main() -> None:
 
     print(f"machine: {machine()}")
     art = artifact("tracking")
-    lo, hi = TubeMPC(art).waypoint_range
+    lo, hi = art.waypoint_range
     for law in LAWS:
         q = condense_design(artifact(law))
         print(f"{law} law: condensed QP, {q.nz} variables, {q.m} constraints ({q.ms} simple bounds, "

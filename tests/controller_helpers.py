@@ -3,6 +3,7 @@ the paper's system designed with the real invariant-set engine, turned into a co
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from pathlib import Path
 
@@ -10,7 +11,6 @@ import numpy as np
 
 import paper
 from tbmpc_cli.core.config import Config, load_config
-from tbmpc_cli.core.design import TubeDesign
 from tbmpc_cli.stages.export import design_for_config
 from tbmpc_cli.core.model import LinearModel
 from tbmpc_cli.core.design import TubeDesign
@@ -38,6 +38,24 @@ def paper_design() -> TubeDesign:
 def paper_controller() -> TubeDesign:
     """A fresh artifact each call (tests may replace fields)."""
     return design_for_config(paper_design(), paper_config())
+
+
+def law_controller(law: str = "tracking", **solver) -> TubeDesign:
+    """A fresh artifact flying ``law``, its solver without the wall-clock limit (the tests and the
+    benchmark measure the solve, not the limit, and must not depend on the load; the C code has no
+    clock) and with the other ``solver`` settings given (``name="osqp"``, ``max_iter=6``, …)."""
+    art = paper_controller()
+    art.law = law
+    art.solver = dataclasses.replace(art.solver, **{"time_limit": 0.0, **solver})
+    return art
+
+
+def adversary(art: TubeDesign, x_next: np.ndarray) -> np.ndarray:
+    """The vertex of W that pushes the next state x_next hardest toward its closest face of X
+    (by relative slack)."""
+    Hx, hx, V = art.X.H, art.X.h, art.W.vertices
+    i = int(np.argmin((hx - Hx @ x_next) / hx))
+    return V[np.argmax(V @ Hx[i])]
 
 
 def qp10_problem(a: TubeDesign, x0: np.ndarray, r: float):

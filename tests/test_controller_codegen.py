@@ -43,12 +43,10 @@ OK, REF_OUTSIDE, REF_NO_TERMINAL, UNREACHABLE, E_STATE, E_NOT_RESET, E_RESET_FAI
 
 
 def law_artifact(law: str, **solver) -> TubeDesign:
-    art = h.paper_controller()
-    art.law = law
+    art = h.law_controller(law, **solver)  # no time limit: the C code has no clock
     # the default offset weight (1000): far jumps ride the bounds of X̄ and Ū with many active-set
     # changes per step, the hardest case for C and Python to agree on
     art.T = 1000.0
-    art.solver = dataclasses.replace(art.solver, time_limit=0.0, **solver)  # the C code has no clock
     return art
 
 
@@ -100,7 +98,6 @@ def manoeuvre(art: TubeDesign, steps: int, seed: int, kicks: bool = True):
     (the refusal codes and one row per step) in the driver's format."""
     ctl = TubeMPC(art, axis="x")
     rng = np.random.default_rng(seed)
-    V, Hx, hx = art.W.vertices, art.X.H, art.X.h
     lo, hi = ctl.waypoint_range
     x = np.array([0.05, -0.02, 0.01])
     ctl.reset(x, reference=0.2)
@@ -130,8 +127,7 @@ def manoeuvre(art: TubeDesign, steps: int, seed: int, kicks: bool = True):
         rows.append([u, ctl.nominal_input, *ctl.nominal_state, s.fallback, s.iterations, s.clipped, s.tube_excess,
                      s.theta, s.lam])
         x_next = art.A @ x + art.B[:, 0] * u
-        i = int(np.argmin((hx - Hx @ x_next) / hx))  # the adversary: toward the closest face of X
-        x = x_next + V[np.argmax(V @ Hx[i])]
+        x = x_next + h.adversary(art, x_next)
     return cmds, codes, np.array(rows, dtype=float)
 
 
@@ -194,7 +190,7 @@ def test_c_equals_python_runtime_over_a_manoeuvre(built, law):
     c = compare(drive(folder, cmds, axis="y" if law == "paper" else "x"), codes, py)
     # the manoeuvre is not trivial: jumps were taken (and, for the paper law, refused), the nominal
     # state crossed the range, the input saturated Ū, kicks were clipped and left the tube
-    lo, hi = TubeMPC(art).waypoint_range
+    lo, hi = art.waypoint_range
     assert codes.count(REF_OUTSIDE) == 1 and codes.count(OK) >= 10
     if law == "tracking":  # far jumps saturate Ū
         assert len(codes) == 30 and np.ptp(py[:, 2]) > 0.9 * (hi - lo)

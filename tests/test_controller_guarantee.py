@@ -13,8 +13,6 @@ The longer version is ``benchmarks/controller.py --guarantee``.
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 
@@ -82,9 +80,7 @@ def run_episodes(art: TubeDesign, episodes: int, steps: int, seed: int, w_scale:
 
 @pytest.mark.parametrize("law", ["tracking", "paper"])
 def test_tube_guarantee_100_episodes_600_steps(law):
-    art = h.paper_controller()
-    art.law = law
-    art.solver = dataclasses.replace(art.solver, time_limit=0.0)
+    art = h.law_controller(law)
     counts = run_episodes(art, episodes=100, steps=600, seed=5)
     print(counts)
     assert counts["steps"] == 60_000
@@ -97,7 +93,6 @@ def test_tube_guarantee_100_episodes_600_steps(law):
 
 
 def test_the_check_has_teeth_disturbances_outside_W_leave_the_tube():
-    art = h.paper_controller()
-    art.solver = dataclasses.replace(art.solver, time_limit=0.0)
+    art = h.law_controller()
     counts = run_episodes(art, episodes=6, steps=300, seed=6, w_scale=1.6)
     assert counts["tube_violations"] > 0 and counts["tube_usage"] > 1.0
