@@ -11,8 +11,7 @@ from tbmpc_cli.core.artifacts import guard_outputs, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.stages.progress import progress_bar
 from tbmpc_cli.core.config import load_config
-from tbmpc_cli.stages.ingest import json_path, save_dataset
-from tbmpc_cli.stages.ingest import ingest_logs
+from tbmpc_cli.stages.ingest import json_path, run_ingest
 
 
 @app.command("ingest")
@@ -35,9 +34,8 @@ def ingest_cmd(
                    out_file(json_path(out_path), "--out", ".json", "the dataset's description")], [config, *logs])
     cfg = load_config(config)
     with progress_bar("reading logs", out.progress) as progress:
-        ds = ingest_logs(logs, cfg, recover=recover, progress=progress, on_warning=out.warn,
-                         estimate_delay=estimate_delay)
-    save_dataset(out_path, ds, inputs=[config, *logs])
+        ds = run_ingest(logs, cfg, out_path, recover=recover, estimate_delay=estimate_delay, progress=progress,
+                        warn=out.warn)
     c = ds.meta["counts"]
     summary = {"dataset": str(out_path), "meta": str(json_path(out_path)), "samples": c["samples"],
                "valid": c["valid"], "usable_pairs": c["usable_pairs"], "segments": len(ds.meta["segments"]),

@@ -8,7 +8,6 @@ from typing import List, Optional
 
 import typer
 
-from tbmpc_cli.core.artifacts import guard_outputs, out_file
 from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.stages.inspect import InspectResult, LogInspection, inspect_logs
 
@@ -77,8 +76,6 @@ def inspect_cmd(
 
     Example: tbmpc inspect flight.ulg --write-config pipelines/myquad.yaml
     """
-    guard_outputs([out_file(write_config, "--write-config", (".yaml", ".yml"), "a pipeline config")],
-                  [*logs, template if template is not None else Path("pipelines/ardrone2.yaml")])
     result = inspect_logs(logs, template=template, write_config=write_config, force=force, recover=recover,
                           on_warning=out.warn)
     out.result(result.summary(), _human(result))

@@ -113,6 +113,17 @@ def _roles(cfg: Config) -> dict[str, tuple[str, str]]:
     return roles
 
 
+def run_ingest(paths: Sequence[str | Path], cfg: Config, out: str | Path, *, recover: bool = False,
+               estimate_delay: bool = False, progress: Optional[Callable[[float], None]] = None,
+               warn: Warn = None) -> Dataset:
+    """``tbmpc ingest``: :func:`ingest_logs`, then ``dataset.npz`` + ``dataset.json`` written with the config
+    file and the logs as the dataset's provenance."""
+    ds = ingest_logs(paths, cfg, recover=recover, progress=progress, on_warning=warn, estimate_delay=estimate_delay)
+    config = [cfg.path] if cfg.path and Path(cfg.path).is_file() else []
+    save_dataset(out, ds, inputs=[*config, *paths])
+    return ds
+
+
 def read_hashed(path: Path, wanted: set[str], *, recover: bool = False,
                 progress: Optional[Callable[[int, int], None]] = None) -> tuple[RawLog, str]:
     """(the ``wanted`` topics of the log at ``path``, its sha256): :func:`tbmpc_cli.logs.reader.read_log`

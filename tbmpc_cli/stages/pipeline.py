@@ -84,12 +84,10 @@ class RunResult:
 
 
 def _ingest(c: Context) -> str:
-    from tbmpc_cli.stages.ingest import save_dataset
-    from tbmpc_cli.stages.ingest import ingest_logs
+    from tbmpc_cli.stages.ingest import run_ingest
 
     with progress_bar("reading logs", c.progress) as progress:
-        ds = ingest_logs(c.logs, c.cfg, on_warning=c.warn, progress=progress)
-    save_dataset(c.p("dataset.npz"), ds, inputs=c.logs)
+        ds = run_ingest(c.logs, c.cfg, c.p("dataset.npz"), progress=progress, warn=c.warn)
     return f"{len(ds.t)} samples, {int(ds.valid.sum())} valid, from {len(c.logs)} log(s)"
 
 
