@@ -16,7 +16,7 @@ import controller_helpers as h
 from tbmpc_cli import TubeMPC
 from tbmpc_cli.core.design import TubeDesign
 from tbmpc_cli.controller.compare import jump_grid
-from tbmpc_cli.controller.solvers import Solution
+from tbmpc_cli.controller.solvers import DaqpSolver, Solution
 
 
 @pytest.fixture(scope="module")
@@ -249,17 +249,29 @@ def test_far_off_the_tube_the_input_is_clipped_and_the_excess_reported(base):
 
 def test_daqp_warm_start_keeps_iterations_small_while_moving(base):
     """DAQP is warm-started from the previous active set: over a manoeuvre with far jumps the
-    iterations per step stay far below a cold start's, and are bounded."""
+    iterations per step are bounded, and in all about half those of cold starts on the same QPs
+    (a second DAQP workspace, emptied before each of them; most steps take one iteration either way)."""
     art = variant(base, "tracking")
     ctl = TubeMPC(art, axis="x")
     ctl.reset([0.0, 0.0, 0.0], reference=0.0)
+    cold, cold_its, solve = DaqpSolver(ctl.cqp, max_iter=art.solver.max_iter), [], ctl.solver.solve
+
+    def warm_and_cold(f, lo, hi, time_limit=0.0):
+        cold.reset()
+        cold_its.append(cold.solve(f, lo, hi).iterations)
+        return solve(f, lo, hi, time_limit)
+
+    ctl.solver.solve = warm_and_cold
     its = []
     refs = {0: 1.3, 200: -0.2, 400: 0.8, 600: 0.0}
     for k, *_ in closed_loop(ctl, art, 800, refs, seed=3):
         its.append(ctl.last.iterations)
-    its = np.array(its)
-    print(f"DAQP iterations over a manoeuvre: median {np.median(its)}, p99 {np.percentile(its, 99)}, max {its.max()}")
+    its, cold_its = np.array(its), np.array(cold_its)
+    print(f"DAQP iterations over a manoeuvre: median {np.median(its)}, p99 {np.percentile(its, 99)}, max {its.max()}, "
+          f"total {its.sum()} (cold starts: {cold_its.sum()})")
+    assert len(cold_its) == len(its) == 800
     assert np.median(its) <= 3 and its.max() <= 60
+    assert its.sum() < 0.6 * cold_its.sum()
 
 
 def test_the_tracking_domain_of_attraction_contains_the_paper_laws(base):
