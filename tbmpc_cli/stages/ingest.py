@@ -67,7 +67,7 @@ def ingest_logs(paths: Sequence[str | Path], cfg: Config, *, recover: bool = Fal
         if progress is not None:  # fraction over the logs: log i counts from i/n to (i + 1)/n
             def done(read: int, total: int, i: int = i) -> None:
                 progress((i + (read / total if total else 1.0)) / len(paths))
-        raw, sha = read[i] if read is not None else read_hashed(Path(path), {t for t, _ in _roles(cfg).values()},
+        raw, sha = read[i] if read is not None else read_hashed(Path(path), configured_topics(cfg),
                                                                  recover=recover, progress=done)
         logs.append(_extract_one(Path(path), raw, sha, cfg, warn))
     if progress is not None:
@@ -96,6 +96,11 @@ def _topic_error(path: Path, raw: RawLog, topic: str, key: str, cfg: Config) -> 
     listing = ", ".join(f"{t} ({ty})" for t, ty in sorted(raw.topics.items())) or "none"
     where = f" in {cfg.path}" if cfg.path else ""
     return LogError(f"{path}: topic '{topic}' ({key}) is not in the log; set {key}{where} to one of: {listing}")
+
+
+def configured_topics(cfg: Config) -> set[str]:
+    """The topics the config's ``log`` section ingests."""
+    return {t for t, _ in _roles(cfg).values()}
 
 
 def _roles(cfg: Config) -> dict[str, tuple[str, str]]:

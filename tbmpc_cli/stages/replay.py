@@ -36,8 +36,8 @@ from tbmpc_cli.stages.export import load_controller
 from tbmpc_cli.stages.hull import stated_coverage
 from tbmpc_cli.logs import flags as F
 from tbmpc_cli.logs.dataset import Dataset
-from tbmpc_cli.stages.ingest import ingest_logs
-from tbmpc_cli.logs.reader import read_log
+from tbmpc_cli.stages.ingest import configured_topics, ingest_logs, read_hashed
+from tbmpc_cli.logs.reader import RawLog
 from tbmpc_cli.replay.checks import TOLERANCE, check_flight, disturbances
 from tbmpc_cli.replay.data import FIGURES, SECTIONS, SERIES_KEYS, AxisTrace, ReplayRecord, Section
 from tbmpc_cli.replay.errors import ReplayError
@@ -93,14 +93,14 @@ def _decode(raw, topic: str) -> tuple[np.ndarray, list[Any]]:
     return np.asarray(tm.log_ns, dtype=np.int64), [tm.decode(b) for b in tm.data]
 
 
-def nominal_on_grid(log: Path, ds: Dataset, art: TubeDesign, axes: tuple[str, ...],
+def nominal_on_grid(log: Path, raw: RawLog, ds: Dataset, art: TubeDesign, axes: tuple[str, ...],
                     warn: Warn = None) -> tuple[Nominal, float | None]:
     """The nominal trajectory on the dataset grid, logged or rebuilt (:mod:`tbmpc_cli.replay.nominal`). Logged rows
-    with NaN or Inf leave their grid steps uncontrolled (a warning says how many)."""
+    with NaN or Inf leave their grid steps uncontrolled (a warning says how many). ``raw``: the log as
+    read for ``ds``, with the nominal and reference topics."""
     src = ds.meta["sources"][0]
     t0_ns = int(src["grid_start_ns"])
     yaw = float(src.get("yaw", 0.0))
-    raw = read_log(log, {NOMINAL_TOPIC, REFERENCE_TOPIC})
     K = len(ds.t)
     rel = lambda ns: (ns - t0_ns) * 1e-9  # noqa: E731
 
@@ -189,10 +189,13 @@ def run_replay(
     art = load_controller(controller)
     if abs(art.tau - cfg.tau) > 1e-12:
         raise ReplayError(f"{controller}: tau {art.tau:g} s differs from the config's tau {cfg.tau:g} s")
-    ds = ingest_logs([log], cfg, on_warning=on_warning, progress=progress)
+    # one read of the log for the dataset and for the logged nominal trajectory and waypoints
+    done = (lambda read, total: progress(read / total if total else 1.0)) if progress is not None else None
+    raw, sha = read_hashed(log, configured_topics(cfg) | {NOMINAL_TOPIC, REFERENCE_TOPIC}, progress=done)
+    ds = ingest_logs([log], cfg, on_warning=on_warning, progress=progress, read=[(raw, sha)])
     axes = tuple(a for a in cfg.axes if a in ds.X)
     try:
-        nom, diff = nominal_on_grid(log, ds, art, axes, on_warning)
+        nom, diff = nominal_on_grid(log, raw, ds, art, axes, on_warning)
     except ReplayError as err:  # errors about a topic of the log: name the log too
         if str(err).startswith(str(log)):
             raise
