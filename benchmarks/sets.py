@@ -103,7 +103,8 @@ def verify_times(tmp: Path, cfg) -> None:
         "Z faces (incl. forming the generators)": lambda: (lambda e: e.mrpi.support(e.Z.H))(fresh()),
         "tightening (incl. forming the generators)": lambda: (lambda e: verify_tightening(
             e.mrpi, e.K, e.X, e.U, e.Xbar, e.Ubar, "b"))(fresh()),
-        "X̄f(0)": lambda: verify_terminal(d.AK, d.K, d.Xbar, d.Ubar, d.Xf0, "b"),
+        "X̄f(0)": lambda: verify_terminal(d.AK, d.K, d.Xbar, d.Ubar, d.Xf0, d.xf0_support_xbar,
+                                         d.xf0_support_ubar, "b"),
         "Ω_t": lambda: verify_tracking(d.A, d.B, d.K, d.Xbar, d.Ubar, d.tracking, "b"),
     }
     print(f"re-verification of sets.json (median of 7; Ω_t {len(d.tracking.omega.h)} rows, "

@@ -107,6 +107,15 @@ def test_cli_export_refuses_config_that_does_not_match_the_sets(files, tmp_path)
     assert out.read_bytes() == good  # a good artifact is never clobbered
 
 
+def _widen_xbar_keep_vertices(doc: dict) -> None:
+    """X̄'s velocity bound 0.5 beyond X ⊖ Z, with the vertices of the box it was listed beside it."""
+    import itertools
+
+    h = doc["Xbar"]["h"]
+    doc["Xbar"]["vertices"] = [list(v) for v in itertools.product(*zip([-h[3], -h[4], -h[5]], h[:3]))]
+    doc["Xbar"]["h"] = [h[0], h[1] + 0.5, *h[2:]]
+
+
 @pytest.mark.parametrize(
     "case, edit, message",
     [
@@ -120,6 +129,14 @@ def test_cli_export_refuses_config_that_does_not_match_the_sets(files, tmp_path)
         ("Ω_t inflated", lambda d: d["tracking"]["Omega_t"].update(h=[1.5 * v for v in d["tracking"]["Omega_t"]["h"]]),
          "Ω_t is not"),
         ("waypoints widened", lambda d: d["tracking"].update(waypoints=[-0.5, 1.9]), "admissible waypoint range"),
+        # ... and vertices listed beside them: the math uses the H-representation, never stored vertices
+        ("X̄ widened, its old vertices listed", _widen_xbar_keep_vertices, "X̄ is not inside X ⊖ Z (by 0.5)"),
+        ("Ω_t inflated, the origin listed as its vertex",
+         lambda d: d["tracking"]["Omega_t"].update(h=[1.5 * v for v in d["tracking"]["Omega_t"]["h"]],
+                                                   vertices=[[0.0] * 4]), "Ω_t is not inside the constraints"),
+        ("X̄f(0)'s supports halved (λ(X_r) doubled)",
+         lambda d: d["Xf0_support"].update(Xbar=[v / 2 for v in d["Xf0_support"]["Xbar"]],
+                                           Ubar=[v / 2 for v in d["Xf0_support"]["Ubar"]]), "key 'Xf0_support'"),
         ("unknown law", lambda d: d.update(law="lqr"), "key 'law'"),
         ("unknown solver", lambda d: d["solver"].update(name="gurobi"), "'name' must be one of daqp, osqp"),
         ("wrong shape", lambda d: d.update(A=[[1, 0], [0, 1]]), "key 'A': expected shape 3×3"),

@@ -18,8 +18,13 @@ relies on, from the stored generators (A_K, W, s, α of Z) and sets:
    the 198 rows of the paper's design.
 
 Vertices make the invariance check exact for a polytope (a linear function
-attains its maximum at a vertex). Each check raises :class:`SetsError`
-naming the key and the excess; tolerances are relative to the bound.
+attains its maximum at a vertex). They, and every support value of a set
+checked here, are derived from the set's H-representation (what the runtime
+uses): vertices a file carries for X̄, Ū, X̄f(0) or Ω_t are never trusted, since
+an edit could list a few points of a larger set. Check 2 also re-derives the
+stored supports of X̄f(0) on the rows of X̄ and Ū that give λ(X_r) online. Each
+check raises :class:`SetsError` naming the key and the excess; tolerances are
+relative to the bound.
 """
 
 from __future__ import annotations
@@ -43,16 +48,18 @@ def _excess(values: np.ndarray, bounds: np.ndarray) -> float:
 def verify_tightening(Z: MRPI, K: np.ndarray, X: Polytope, U: Polytope, Xbar: Polytope, Ubar: Polytope,
                       where: str) -> None:
     """X̄ ⊆ X ⊖ Z and Ū ⊆ U ⊖ K Z by support values (check 1)."""
-    e = _excess(Xbar.support(X.H), X.h - Z.support(X.H))
+    e = _excess(_h_rep(Xbar).support(X.H), X.h - Z.support(X.H))
     if e > 0:
         raise SetsError(f"{where}: key 'Xbar': X̄ is not inside X ⊖ Z (by {e:.3g}); the file was edited, regenerate it")
-    e = _excess(Ubar.support(U.H), U.h - Z.support(U.H @ K))
+    e = _excess(_h_rep(Ubar).support(U.H), U.h - Z.support(U.H @ K))
     if e > 0:
         raise SetsError(f"{where}: key 'Ubar': Ū is not inside U ⊖ K Z (by {e:.3g}); the file was edited, regenerate it")
 
 
-def verify_terminal(AK: np.ndarray, K: np.ndarray, Xbar: Polytope, Ubar: Polytope, Xf0: Polytope, where: str) -> None:
-    """X̄f(0) ⊆ X̄, K X̄f(0) ⊆ Ū and A_K X̄f(0) ⊆ X̄f(0), at the vertices (check 2)."""
+def verify_terminal(AK: np.ndarray, K: np.ndarray, Xbar: Polytope, Ubar: Polytope, Xf0: Polytope,
+                    support_xbar: np.ndarray, support_ubar: np.ndarray, where: str) -> None:
+    """X̄f(0) ⊆ X̄, K X̄f(0) ⊆ Ū and A_K X̄f(0) ⊆ X̄f(0), at the vertices, and the stored supports
+    h_X̄f(0)(rows of X̄), h_K X̄f(0)(rows of Ū) are the vertices' (check 2)."""
     V = _vertices(Xf0, where, "Xf0")
     bad = [
         ("inside X̄", _excess(V @ Xbar.H.T, Xbar.h)),
@@ -62,6 +69,10 @@ def verify_terminal(AK: np.ndarray, K: np.ndarray, Xbar: Polytope, Ubar: Polytop
     for what, e in bad:
         if e > 0:
             raise SetsError(f"{where}: key 'Xf0': the terminal set is not {what} (by {e:.3g}); regenerate the file")
+    for derived, stored in ((V @ Xbar.H.T, support_xbar), (V @ (Ubar.H @ K).T, support_ubar)):
+        if not np.allclose(derived.max(axis=0), stored, rtol=TOL, atol=TOL):
+            raise SetsError(f"{where}: key 'Xf0_support': not the support values of X̄f(0) on the rows of X̄ and Ū "
+                            "(λ(X_r) is computed from them); regenerate the file")
 
 
 def verify_tracking(A: np.ndarray, B: np.ndarray, K: np.ndarray, Xbar: Polytope, Ubar: Polytope,
@@ -82,8 +93,14 @@ def verify_tracking(A: np.ndarray, B: np.ndarray, K: np.ndarray, Xbar: Polytope,
             raise SetsError(f"{where}: key '{key}': Ω_t is not {what} (by {e:.3g}); regenerate the file")
 
 
+def _h_rep(P: Polytope) -> Polytope:
+    """``P`` by its H-representation alone (module docstring: stored vertices are not trusted)."""
+    return Polytope(P.H, P.h)
+
+
 def _vertices(P: Polytope, where: str, key: str) -> np.ndarray:
+    """The vertices of ``P`` enumerated from its H-representation."""
     try:
-        return P.vertex_enumeration()
+        return _h_rep(P).vertex_enumeration()
     except SetsError as err:
         raise SetsError(f"{where}: key '{key}': {err}") from err

@@ -247,7 +247,7 @@ def verify_design(d: TubeDesign, where: str, error: Callable[[str], TbmpcError] 
         raise error(f"{where}: key 'Z': faces are not the support values of (1−α)⁻¹ ⊕ A_K^i W; regenerate the file")
     try:  # the math of the design, not its checksum (tbmpc_cli.sets.verify)
         verify_tightening(d.mrpi, d.K, d.X, d.U, d.Xbar, d.Ubar, where)
-        verify_terminal(d.AK, d.K, d.Xbar, d.Ubar, d.Xf0, where)
+        verify_terminal(d.AK, d.K, d.Xbar, d.Ubar, d.Xf0, d.xf0_support_xbar, d.xf0_support_ubar, where)
         verify_tracking(d.A, d.B, d.K, d.Xbar, d.Ubar, d.tracking, where)
     except SetsError as err:
         raise error(str(err)) from err
