@@ -42,10 +42,6 @@ from tbmpc_cli.core.errors import SetsError
 from tbmpc_cli.core.polytope import Polytope
 from tbmpc_cli.sets.moas import moas
 
-#: the default λ_t: steady states are kept inside 0.99 (X̄ × Ū)
-LAMBDA_T = 0.99
-
-
 def steady_state_map(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """M_θ: the null space of [A − I, B], one-dimensional, scaled to a unit position component."""
     A = np.asarray(A, dtype=float)
@@ -107,9 +103,10 @@ def augmented(
 
 def tracking_set(
     A: np.ndarray, B: np.ndarray, K: np.ndarray, Xbar: Polytope, Ubar: Polytope,
-    lambda_t: float = LAMBDA_T, *, max_iter: int = 500,
+    lambda_t: float, *, max_iter: int = 500,
 ) -> TrackingSet:
-    """Ω_t of the module docstring (Limon et al. 2008 §4; Gilbert & Tan 1991 Alg. 3.2)."""
+    """Ω_t of the module docstring (Limon et al. 2008 §4; Gilbert & Tan 1991 Alg. 3.2) for λ_t
+    (``sets.lambda_t`` of the config)."""
     if not 0 < lambda_t < 1:
         raise SetsError(f"lambda_t must lie in (0, 1) for Ω_t to be finitely determined, got {lambda_t:g}")
     Mt = steady_state_map(A, B)
