@@ -7,15 +7,15 @@ relies on, from the stored generators (A_K, W, s, α of Z) and sets:
 
 1. X̄ ⊆ X ⊖ Z and Ū ⊆ U ⊖ K Z: h_X̄(H_i) ≤ h_X,i − h_Z(H_i) row by row, with h_Z
    the exact support of the ε-outer mRPI set (Raković et al. 2005) — 8 support
-   values over the s generators A_K^i W (29 ms on the paper's design, s = 253, mostly
-   forming the generators);
+   values over the s generators A_K^i W;
 2. the paper law's terminal set X̄f(0): inside X̄ with K X̄f(0) ⊆ Ū, and
-   invariant under A_K — at its vertices (Qhull half-space intersection, 5 ms):
+   invariant under A_K — at its vertices (Qhull half-space intersection):
    v ∈ X̄, K v ∈ Ū and H_f A_K v ≤ h_f for every vertex v;
 3. the tracking set Ω_t (:mod:`.tracking`): M_θ is the steady-state map of
    (A, B), the admissible range is the one its rows give, and at every vertex
-   w of Ω_t the constraints hold and H_ω A_w w ≤ h_ω (invariance) — 28 ms for
-   the 198 rows of the paper's design.
+   w of Ω_t the constraints hold and H_ω A_w w ≤ h_ω (invariance).
+
+``benchmarks/sets.py`` times each check and the loaders on the paper's design.
 
 Vertices make the invariance check exact for a polytope (a linear function
 attains its maximum at a vertex). They, and every support value of a set
