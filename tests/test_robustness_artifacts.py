@@ -432,7 +432,8 @@ def test_sets_refuses_w_of_another_model(tmp_path: Path) -> None:
     assert invoke("hull", d / "dataset.npz", "--model", d / "model.json", "--config", CONFIG,
                   "--out", d / "disturbance.json").exit_code == 0
     r = invoke(*consumer.args(d))
-    assert r.exit_code in (0, 1), r.stderr  # designed (or condition (8) fails for this model): no longer refused
+    # no longer refused: designed, and for this model's W condition (8) fails (by 0.19 on 'position >= -0.6')
+    assert r.exit_code == 1 and "condition (8) fails" in r.stderr and "position >= -0.6" in r.stderr, r.stderr
     assert "another model" not in r.stderr
 
 
