@@ -295,6 +295,33 @@ def test_data_header_holds_the_condensed_qp_exactly(built):
     assert 'daqp==0.11.0' in (h.ROOT / "pyproject.toml").read_text()
 
 
+@pytest.mark.parametrize("law", LAWS)
+def test_the_c_plan_rows_propagation_forms_the_qps_rows(built, law):
+    """The C plan check forms G z by propagation (tbmpc_controller.c: plan_rows) from the constants
+    of tbmpc_data.h: ξ_0 = 0, ξ_{k+1} = A ξ_k + B u_k gives the state rows ξ_1..ξ_{N−1}, and the
+    terminal rows are H_term ξ_N (+ H_θ θ, tracking); that is G z of the condensed QP."""
+    art, folder = built[law]
+    text = (folder / "tbmpc_data.h").read_text()
+    qp = condense_design(art)
+
+    def array(name: str, shape: tuple[int, ...]) -> np.ndarray:
+        body = re.search(rf"static const double {name}\[\d+\] = \{{(.*?)\}};", text, re.S).group(1)
+        return np.array([float.fromhex(v) for v in body.replace("\n", " ").split(",")]).reshape(shape)
+
+    A, B, Ht = array("TBMPC_A", (3, 3)), array("TBMPC_B", (3,)), array("TBMPC_HTERM", (-1, 3))
+    Hth = array("TBMPC_HTHETA", (-1,)) if law == "tracking" else np.zeros(len(Ht))
+    assert len(Ht) == qp.n_term and qp.nz == art.N + (law == "tracking")
+    for z in np.random.default_rng(0).uniform(-1.0, 1.0, size=(5, qp.nz)):
+        xi, prop = np.zeros(3), []
+        for k in range(art.N):
+            xi = A @ xi + B * z[k]
+            if k < art.N - 1:
+                prop.extend(xi)
+        theta = z[art.N] if law == "tracking" else 0.0
+        prop = np.r_[prop, Ht @ xi + Hth * theta]
+        np.testing.assert_allclose(prop, qp.G @ z, rtol=0, atol=1e-12 * (1 + np.abs(qp.G).max()))
+
+
 def test_guards_equal_the_python_runtimes_refusals(built):
     art, folder = built["tracking"]
     bad_x0 = [1.40, 0.36, 0.13]  # at X̄'s corner, moving out: no plan into Ω_t

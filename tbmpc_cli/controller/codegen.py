@@ -150,14 +150,9 @@ def data_header(art: TubeDesign, qp: CondensedQP) -> str:
     DAQP's general row i; ``TBMPC_TIER_END`` ends its tiers."""
     N = art.N
     PhiN, GamN = qp.tail_prediction()  # the fallback's (tbmpc_controller.c: fallback_plan)
-    Hterm, Htheta = qp.Hterm, qp.Htheta  # the terminal rows of G: [H_x Γ_N, H_θ] (Ω_t) or H_f Γ_N (X̄f(0))
-    # the C plan check forms G z by the propagation these rows stand for (tbmpc_controller.c: check)
-    G_prop = np.zeros_like(qp.G)
-    G_prop[: 3 * (N - 1), :N] = qp.Gam[: 3 * (N - 1)]
-    G_prop[3 * (N - 1) :, :N] = Hterm @ qp.Gam[3 * (N - 1) :]
-    G_prop[3 * (N - 1) :, N:] = Htheta.reshape(-1, 1)[:, : qp.nz - N]
-    if qp.n_term != len(Htheta) or not np.allclose(qp.G, G_prop, rtol=0, atol=1e-12 * (1 + np.abs(qp.G).max())):
-        raise ControllerError("cannot write the C code: the QP's rows G are not the prediction the C plan check forms")
+    # the terminal rows of G in state form, [H_x Γ_N, H_θ] (Ω_t) or H_f Γ_N (X̄f(0)): the C plan check
+    # forms G z by the propagation these rows stand for (tbmpc_controller.c: plan_rows)
+    Hterm, Htheta = qp.Hterm, qp.Htheta
     rows, ends = daqp_rows(art, qp)
     order = np.concatenate([np.arange(qp.ms), qp.ms + rows])  # DAQP's row i is the QP's row order[i]
     r_lo, r_hi = art.waypoint_range
