@@ -93,6 +93,14 @@ def _code(err: ValueError) -> int:
     return UNREACHABLE
 
 
+def answer(ctl: TubeMPC, u: float) -> list[float]:
+    """The Python runtime's step in the driver's format: U, Ū, X̄ (3), fallback, iterations, clipped,
+    tube_excess, θ, λ."""
+    s = ctl.last
+    return [u, ctl.nominal_input, *ctl.nominal_state, s.fallback, s.iterations, s.clipped, s.tube_excess, s.theta,
+            s.lam]
+
+
 def manoeuvre(art: TubeDesign, steps: int, seed: int, kicks: bool = True):
     """The Python runtime over a manoeuvre; returns the driver commands, the Python answers
     (the refusal codes and one row per step) in the driver's format."""
@@ -123,9 +131,7 @@ def manoeuvre(art: TubeDesign, steps: int, seed: int, kicks: bool = True):
             meas[0] += 1.2 * (1 if k % 2 else -1)
         cmds.append("step %r %r %r" % tuple(map(float, meas)))
         u = ctl.step(meas)
-        s = ctl.last
-        rows.append([u, ctl.nominal_input, *ctl.nominal_state, s.fallback, s.iterations, s.clipped, s.tube_excess,
-                     s.theta, s.lam])
+        rows.append(answer(ctl, u))
         x_next = art.A @ x + art.B[:, 0] * u
         x = x_next + h.adversary(art, x_next)
     return cmds, codes, np.array(rows, dtype=float)
@@ -176,10 +182,7 @@ def replay(art: TubeDesign, cmds: list[str], refuse: set[int]) -> tuple[list[int
                 codes.append(_code(err))
         else:
             k[0] += 1
-            u = ctl.step([float(a) for a in v])
-            s = ctl.last
-            rows.append([u, ctl.nominal_input, *ctl.nominal_state, s.fallback, s.iterations, s.clipped,
-                         s.tube_excess, s.theta, s.lam])
+            rows.append(answer(ctl, ctl.step([float(a) for a in v])))
     return codes, np.array(rows, dtype=float)
 
 
