@@ -7,11 +7,13 @@
   active set changes by a few constraints per step. H is factorised once in
   ``setup``; per step only f and the bounds change (``Model.update`` re-forms
   the dual's vectors, O(m·n)). The same C library is vendored into the
-  generated C code (:mod:`.codegen`), so C and Python run the same iterations.
+  generated C code (:mod:`.codegen`), whose solve gives DAQP its rows in tiers:
+  it reaches the same optimum by its own path (its iteration counts are its own).
 * ``osqp`` — OSQP, ADMM (Stellato et al., Math. Prog. Comp. 2020), on the same
   condensed QP, kept selectable for comparison (``controller.solver: osqp``):
-  ρ adapted (fixed ρ hit the iteration cap on a quarter of the steps after far
-  jumps of the tracking law), no polishing, warm-started from its last iterate;
+  ρ adapted (with ρ fixed, 902 of the 3000 steps of benchmarks/controller.py's
+  tracking-law manoeuvre hit the iteration cap, against 16 adapted), no polishing,
+  warm-started from its last iterate;
   its answers meet ``eps`` rather than being exact, and its iteration count
   grows while the nominal state moves. Python only: the C code is DAQP's.
 
