@@ -45,7 +45,7 @@ from tbmpc_cli.sets.moas import moas  # noqa: E402
 from tbmpc_cli.sets.mrpi import mrpi_outer  # noqa: E402
 from tbmpc_cli.core.polytope import Polytope  # noqa: E402
 from tbmpc_cli.core import paper  # noqa: E402
-from tbmpc_cli.sets.verify import verify_terminal, verify_tightening, verify_tracking  # noqa: E402
+from tbmpc_cli.sets.verify import verify_terminal, verify_tightening, verify_tracking, verify_tube  # noqa: E402
 from tbmpc_cli.stages.export import export_controller, load_controller  # noqa: E402
 from tbmpc_cli.stages.sets import load_sets  # noqa: E402
 
@@ -101,6 +101,7 @@ def verify_times(tmp: Path, cfg) -> None:
 
     parts = {
         "Z faces (incl. forming the generators)": lambda: (lambda e: e.mrpi.support(e.Z.H))(fresh()),
+        "Z invariant (A_K^s W ⊆ α W)": lambda: verify_tube(d.mrpi, "b"),
         "tightening (incl. forming the generators)": lambda: (lambda e: verify_tightening(
             e.mrpi, e.K, e.X, e.U, e.Xbar, e.Ubar, "b"))(fresh()),
         "X̄f(0)": lambda: verify_terminal(d.AK, d.K, d.Xbar, d.Ubar, d.Xf0, d.xf0_support_xbar,

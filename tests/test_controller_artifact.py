@@ -230,3 +230,30 @@ def test_from_design_refuses_an_infeasible_design_exit_1():
     with pytest.raises(DesignError, match=r"sets\.json: condition \(8\) fails") as err:
         design_for_config(dataclasses.replace(d, condition8=rows), h.paper_config())
     assert err.value.exit_code == 1
+
+
+def test_load_refuses_a_tube_that_is_not_invariant(files, tmp_path):
+    """Z = W (s = 1, α = 0) with everything that depends on Z re-derived and re-signed — Z's faces,
+    X̄ = X ⊖ Z, Ū = U ⊖ K Z, the waypoint range — passes every check but A_K^s W ⊆ α W."""
+    from tbmpc_cli.core.polytope import Polytope
+    from tbmpc_cli.core.tube import MRPI
+    from tbmpc_cli.sets.tracking import theta_range
+
+    a = load_controller(files["controller"])
+    Z = MRPI(AK=a.AK, W=a.W, s=1, alpha=0.0, epsilon=a.mrpi.epsilon, scale=a.mrpi.scale, M=a.mrpi.M,
+             extra_directions=a.K, n_directions=a.mrpi.n_directions)
+    xh, uh = a.X.h - Z.support(a.X.H), a.U.h - Z.support(a.U.H @ a.K)
+    assert np.all(xh[:3] > a.x_hi + 0.1)  # the edit widens X̄ far beyond X ⊖ Z
+
+    def edit(doc):
+        doc["mrpi"].update(s=1, alpha=0.0)
+        doc["Z"]["h"] = Z.support(a.Z.H).tolist()
+        doc["Xbar"]["h"], doc["Ubar"]["h"] = xh.tolist(), uh.tolist()
+        doc["tracking"]["waypoints"] = list(theta_range(a.tracking.Mtheta, Polytope(a.Xbar.H, xh),
+                                                        Polytope(a.Ubar.H, uh), a.tracking.lambda_t))
+
+    bad = _rewrite(files["controller"], tmp_path / "c.json", edit)
+    with pytest.raises(ControllerError) as err:
+        load_controller(bad)
+    msg = str(err.value)
+    assert str(bad) in msg and "key 'mrpi': Z is not robustly invariant" in msg and "s = 1" in msg, msg

@@ -5,6 +5,11 @@ bit); anyone can recompute it after a deliberate edit. So the loaders of
 ``sets.json`` and ``controller.json`` re-check every claim the online law
 relies on, from the stored generators (A_K, W, s, α of Z) and sets:
 
+0. Z = (1 − α)⁻¹ ⊕_{i<s} A_K^i W is robustly invariant: A_K^s W ⊆ α W, i.e.
+   α°(s) = max_i h_W((A_K^s)ᵀ f_i) / g_i ≤ α over the facets (f_i, g_i) of the hull
+   of W's vertices (Raković et al. 2005, Theorem 2; the condition Algorithm 1
+   stops on) — without it, a smaller s or α would give a smaller Z, and X̄ and Ū
+   checked against it would be too large;
 1. X̄ ⊆ X ⊖ Z and Ū ⊆ U ⊖ K Z: h_X̄(H_i) ≤ h_X,i − h_Z(H_i) row by row, with h_Z
    the exact support of the ε-outer mRPI set (Raković et al. 2005) — 8 support
    values over the s generators A_K^i W;
@@ -35,6 +40,7 @@ from tbmpc_cli.core.errors import SetsError
 from tbmpc_cli.core.tube import MRPI
 from tbmpc_cli.core.polytope import Polytope
 from tbmpc_cli.core.design import TrackingSet
+from tbmpc_cli.sets.mrpi import INTERIOR_TOL
 from tbmpc_cli.sets.tracking import augmented, steady_state_map, theta_range
 
 #: relative tolerance of the checks (stored values are round-tripped through JSON exactly)
@@ -43,6 +49,22 @@ TOL = 1e-7
 
 def _excess(values: np.ndarray, bounds: np.ndarray) -> float:
     return float(np.max(values - bounds - TOL * (1.0 + np.abs(bounds)), initial=-np.inf))
+
+
+def verify_tube(Z: MRPI, where: str) -> None:
+    """A_K^s W ⊆ α W over the facets of conv(W's vertices), which must hold the origin inside (check 0)."""
+    try:
+        W = Polytope.from_points(Z.W.vertices)
+    except SetsError as err:
+        raise SetsError(f"{where}: key 'W': {err}") from err
+    if np.min(W.h) <= INTERIOR_TOL * max(float(np.abs(Z.W.vertices).max()), 1e-300):
+        raise SetsError(f"{where}: key 'W': its vertices do not hold the origin in their interior; the tube does not "
+                        "exist, regenerate the file")
+    AKs = np.linalg.matrix_power(Z.AK, Z.s)
+    alpha0 = float(((W.H @ AKs @ Z.W.vertices.T).max(axis=1) / W.h).max())
+    if alpha0 > Z.alpha + TOL:
+        raise SetsError(f"{where}: key 'mrpi': Z is not robustly invariant: A_K^s W ⊄ α W for s = {Z.s}, α = "
+                        f"{Z.alpha:.3g} (needs α >= {alpha0:.3g}); the file was edited, regenerate it")
 
 
 def verify_tightening(Z: MRPI, K: np.ndarray, X: Polytope, U: Polytope, Xbar: Polytope, Ubar: Polytope,

@@ -30,7 +30,7 @@ from tbmpc_cli.core.design import LAWS, SOLVERS, SolverSettings, TrackingSet, Tu
 from tbmpc_cli.core.errors import ArtifactError, SetsError, TbmpcError
 from tbmpc_cli.core.polytope import Polytope
 from tbmpc_cli.core.tube import MRPI
-from tbmpc_cli.sets.verify import verify_terminal, verify_tightening, verify_tracking
+from tbmpc_cli.sets.verify import verify_terminal, verify_tightening, verify_tracking, verify_tube
 
 #: polytopes of the design, with their dimension
 POLYTOPES: dict[str, int] = {"X": 3, "U": 1, "W": 3, "Z": 3, "Xbar": 3, "Ubar": 1, "Xf0": 3}
@@ -246,6 +246,7 @@ def verify_design(d: TubeDesign, where: str, error: Callable[[str], TbmpcError] 
     if not np.allclose(d.mrpi.support(d.Z.H), d.Z.h, rtol=1e-9, atol=1e-12):
         raise error(f"{where}: key 'Z': faces are not the support values of (1−α)⁻¹ ⊕ A_K^i W; regenerate the file")
     try:  # the math of the design, not its checksum (tbmpc_cli.sets.verify)
+        verify_tube(d.mrpi, where)
         verify_tightening(d.mrpi, d.K, d.X, d.U, d.Xbar, d.Ubar, where)
         verify_terminal(d.AK, d.K, d.Xbar, d.Ubar, d.Xf0, d.xf0_support_xbar, d.xf0_support_ubar, where)
         verify_tracking(d.A, d.B, d.K, d.Xbar, d.Ubar, d.tracking, where)
