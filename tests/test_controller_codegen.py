@@ -438,20 +438,25 @@ int main(void) {
     tbmpc_init(&c);
     long a0 = n_alloc;
     if (tbmpc_reset(&c, x, 0.2) != 0) return 3;
-    long a1 = n_alloc, during = 0;
+    long a1 = n_alloc, during = 0, later = 0;
+    int refs = 0;
     tbmpc_waypoint_range(&lo, &hi);
     for (int k = 0; k < 600; k++) {
         if (k % 50 == 49) {
             long b = n_alloc;
             tbmpc_set_reference(&c, (k / 50) % 2 ? lo + 0.3 * (hi - lo) : lo + 0.7 * (hi - lo));
-            a1 += n_alloc - b;  /* set_reference of the paper law sets up its probe */
+            if (refs++ == 0) a1 += n_alloc - b;  /* the paper law's first trial sets up its probe */
+            else later += n_alloc - b;           /* every later one reuses it */
         }
         long b = n_alloc;
         if (tbmpc_step(&c, x, &u) != 0) return 4;
         during += n_alloc - b;
         x[0] = c.xbar[0] + 0.002; x[1] = c.xbar[1]; x[2] = c.xbar[2];
     }
-    printf("%ld %ld %ld\n", a1 - a0, during, c.steps);
+    long steps = c.steps, r = n_alloc;
+    if (tbmpc_reset(&c, x, 0.2) != 0) return 5;  /* a second reset only empties the working set */
+    later += n_alloc - r;
+    printf("%ld %ld %ld %ld\n", a1 - a0, during, steps, later);
     tbmpc_free(&c);
     return 0;
 }
@@ -460,8 +465,9 @@ int main(void) {
 
 @pytest.mark.parametrize("law", LAWS)
 def test_step_never_allocates(built, tmp_path, law):
-    """malloc, calloc and realloc wrapped at link time (GNU ld --wrap): reset allocates DAQP's
-    workspace, tbmpc_step never allocates."""
+    """malloc, calloc and realloc wrapped at link time (GNU ld --wrap): the first reset allocates DAQP's
+    workspace (and the paper law's first trial its probe); tbmpc_step, later waypoints and a second
+    reset never allocate."""
     _, folder = built[law]
     src = tmp_path / "count.c"
     src.write_text(COUNTER_C)
@@ -474,9 +480,9 @@ def test_step_never_allocates(built, tmp_path, law):
     assert r.returncode == 0, r.stderr
     out = subprocess.run([str(exe)], capture_output=True, text=True, timeout=30)
     assert out.returncode == 0, out.stderr
-    setup, during, steps = map(int, out.stdout.split())
+    setup, during, steps, later = map(int, out.stdout.split())
     assert setup > 0 and steps == 600
-    assert during == 0
+    assert during == 0 and later == 0
 
 
 def test_c_code_is_refused_for_osqp(tmp_path):
