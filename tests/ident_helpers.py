@@ -26,8 +26,10 @@ def simulate_dataset(
     seed: int = 0,
     tau: float = 0.05,
     axes: tuple[str, ...] = ("x", "y"),
+    trim: dict[str, np.ndarray] | None = None,
 ) -> Dataset:
-    """A dataset from X⁺ = A X + B U + W, U = K X + random steps (both axes, ``segments`` equal segments)."""
+    """A dataset from X⁺ = A X + B U + c_a + W, U = K X + random steps (both axes, ``segments`` equal
+    segments); ``trim`` gives c_a per axis (default 0)."""
     rng = np.random.default_rng(seed)
     seg = np.repeat(np.arange(segments), int(np.ceil(n / segments)))[:n]
     X, U = {}, {}
@@ -39,7 +41,7 @@ def simulate_dataset(
             if k % 15 == 0:
                 step = rng.uniform(-0.4, 0.4)
             u[k] = float(np.clip(PAPER_K[0] @ x[k] + step, -1, 1))
-            x[k + 1] = A @ x[k] + B[:, 0] * u[k] + rng.normal(0, noise)
+            x[k + 1] = A @ x[k] + B[:, 0] * u[k] + rng.normal(0, noise) + (0.0 if trim is None else trim[a])
         u[-1] = u[-2]
         X[a], U[a] = x, u
     return Dataset(t=np.arange(n) * tau, segment=seg, valid=np.ones(n, bool), X=X, U=U, tau=tau)

@@ -41,8 +41,8 @@ def rms_errors(ds, truth_fn=truth_at):
     return {a: np.sqrt(np.mean((ds.X[a][v] - tr[v, o:o + 3]) ** 2, axis=0)) for a, o in (("x", 0), ("y", 3))}
 
 
-def assert_recovers(ds, pos=2e-3, vel=2e-2, tilt=5e-3):
+def assert_recovers(ds, pos=2e-3, vel=2e-2, tilt=5e-3, truth_fn=truth_at):
     """The round-trip contract: every axis within the tolerances, more than 90 % of the grid valid."""
-    for a, e in rms_errors(ds).items():
+    for a, e in rms_errors(ds, truth_fn).items():
         assert e[0] < pos and e[1] < vel and e[2] < tilt, (a, e)
     assert ds.valid.mean() > 0.9

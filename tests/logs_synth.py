@@ -27,6 +27,27 @@ def truth_at(t: np.ndarray) -> np.ndarray:
     return out
 
 
+def truth_in_control(yaw: float, psi_c: float = 0.0):
+    """The truth of a flight flown at constant ``yaw`` in the control frame of yaw ``psi_c``
+    (tbmpc_cli.core.frames): position and velocity turned by yaw − ψ_c, the tilts of the thrust
+    axis of Rz(yaw) Ry(θ) Rx(−tilt_y) seen in that frame. Returns a function of t like :func:`truth_at`."""
+    from tbmpc_cli.core.frames import control_tilts
+    from tbmpc_cli.logs.states import quat_to_matrix
+
+    def at(t: np.ndarray) -> np.ndarray:
+        X = truth_at(t)
+        d = yaw - psi_c
+        c, s = np.cos(d), np.sin(d)
+        out = np.empty_like(X)
+        for j in (0, 1):  # position, velocity
+            out[:, j], out[:, 3 + j] = c * X[:, j] - s * X[:, 3 + j], s * X[:, j] + c * X[:, 3 + j]
+        tilt = control_tilts(quat_to_matrix(quat_zyx(np.full(len(t), yaw), X[:, 2], -X[:, 5])), psi_c)
+        out[:, 2], out[:, 5] = tilt[:, 0], tilt[:, 1]
+        return out
+
+    return at
+
+
 def quat_zyx(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.ndarray:
     """(n, 4) quaternion x, y, z, w of Rz(yaw) Ry(pitch) Rx(roll)."""
     cy, sy = np.cos(yaw / 2), np.sin(yaw / 2)

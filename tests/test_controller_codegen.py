@@ -505,3 +505,22 @@ def test_c_code_is_refused_for_osqp(tmp_path):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and REFUSE_SOLVER in lines[0] and "Traceback" not in r.stderr
     assert not out.exists() and not (tmp_path / "c").exists()
+
+
+def test_c_body_setpoints_equal_the_control_frame_rotation(built):
+    """tbmpc_to_body (driver: ``body UX UY YAW YAWC``) is core.frames.to_body; its inverse to_control
+    brings the body set-points back; a NaN yaw is refused with 0, 0."""
+    from tbmpc_cli.core.frames import to_body, to_control
+
+    _, folder = built["tracking"]
+    rng = np.random.default_rng(7)
+    cases = np.column_stack([rng.uniform(-0.3, 0.3, (40, 2)), rng.uniform(-4, 4, (40, 2))])
+    lines = drive(folder, [f"body {ux:.17g} {uy:.17g} {yaw:.17g} {yc:.17g}" for ux, uy, yaw, yc in cases] + ["body 0.1 0.1 nan 0"])
+    got = np.array([[float(v) for v in ln[2:4]] for ln in lines[:-1]])
+    want = np.array([to_body(c[:2], c[2], c[3]) for c in cases])
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-15)
+    back = np.array([to_control(g, c[2], c[3]) for g, c in zip(got, cases)])
+    np.testing.assert_allclose(back, cases[:, :2], rtol=0, atol=1e-15)
+    # a quarter turn: the control x input is the body's right (negative left) when the nose points along +y
+    np.testing.assert_allclose(to_body(np.array([1.0, 0.0]), np.pi / 2, 0.0), [0.0, -1.0], atol=1e-15)
+    assert lines[-1][:2] == ["body", str(4)]

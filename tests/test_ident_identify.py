@@ -12,6 +12,7 @@ from ident_helpers import PAPER_A, PAPER_B, simulate_dataset
 from tbmpc_cli.stages.inputs import concat_datasets, select_axes
 from tbmpc_cli.ident.errors import IdentError
 from tbmpc_cli.ident.identify import (
+    pair_groups,
     MIN_PAIRS,
     PARAMETERS,
     ReducedRow,
@@ -27,12 +28,19 @@ from tbmpc_cli.ident.identify import (
 from tbmpc_cli.logs.dataset import Dataset
 
 
-def cvxpy_problem_12(X: np.ndarray, U: np.ndarray, Xn: np.ndarray, alpha: float, beta: float) -> tuple[np.ndarray, np.ndarray]:
-    """Problem (12) written out whole (all 8 coefficients, one QP) and solved by cvxpy (Clarabel)."""
+def cvxpy_problem_12(X: np.ndarray, U: np.ndarray, Xn: np.ndarray, alpha: float, beta: float,
+                     groups: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Problem (12) written out whole (all 8 coefficients, one QP) and solved by cvxpy (Clarabel);
+    with ``groups`` (the axis of each pair) each row also gets a free intercept per group (the trim)."""
     a = cp.Variable(8, nonneg=True)  # a_xv, a_xφ, a_v, a_vφ, a_φ, b_x, b_v, b_φ
-    Wx = Xn[:, 0] - X[:, 0] - a[0] * X[:, 1] - a[1] * X[:, 2] - a[5] * U
-    Wv = Xn[:, 1] - a[2] * X[:, 1] - a[3] * X[:, 2] - a[6] * U
-    Wp = Xn[:, 2] - a[4] * X[:, 2] - a[7] * U
+    c = [0.0, 0.0, 0.0]
+    if groups is not None:
+        G = (groups[:, None] == np.arange(groups.max() + 1)[None, :]).astype(float)
+        cv = cp.Variable((G.shape[1], 3))
+        c = [G @ cv[:, 0], G @ cv[:, 1], G @ cv[:, 2]]
+    Wx = Xn[:, 0] - X[:, 0] - a[0] * X[:, 1] - a[1] * X[:, 2] - a[5] * U - c[0]
+    Wv = Xn[:, 1] - a[2] * X[:, 1] - a[3] * X[:, 2] - a[6] * U - c[1]
+    Wp = Xn[:, 2] - a[4] * X[:, 2] - a[7] * U - c[2]
     prob = cp.Problem(cp.Minimize(cp.sum_squares(Wx) + cp.sum_squares(Wv) + cp.sum_squares(Wp)), [a[2] <= alpha, a[4] <= beta])
     prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12)
     v = a.value
@@ -49,11 +57,12 @@ def noisy() -> Dataset:
     return simulate_dataset(A, B, n=1500, noise=(2e-3, 1e-2, 5e-3), seed=3)
 
 
+@pytest.mark.parametrize("trim", [False, True])
 @pytest.mark.parametrize("alpha,beta", [(1.0, 1.0), (0.95, 0.93), (0.9, 0.97)])
-def test_scipy_rows_agree_with_cvxpy_whole_problem(noisy: Dataset, alpha: float, beta: float) -> None:
+def test_scipy_rows_agree_with_cvxpy_whole_problem(noisy: Dataset, alpha: float, beta: float, trim: bool) -> None:
     X, U, Xn = noisy.pairs()
-    r = identify(noisy, alpha=alpha, beta=beta)
-    A_cv, B_cv = cvxpy_problem_12(X, U, Xn, alpha, beta)
+    r = identify(noisy, alpha=alpha, beta=beta, trim=trim)
+    A_cv, B_cv = cvxpy_problem_12(X, U, Xn, alpha, beta, pair_groups(noisy, noisy.axes) if trim else None)
     np.testing.assert_allclose(r.model.A, A_cv, atol=1e-6)
     np.testing.assert_allclose(r.model.B, B_cv, atol=1e-6)
     assert "b_x = 0" in r.active
@@ -237,7 +246,7 @@ def test_concat_keeps_segments_apart_and_axis_selection() -> None:
 
 
 def test_regression_fit_matches_identify(noisy: Dataset) -> None:
-    reg = Regression.from_pairs(*noisy.pairs())
+    reg = Regression.from_dataset(noisy, noisy.axes)
     A, B, W = reg.fit(0.96, 0.95)
     r = identify(noisy, alpha=0.96, beta=0.95)
     np.testing.assert_allclose(A, r.model.A, atol=1e-14)
@@ -265,3 +274,37 @@ def test_split_property_disjoint_and_complete(lengths: list[int], drop: int) -> 
         # held-out segments are whole segments
         for s in np.unique(seg[:-1][vm]):
             assert not np.any(tm & (seg[:-1] == s))
+
+
+def test_trim_recovers_the_model_under_a_hover_tilt_bias() -> None:
+    """A tilt bias φ₀ per axis (the vehicle hovers tilted: X⁺ = A X + B U + c with c = −A[:, 2] φ₀ + …):
+    with the trim the fit recovers A, B and each axis's c; without it a_vφ is biased. W keeps c."""
+    bias = {"x": 0.0105, "y": -0.0100}
+    ds = simulate_dataset(n=3000, noise=(1e-5, 2e-4, 2e-4), seed=4, trim={a: -PAPER_A[:, 2] * b for a, b in bias.items()})
+    r = identify(ds, alpha=1.0, beta=1.0, trim=True)
+    np.testing.assert_allclose(r.model.A, PAPER_A, atol=2e-3)
+    np.testing.assert_allclose(r.model.B, PAPER_B, atol=2e-3)
+    per_axis = r.model.extra["trim"]["per_axis"]
+    for a, b in bias.items():
+        np.testing.assert_allclose(per_axis[a]["c"], -PAPER_A[:, 2] * b, atol=3e-5)
+        assert per_axis[a]["hover_tilt_rad"] == pytest.approx(b, rel=0.05)
+    # W = X⁺ − A X − B U keeps the trim: its mean on each axis's pairs is that axis's c
+    n = len(r.W) // 2
+    np.testing.assert_allclose(r.W[:n].mean(axis=0), per_axis["x"]["c"], atol=2e-5)
+    np.testing.assert_allclose(r.W[n:].mean(axis=0), per_axis["y"]["c"], atol=2e-5)
+    plain = identify(ds, alpha=1.0, beta=1.0, trim=False)
+    assert abs(plain.model.A[1, 2] - PAPER_A[1, 2]) > 5 * abs(r.model.A[1, 2] - PAPER_A[1, 2])
+
+
+def test_velocity_input_report_and_b_v_zero() -> None:
+    """b_v's share is reported over gτ with the held-out 20-step error both ways; velocity_input False fixes b_v = 0."""
+    noisy = simulate_dataset(n=1500, noise=(1e-5, 1e-4, 1e-4), seed=5)
+    r = identify(noisy, alpha=1.0, beta=1.0)
+    vi = r.model.extra["velocity_input"]
+    assert vi["b_v_over_g_tau"] == pytest.approx(r.model.B[1, 0] / (9.80665 * noisy.tau))
+    assert vi["a_vphi_over_g_tau"] == pytest.approx(r.model.A[1, 2] / (9.80665 * noisy.tau))
+    assert len(vi["multi_step_rms_b_v_free"]) == 3 and len(vi["multi_step_rms_b_v_zero"]) == 3
+    z = identify(noisy, alpha=1.0, beta=1.0, velocity_input=False)
+    assert z.model.B[1, 0] == 0.0 and "b_v = 0" in z.active
+    # the data have b_v = PAPER_B[1] > 0 and little noise: fixing it at 0 predicts clearly worse on held-out data
+    assert vi["multi_step_rms_b_v_zero"][1] > 2 * vi["multi_step_rms_b_v_free"][1]

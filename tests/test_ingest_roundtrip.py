@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from logs_helpers import assert_recovers, cfg_with, rms_errors
-from logs_synth import T0, synth_record, truth_at
+from logs_synth import T0, synth_record, truth_at, truth_in_control
 from tbmpc_cli.stages.ingest import ingest_logs
 from tbmpc_cli.logs.record import TimedArray
 from tbmpc_cli.logs.writer import ExtraTopic, write_flight
@@ -46,24 +46,30 @@ def test_round_trip_every_format(tmp_path, noisy, fmt, storage, name):
 
 
 @pytest.mark.parametrize("fmt,storage,name", [FORMATS[0], FORMATS[2], FORMATS[3]])
-def test_round_trip_yaw_heading_frame(tmp_path, yawed, fmt, storage, name):
+def test_round_trip_yaw_control_frame(tmp_path, yawed, fmt, storage, name):
+    """At yaw 1.2 the states come back in the control frame: the world axes by default (the truth
+    turned by 1.2 rad), the heading's axes with log.control_yaw = 1.2."""
     path = tmp_path / name
     write_flight(yawed, path, fmt, storage)
     ds = ingest_logs([path], cfg_with())
-    assert_recovers(ds)
+    assert_recovers(ds, truth_fn=truth_in_control(1.2, 0.0))
     assert ds.meta["sources"][0]["yaw"] == pytest.approx(1.2, abs=1e-9)
+    aligned = ingest_logs([path], cfg_with(control_yaw=1.2))
+    assert_recovers(aligned)  # the heading-frame truth of logs_synth
+    assert_recovers(aligned, truth_fn=truth_in_control(1.2, 1.2))
 
 
 def test_commands_zero_order_hold_exact(tmp_path, noisy):
-    """Commands are stamped on the 50 ms lattice: on the grid they must come back bit for bit."""
+    """Commands are stamped on the 50 ms lattice: on the grid they must come back exactly (to the
+    rotation into the control frame by the measured heading, |ψ| < 1e-16 rad here)."""
     path = tmp_path / "f.mcap"
     write_flight(noisy, path)
     ds = ingest_logs([path], cfg_with())
     t_abs = ds.meta["sources"][0]["grid_start_unix"] + ds.t
     k = np.rint((t_abs - noisy.cmd.log_time[0]) / 0.05).astype(int)
     assert np.all(k >= 0)
-    np.testing.assert_array_equal(ds.U["x"], noisy.cmd.data[k, 0])
-    np.testing.assert_array_equal(ds.U["y"], noisy.cmd.data[k, 1])
+    np.testing.assert_allclose(ds.U["x"], noisy.cmd.data[k, 0], rtol=0, atol=1e-16)
+    np.testing.assert_allclose(ds.U["y"], noisy.cmd.data[k, 1], rtol=0, atol=1e-16)
 
 
 def test_hold_between_commands(tmp_path, noisy):
@@ -137,8 +143,8 @@ def test_custom_command_type_with_negated_field(tmp_path, noisy):
         ds = ingest_logs([path], cfg_with(command="{topic: /rpyt, x: pitch, y: -roll, scale: 2.0}"))
         t_abs = ds.meta["sources"][0]["grid_start_unix"] + ds.t
         k = np.rint((t_abs - tc[0]) / 0.05).astype(int)
-        np.testing.assert_array_equal(ds.U["x"], 2.0 * noisy.cmd.data[k, 0])
-        np.testing.assert_array_equal(ds.U["y"], 2.0 * noisy.cmd.data[k, 1])
+        np.testing.assert_allclose(ds.U["x"], 2.0 * noisy.cmd.data[k, 0], rtol=0, atol=1e-16)
+        np.testing.assert_allclose(ds.U["y"], 2.0 * noisy.cmd.data[k, 1], rtol=0, atol=1e-16)
         assert ds.meta["sources"][0]["topics"]["command"]["type"] == "my_rig/msg/RollPitchYawrateThrust"
         assert ds.meta["sources"][0]["topics"]["command"]["time_source"] == "header"
         path.unlink() if path.is_file() else None

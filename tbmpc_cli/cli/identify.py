@@ -34,6 +34,18 @@ def describe(r: Identification) -> list[str]:
         lines += [f"  one-step RMS:     {_vec(v.one_step_rms)}"]
         if v.multi_step_rms is not None:
             lines += [f"  {v.horizon}-step RMS:     {_vec(v.multi_step_rms)}  ({v.n_windows} windows)"]
+    trim = m.extra.get("trim", {})
+    for a, t in trim.get("per_axis", {}).items():
+        tilt = t["hover_tilt_rad"]
+        lines += [f"trim {a} (kept in W): c = " + "  ".join(f"{n} {c:+.2e}" for n, c in zip(STATES, t["c"]))
+                  + (f"  (hover tilt {tilt:+.4f} rad)" if tilt is not None else "")]
+    vi = m.extra.get("velocity_input")
+    if vi:
+        lines += [f"tilt credit: a_vφ/(gτ) {vi['a_vphi_over_g_tau']:.3f}, b_v/(gτ) {vi['b_v_over_g_tau']:.3f}"
+                  + ("" if vi["b_v_free"] else " (b_v fixed at 0: identification.velocity_input: false)")]
+        free, zero = vi.get("multi_step_rms_b_v_free"), vi.get("multi_step_rms_b_v_zero")
+        if free is not None and zero is not None:
+            lines += [f"  held-out {vi['horizon']}-step position RMS: b_v free {free[0]:.3e}, b_v = 0 {zero[0]:.3e}"]
     if r.active:
         lines += ["on a bound: " + ", ".join(r.active)]
     lines += [f"note: {n}" for n in r.notes]

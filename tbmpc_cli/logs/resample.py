@@ -25,8 +25,10 @@ Per log (several logs become separate segments, in the order given):
    and ``signs`` for mocap); position interpolated linearly at the grid times (a pose stamped
    on a grid time comes back exactly), velocity by the centred local quadratic fit of
    half-width ``log.smoothing`` (or from ``log.velocity``, interpolated), tilt from the
-   interpolated quaternion; all in the heading frame of each sample's own (smoothed) yaw;
-   commands (:mod:`.delay`): zero-order hold, or the step average of the delayed commands;
+   interpolated quaternion; all in the fixed control frame (``log.control_yaw``, :mod:`tbmpc_cli.core.frames`),
+   so both states of a one-step pair are in one frame however the vehicle yaws;
+   commands (:mod:`.delay`): zero-order hold, or the step average of the delayed commands, the
+   (forward, left) body set-points rotated into the control frame by each sample's (smoothed) heading;
 7. flags (bits of the ``flags`` array, :mod:`.flags`, all excluded from ``valid``): auto-hover,
    mocap glitch, frozen mocap, near a gap or an end (within h + τ), sparse pose window
    (< 5 samples), one-sided window (a hole of the pose stream), outside ``log.window``,
@@ -56,8 +58,9 @@ from tbmpc_cli.logs.dataset import Dataset
 from tbmpc_cli.logs.errors import LogError
 from tbmpc_cli.logs.extract import Stream
 from tbmpc_cli.logs.reader import RawLog
-from tbmpc_cli.logs.states import (circular_mean, heading_tilts, local_quadratic, log_frame, nlerp, rotate_to_heading,
-                                   sample_heading, world_attitude, yaw_of)
+from tbmpc_cli.core.frames import control_tilts, to_control, world_to_control
+from tbmpc_cli.logs.states import (circular_mean, heading_tilts, local_quadratic, log_frame, nlerp, sample_heading,
+                                   world_attitude, yaw_of)
 from tbmpc_cli.logs.timebase import Timed, bracket_span, clean, in_gap, make_grid, near, segments
 
 #: a grid sample whose smoothing window holds fewer mocap samples is flagged sparse
@@ -85,7 +88,8 @@ class IngestSettings:
 @dataclass
 class Extracted:
     """One log's streams as numbers: ``pose`` (log.pose mode, (n, 7)) or ``position`` (n, 3) and
-    ``attitude`` (n, 4: x, y, z, w); ``command``; optional ``velocity``; times with clock offsets applied."""
+    ``attitude`` (n, 4: x, y, z, w); ``command``; optional ``velocity`` and ``landed`` (n, 1: the log's landed
+    flag, 0/1, ``log.airborne.landed_topic``); times with clock offsets applied."""
 
     path: Path
     raw: RawLog
@@ -96,6 +100,7 @@ class Extracted:
     attitude: Optional[Stream] = None
     velocity: Optional[Stream] = None
     clock: Optional[dict] = None
+    landed: Optional[Stream] = None
 
 
 def clock_offsets(ex: Extracted, opts: IngestSettings, warn: Callable[[str], None]) -> dict:
@@ -301,26 +306,42 @@ def resample(ex: Extracted, opts: IngestSettings, delay: float, warn: Callable[[
     psi, dpsi = sample_heading(att.t, yaw_att, tg, lc.heading_smoothing)
     fast_turn = np.abs(dpsi) > lc.max_yaw_rate
     flags[fast_turn] |= F.YAW_RATE
-    pos_h, vel_h = rotate_to_heading(pos_w, psi), rotate_to_heading(dpos, psi)
-    tilt = heading_tilts(world_attitude(nlerp(att.q, att.t, tg), M, body))
+    psi_c = lc.control_yaw
+    R_grid = world_attitude(nlerp(att.q, att.t, tg), M, body)
+    pos_c, vel_c = world_to_control(pos_w, psi_c), world_to_control(dpos, psi_c)
+    tilt = control_tilts(R_grid, psi_c)
+    body_tilt = heading_tilts(R_grid)  # pitch and roll: the attitude loop's own frame (the delay estimate)
     # -- airborne detection
     airborne: dict[str, Any] = {"enabled": lc.airborne.enabled}
     if lc.airborne.enabled:
         ab = lc.airborne
+        assert (ab.landed_topic is None) == (ex.landed is None), "ingest extracts log.airborne.landed_topic"
+        landed = None
+        if ex.landed is not None:  # on the clock of the other streams: seconds from ref_ns
+            landed = ((ex.landed.t_ns - ref_ns) * 1e-9, ex.landed.values[:, 0] > 0.5)
         on_ground, tl, desc = F.airborne(tg, pos_w[:, 2], dpos[:, 2], pos.t, pos.p[:, 2], ground=ab.ground,
-                                         min_height=ab.min_height, margin=ab.margin, max_climb=ab.max_climb)
+                                         min_height=ab.min_height, margin=ab.margin, max_climb=ab.max_climb,
+                                         rest=ab.rest, landed=landed)
         flags[on_ground] |= F.GROUND
         flags[tl] |= F.TAKEOFF_LANDING
         airborne.update(desc)
+        if ex.landed is not None:
+            airborne.update({"landed_topic": ex.landed.topic, "landed_field": ab.landed_field,
+                             "landed_messages": len(ex.landed.t_ns)})
         airborne.update({"ground_samples": int((on_ground & keep).sum()),
                          "takeoff_landing_samples": int((tl & keep).sum()),
                          "airborne_s": float(np.sum(~on_ground & ~tl & keep) * tau)})
         if airborne["ground_samples"] or airborne["takeoff_landing_samples"]:
-            warn(f"{path}: airborne detection: {airborne['ground_samples']} grid sample(s) on the ground (less than "
-                 f"{ab.min_height} m above {desc['ground_level_m']:.3f} m, the {desc['ground_from']}) and "
-                 f"{airborne['takeoff_landing_samples']} in takeoff/landing flagged (log.airborne)")
+            def at(v: Optional[float]) -> str:
+                return "none" if v is None else f"{v:.2f} s"
+            levels = ", ".join("-" if g is None else f"{g:.3f} m" for g in desc["ground_levels_m"])
+            warn(f"{path}: airborne detection ({desc['ground_from']}; ground levels {levels}): takeoff "
+                 f"{at(desc['takeoff_s'])}, landing {at(desc['landing_s'])}; {airborne['ground_samples']} grid "
+                 f"sample(s) on the ground and {airborne['takeoff_landing_samples']} in takeoff/landing flagged "
+                 "(log.airborne)")
     # -- commands: zero-order hold, or the step average of the delayed commands
-    U, j = D.commands_at(cmd.t, cmd.values, tg, tau, delay)
+    U_body, j = D.commands_at(cmd.t, cmd.values, tg, tau, delay)
+    U = to_control(U_body, psi, psi_c)  # (forward, left) set-points at each sample's heading -> the control frame
     assert np.all(j >= 0), "the grid starts when every stream has data"
     if lc.exclude_auto_hover:
         flags[hover[j]] |= F.AUTO_HOVER
@@ -333,10 +354,10 @@ def resample(ex: Extracted, opts: IngestSettings, delay: float, warn: Callable[[
         warn(f"{path}: {n_turn} grid sample(s) turn faster than log.max_yaw_rate = {lc.max_yaw_rate} rad/s "
              f"(up to {float(np.max(np.abs(dpsi[keep]))):.2f} rad/s); flagged yaw_rate")
     X, Ud = {}, {}
-    for k, a in enumerate(opts.axes):
+    for a in opts.axes:
         ai = 0 if a == "x" else 1
-        X[a] = np.stack([pos_h[:, ai], vel_h[:, ai], tilt[:, ai]], axis=1)[keep]
-        Ud[a] = U[:, k][keep]
+        X[a] = np.stack([pos_c[:, ai], vel_c[:, ai], tilt[:, ai]], axis=1)[keep]
+        Ud[a] = U[:, ai][keep]
     if not all(np.all(np.isfinite(x)) for x in X.values()):
         raise LogError(f"{path}: topic '{pos_stream.topic}': the resampled states contain NaN; check the stream")
     interpolated = int(np.sum((bracket_span(pos.t, tg) > 1.5 * np.median(np.diff(pos.t))) & keep))
@@ -379,8 +400,7 @@ def resample(ex: Extracted, opts: IngestSettings, delay: float, warn: Callable[[
     seg = segments(dropped)[keep]
     fl = flags[keep]
     same = seg[:-1] == seg[1:]
-    rows = D.TiltRows(tg[keep], tilt[keep][:, [0 if a == "x" else 1 for a in opts.axes]],
-                      (fl[:-1] == 0) & (fl[1:] == 0) & same, cmd.t, cmd.values)
+    rows = D.TiltRows(tg[keep], body_tilt[keep], (fl[:-1] == 0) & (fl[1:] == 0) & same, cmd.t, cmd.values)
     return {"t": tg[keep] - tg[0], "X": X, "U": Ud, "flags": fl, "segment": seg, "source": source, "tilt_rows": rows}
 
 

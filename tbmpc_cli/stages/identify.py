@@ -66,6 +66,6 @@ def run_identify(
     ds = load_inputs(inputs, cfg, warn)
     ic = cfg.identification
     result = identify(ds, alpha=ic.alpha if alpha is None else alpha, beta=ic.beta if beta is None else beta,
-                      axes=select_axes(ds, cfg, axis))
+                      axes=select_axes(ds, cfg, axis), trim=ic.hover_trim, velocity_input=ic.velocity_input)
     save_model(out, result.model, provenance(inputs, cfg))
     return result

@@ -157,7 +157,7 @@ def _extract_one(path: Path, raw: RawLog, sha: str, cfg: Config, warn: Callable[
         if tm is None or tm.count == 0:
             raise LogError(f"{path}: topic '{topic}' ({key}.topic) has 0 messages; the {role} stream was not recorded")
     msgs = raw.messages
-    cmd_fields = {a: getattr(lc.command, a) for a in cfg.axes}
+    cmd_fields = {a: getattr(lc.command, a) for a in ("x", "y")}  # both: the control frame rotates the pair
     ex = Extracted(path, raw, sha, extract_command(path, msgs[lc.command.topic], lc.time, cmd_fields,
                                                    lc.command.scale, "log.command"))
     if lc.pose is not None:

@@ -96,6 +96,20 @@ void tbmpc_waypoint_range(double *lo, double *hi) {
     *hi = TBMPC_R_HI;
 }
 
+int tbmpc_to_body(double ux, double uy, double yaw, double yaw_c, double *u_fwd, double *u_left) {
+    /* tbmpc_cli.core.frames.to_body: R(yaw_c - yaw) [ux, uy] */
+    const double a = yaw_c - yaw;
+    if (!isfinite(a) || !isfinite(ux) || !isfinite(uy)) {
+        *u_fwd = 0.0;
+        *u_left = 0.0;
+        return TBMPC_E_STATE;
+    }
+    const double c = cos(a), s = sin(a);
+    *u_fwd = c * ux - s * uy;
+    *u_left = s * ux + c * uy;
+    return TBMPC_OK;
+}
+
 double tbmpc_lambda(double r) {
     /* TubeDesign.terminal_lambda (tbmpc_cli/core/design.py) with U_r = 0 */
     const double xr[3] = {r, 0.0, 0.0};

@@ -21,6 +21,7 @@
  *   double u;
  *   int s = tbmpc_step(&c, x, &u);               // every tau seconds; s != TBMPC_OK: u = 0, do not apply
  *   tbmpc_set_reference(&c, r2);                 // new waypoint; non-zero: refused, the old one is kept
+ *   tbmpc_to_body(ux, uy, yaw, yaw_c, &fwd, &left); // both axes' U (control frame) -> body set-points
  *   tbmpc_free(&c);                              // releases DAQP's workspaces
  *
  * Memory. DAQP's setup allocates (malloc) its workspace once: at the first tbmpc_reset (and, with
@@ -110,6 +111,11 @@ void tbmpc_free(tbmpc_t *c);
 /* the admissible waypoints [lo, hi] (tracking: steady states in lambda_t (Xbar x Ubar);
    paper: the position range of Xbar, where a waypoint must also be reachable within N steps) */
 void tbmpc_waypoint_range(double *lo, double *hi);
+/* The control frame (docs/design.md §3): states, inputs and waypoints are in a fixed frame of yaw
+   yaw_c; the two axes' inputs (ux, uy) become the body set-points the vehicle is sent, forward (pitch)
+   and left (roll), at its current yaw: [fwd, left] = R(yaw_c - yaw) [ux, uy]
+   (tbmpc_cli.core.frames.to_body). A non-finite yaw gives 0, 0 and returns TBMPC_E_STATE. */
+int tbmpc_to_body(double ux, double uy, double yaw, double yaw_c, double *u_fwd, double *u_left);
 /* lambda(X_r) of the paper law in closed form (negative when X_r is outside Xbar) */
 double tbmpc_lambda(double r);
 const char *tbmpc_strerror(int code);

@@ -7,6 +7,7 @@
  *     ref R             ->  "ref CODE"
  *     step X0 X1 X2     ->  "step 0 U UBAR XBAR0 XBAR1 XBAR2 FALLBACK ITER EXITFLAG CLIPPED TUBE_EXCESS THETA LAMBDA RESOLVES"
  *     range             ->  "range LO HI"               the admissible waypoints
+ *     body UX UY YAW YAWC ->  "body 0 FWD LEFT"          both axes' U -> the body set-points (tbmpc_to_body)
  *   A non-zero CODE is followed by its message: "reset 1 refused: ...", "step 5 error: ...".
  *   XBAR is the nominal state after the step (Xbar_{k+1}).
  *
@@ -86,6 +87,20 @@ int main(int argc, char **argv) {
             tbmpc_waypoint_range(&lo, &hi);
             printf("range %.17g %.17g\n", lo, hi);
             fflush(stdout);
+        } else if (strcmp(cmd, "body") == 0) {
+            double ux, uy, yaw, yaw_c, fwd, left;
+            if (sscanf(line, "%*s %lf %lf %lf %lf %1s", &ux, &uy, &yaw, &yaw_c, extra) != 4) {
+                line[strcspn(line, "\n")] = '\0';
+                fprintf(stderr, "line %ld: cannot read '%s' (expected: body UX UY YAW YAWC)\n", lineno, line);
+                return 2;
+            }
+            int code = tbmpc_to_body(ux, uy, yaw, yaw_c, &fwd, &left);
+            if (code != TBMPC_OK) {
+                answer_code("body", code);
+                continue;
+            }
+            printf("body 0 %.17g %.17g\n", fwd, left);
+            fflush(stdout);
         } else if (strcmp(cmd, "step") == 0 && sscanf(line, "%*s %lf %lf %lf %1s", &a, &b, &d, extra) == 3) {
             const double x[3] = {a, b, d};
             double u;
@@ -118,7 +133,7 @@ int main(int argc, char **argv) {
             fflush(stdout);
         } else {
             line[strcspn(line, "\n")] = '\0';
-            fprintf(stderr, "line %ld: cannot read '%s' (expected: reset X0 X1 X2 R | ref R | step X0 X1 X2 | range)\n",
+            fprintf(stderr, "line %ld: cannot read '%s' (expected: reset X0 X1 X2 R | ref R | step X0 X1 X2 | range | body UX UY YAW YAWC)\n",
                     lineno, line);
             return 2;
         }
