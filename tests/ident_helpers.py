@@ -8,7 +8,8 @@ import numpy as np
 from typing import Sequence
 
 from tbmpc_cli.core import paper
-from tbmpc_cli.ident.identify import Regression, assemble, row_data, row_upper, solve_direct, usable_pairs
+from tbmpc_cli.ident.identify import (Regression, assemble, bounded_lsq, pair_axes, row_data, row_upper, solve_direct,
+                                     trim_columns, usable_pairs)
 from tbmpc_cli.ident.sweep import HullOptions, SweepResult, TubeSettings, check_grid, evaluate_cell
 from tbmpc_cli.logs.dataset import Dataset
 
@@ -55,18 +56,29 @@ def sweep_naive(
     alphas: Sequence[float],
     betas: Sequence[float],
     hull: HullOptions = HullOptions(),
+    trim: bool = True,
 ) -> SweepResult:
     """The test oracle of :func:`tbmpc_cli.ident.sweep.sweep_alpha_beta` (and the benchmark's baseline):
-    the straightforward path, every cell solves the three rows of (12) on the full data."""
+    the straightforward path, every cell solves the three rows of (12) on the full data (with one free
+    trim intercept per axis and row when ``trim``, as the sweep does by default)."""
     a, b = check_grid(alphas, betas)
     hull = hull.with_folds(ds, axes)
     X, U, Xn = usable_pairs(ds, axes)
     Regression.from_pairs(X, U, Xn, where=str(ds.path or "dataset"))  # the same sample and excitation checks
     data = [row_data(X, U, Xn, r) for r in range(3)]
+    T = trim_columns(pair_axes(ds, axes), len(axes)) if trim else np.zeros((len(U), 0))
     cells = []
     for al in a:
         for be in b:
-            theta = [solve_direct(Phi, y, row_upper(r, al, be)) for r, (Phi, y) in enumerate(data)]
+            theta = []
+            for r, (Phi, y) in enumerate(data):
+                up = row_upper(r, al, be)
+                if T.shape[1] == 0:
+                    theta.append(solve_direct(Phi, y, up))
+                    continue
+                full = bounded_lsq(np.hstack([Phi, T]), y, np.concatenate([up, np.full(T.shape[1], np.inf)]),
+                                   np.concatenate([np.zeros(len(up)), np.full(T.shape[1], -np.inf)]))
+                theta.append(full[:len(up)])
             A, B = assemble(theta)
             cloud = np.column_stack([y - Phi @ th for (Phi, y), th in zip(data, theta)])
             cells.append(evaluate_cell(al, be, A, B, cloud, tube, hull))

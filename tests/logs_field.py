@@ -3,9 +3,10 @@ px4_msgs, ground time with takeoff and landing, bursty mocap stamps.
 
 The motion is analytic (:func:`logs_synth.truth_at` in the heading frame), so the truth is
 known at any time. With a heading ψ(t) that changes, the world position is
-``p = Rz(ψ) p_h`` and the states ingest must return (each sample in the heading frame of
-its own yaw) are ``p_h``, ``v_h = Rz(−ψ) ṗ = (ẋ_h − ψ̇ y_h, ẏ_h + ψ̇ x_h)`` and the
-heading tilts; the attitude is ZYX (ψ, θ = tilt_x, φ = −tilt_y).
+``p = Rz(ψ) p_h`` and the states ingest must return are those of the fixed control frame
+(tbmpc_cli.core.frames, ψ_c = 0 by default): the world position and velocity ṗ, and the tilts of
+the thrust axis in that frame; the attitude is ZYX (ψ, θ = tilt_x, φ = −tilt_y) of the heading
+frame (:meth:`Motion.heading_truth`).
 
 PX4 conventions written here: NED world (``p_ned = N p_enu``, N swaps x, y and negates
 z), FRD body (``R_ned = N R_enu F``, F = diag(1, −1, −1)), quaternions w, x, y, z;
@@ -60,7 +61,17 @@ class Motion:
     def yaw_rate(self, t: np.ndarray) -> np.ndarray:
         return self.amp * self.w * np.cos(self.w * t)
 
-    def truth(self, t: np.ndarray) -> np.ndarray:
+    def truth(self, t: np.ndarray, psi_c: float = 0.0) -> np.ndarray:
+        """(n, 6) control-frame states [x, v_x, tilt_x, y, v_y, tilt_y] (control yaw ``psi_c``)."""
+        from tbmpc_cli.core.frames import control_tilts, world_to_control
+        from tbmpc_cli.logs.states import quat_to_matrix
+
+        p, v, q = self.world(t)
+        pc, vc = world_to_control(p, psi_c), world_to_control(v, psi_c)
+        tilt = control_tilts(quat_to_matrix(q), psi_c)
+        return np.column_stack([pc[:, 0], vc[:, 0], tilt[:, 0], pc[:, 1], vc[:, 1], tilt[:, 1]])
+
+    def heading_truth(self, t: np.ndarray) -> np.ndarray:
         """(n, 6) heading-frame states [x, v_x, tilt_x, y, v_y, tilt_y] of each sample's own heading."""
         X = truth_at(t).copy()
         r = self.yaw_rate(t)
@@ -75,7 +86,7 @@ class Motion:
         psi = self.yaw(t)
         c, s = np.cos(psi), np.sin(psi)
         p = np.column_stack([c * X[:, 0] - s * X[:, 3], s * X[:, 0] + c * X[:, 3], 1.0 + 0.01 * np.sin(t)])
-        Xh = self.truth(t)
+        Xh = self.heading_truth(t)
         v = np.column_stack([c * Xh[:, 1] - s * Xh[:, 4], s * Xh[:, 1] + c * Xh[:, 4], 0.01 * np.cos(t)])
         return p, v, quat_zyx(psi, X[:, 2], -X[:, 5])
 
@@ -97,7 +108,7 @@ def record(motion: Motion, duration: float = 20.0, seed: int = 0, noise: float =
     cmd[:, 3] = 0.01
     tt = np.arange(int(duration * 200)) / 200.0
     rec = FlightRecord(pose=pose, cmd=TimedArray(T0 + tc, T0 + tc, cmd),
-                       truth=TimedArray(T0 + tt, T0 + tt, motion.truth(tt)), yaw=motion.yaw0)
+                       truth=TimedArray(T0 + tt, T0 + tt, motion.heading_truth(tt)), yaw=motion.yaw0)
     return rec, v
 
 

@@ -1,4 +1,5 @@
-"""The sweep heat-map: the colour scale spans the feasible cells only, infeasible cells are grey.
+"""The sweep heat-map: the colour scale spans the feasible cells only, infeasible cells are grey;
+with no feasible cell, the cells are coloured by their violation of condition (8) and the closest is circled.
 
 Checked on the pixels of the written PNG (matplotlib.image.imread), at each cell's centre as
 reported by plot_sweep, and through `tbmpc sweep-alpha-beta --plot` on the sample logs.
@@ -16,7 +17,7 @@ import pytest
 from typer.testing import CliRunner
 
 from tbmpc_cli.cli import app
-from tbmpc_cli.ident.heatmap import INFEASIBLE_GREY, NO_SET_GREY, colour_scale
+from tbmpc_cli.ident.heatmap import CLOSEST_COLOUR, INFEASIBLE_GREY, NO_SET_GREY, VIOLATION_CMAP, colour_scale
 from tbmpc_cli.stages.figures import plot_sweep
 from tbmpc_cli.ident.sweep import HullOptions, SweepCell, SweepResult
 
@@ -116,3 +117,31 @@ def test_sweep_cli_plot_on_the_sample_logs_colours_only_the_feasible_cells(tmp_p
             np.testing.assert_allclose(px, np.asarray(VIRIDIS((c["z_position_width"] - lo) / (hi - lo)))[:3], atol=0.03)
         elif c["z_position_width"] is not None:
             np.testing.assert_allclose(px, [INFEASIBLE_GREY] * 3, atol=0.02)
+
+
+def test_no_feasible_cell_colours_the_violations_and_circles_the_closest(tmp_path: Path) -> None:
+    w = np.array([[1.3, 1.2, 1.4], [1.25, 1.1, 1.5], [np.nan, 1.6, 1.7]])
+    viol = np.array([[0.8, 0.5, 0.9], [0.6, 0.3, 1.1], [np.nan, 1.2, 1.3]])
+    res = _result(w, np.zeros_like(w, dtype=bool))
+    for c, v in zip(res.cells, viol.ravel()):
+        c.violation = None if not np.isfinite(v) else float(v)
+    assert res.best is None and (res.closest.alpha, res.closest.beta) == (res.alphas[1], res.betas[1])
+    png = tmp_path / "none.png"
+    info = plot_sweep(res, png)
+    assert info.scale is None and info.closest == (1, 1) and (info.feasible, info.infeasible, info.no_set) == (0, 8, 1)
+    assert (info.violation_scale.vmin, info.violation_scale.vmax) == (0.3, 1.3)
+    img = matplotlib.image.imread(png)
+    dy = 0.3 * abs(info.centres[1, 0, 0] - info.centres[0, 0, 0])
+    cmap = matplotlib.colormaps[VIOLATION_CMAP]
+    for i, j in zip(*np.nonzero(np.isfinite(viol))):
+        expected = np.asarray(cmap((viol[i, j] - 0.3) / 1.0))[:3]
+        np.testing.assert_allclose(_pixel(img, info.centres[i, j], dy), expected, atol=0.03)
+    ring = np.asarray(matplotlib.colors.to_rgb(CLOSEST_COLOUR))
+
+    def ring_pixels(i: int, j: int) -> int:
+        r, c = (int(round(v)) for v in info.centres[i, j])
+        patch = img[r - 20:r + 21, c - 20:c + 21, :3]
+        return int((np.abs(patch - ring).max(axis=2) < 0.08).sum())
+
+    assert ring_pixels(1, 1) > 30  # the dashed ring around the closest cell
+    assert all(ring_pixels(i, j) == 0 for i in range(3) for j in range(3) if (i, j) != (1, 1))

@@ -108,7 +108,7 @@ def test_sweep_without_feasible_cell_exit_1(data: Path, tmp_path: Path) -> None:
     r = run("sweep-alpha-beta", data / "dataset.npz", "--config", cfg, "--out", sweep, "--alpha-grid", "0.95,0.97,2", "--beta-grid", "0.95,0.97,2")
     assert r.exit_code == 1
     assert "no cell of the 2×2 grid" in r.output and "condition (8) fails on 'position" in r.output
-    assert not sweep.exists() and not (tmp_path / "model.json").exists()
+    assert json.loads(sweep.read_text())["best"] is None and not (tmp_path / "model.json").exists()
 
 
 def test_hull_options_and_errors(data: Path, tmp_path: Path) -> None:

@@ -125,18 +125,35 @@ def test_truncated_ulog(tmp_path):
         ingest_logs([tmp_path / "head.ulg"], cfg)
 
 
-def test_heading_frame_per_sample_and_yaw_rate_flag(tmp_path):
-    """A fast turn (1.2 rad/s peak) is flagged; the rest keeps the truth in each sample's heading frame."""
+def test_control_frame_under_fast_yaw_and_yaw_rate_flag(tmp_path):
+    """A heading that swings ±2 rad at up to 1.2 rad/s: every sample keeps the truth in the fixed control
+    frame (nothing is flagged by default); with log.max_yaw_rate 0.5 the fast part is flagged; with
+    log.control_yaw the frame is the world turned by it; the commands are the body set-points turned
+    by each sample's heading."""
+    from tbmpc_cli.core.frames import to_control
+
     motion = Motion(yaw0=0.0, amp=2.0, w=0.6)
     rec, _ = record(motion, 20.0, seed=4)
     write_flight(rec, tmp_path / "f.mcap")
     ds = ingest_logs([tmp_path / "f.mcap"], cfg_with())
-    t = ds.meta["sources"][0]["grid_start_unix"] - T0 + ds.t
-    fast = np.abs(motion.yaw_rate(t)) > 0.5
-    flagged = (ds.extra["flags"] & F.YAW_RATE) != 0
-    assert np.mean(flagged == fast) > 0.98 and flagged.any() and not flagged.all()
+    assert not np.any(ds.extra["flags"] & F.YAW_RATE)
     assert within(truth_rms(ds, motion, "unix"))
-    assert any("log.max_yaw_rate" in w for w in ds.meta["warnings"])
+    t = ds.meta["sources"][0]["grid_start_unix"] - T0 + ds.t
+    k = np.rint((ds.meta["sources"][0]["grid_start_unix"] + ds.t - rec.cmd.log_time[0]) / 0.05).astype(int)
+    u = to_control(rec.cmd.data[k, :2], motion.yaw(t), 0.0)
+    v = ds.valid
+    # the heading is the local quadratic fit of the yaw (half-width 0.5 s): off the analytic one by O(h^3)
+    assert np.abs(ds.U["x"][v] - u[v, 0]).max() < 5e-3 and np.abs(ds.U["y"][v] - u[v, 1]).max() < 5e-3
+    turned = ingest_logs([tmp_path / "f.mcap"], cfg_with(control_yaw=0.7))
+    tr = motion.truth(t, 0.7)
+    for a, o in (("x", 0), ("y", 3)):
+        e = np.sqrt(np.mean((turned.X[a][turned.valid] - tr[turned.valid, o:o + 3]) ** 2, axis=0))
+        assert e[0] < 2e-3 and e[1] < 2e-2 and e[2] < 5e-3, (a, e)
+    flagged_ds = ingest_logs([tmp_path / "f.mcap"], cfg_with(max_yaw_rate=0.5))
+    fast = np.abs(motion.yaw_rate(t)) > 0.5
+    flagged = (flagged_ds.extra["flags"] & F.YAW_RATE) != 0
+    assert np.mean(flagged == fast) > 0.98 and flagged.any() and not flagged.all()
+    assert any("log.max_yaw_rate" in w for w in flagged_ds.meta["warnings"])
 
 
 def test_bursty_clean_stream_is_not_a_glitch_and_spikes_still_are(tmp_path):
@@ -241,7 +258,7 @@ def test_delay_config_shifts_commands(tmp_path):
     # the delayed commands start the grid on their lattice: each step is one command, exactly
     t2 = d2.meta["sources"][0]["grid_start_unix"] + d2.t
     k = np.rint((t2 - 0.1 - rec.cmd.log_time[0]) / 0.05).astype(int)
-    np.testing.assert_array_equal(d2.U["x"], rec.cmd.data[k, 0])
+    np.testing.assert_allclose(d2.U["x"], rec.cmd.data[k, 0], rtol=0, atol=1e-16)  # to the heading's rotation
     d1 = ingest_logs([tmp_path / "f.mcap"], cfg_with(command="{topic: /cmd_vel, delay: 0.06}"))
     t1 = d1.meta["sources"][0]["grid_start_unix"] + d1.t
     u = np.interp(t1 - 0.06 + 0.025, rec.cmd.log_time, rec.cmd.data[:, 0])  # mid-step of the delayed input

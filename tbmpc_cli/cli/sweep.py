@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 from typing import List, Optional
@@ -14,7 +15,7 @@ from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.cli.identify import describe
 from tbmpc_cli.core.config import load_config
 from tbmpc_cli.stages.progress import progress_bar
-from tbmpc_cli.stages.sweep import SweepRun, run_sweep
+from tbmpc_cli.stages.sweep import SweepFailed, SweepRun, run_sweep
 
 
 def _human(run: SweepRun, out_path: Path, plot: Optional[Path]) -> str:
@@ -55,7 +56,9 @@ def sweep_cmd(
     For every (α, β) of the grid: identify, W, the mRPI outer approximation Z and
     condition (8); keep the feasible cell with the smallest h_Z(e1) + h_Z(−e1) (the paper's rule).
 
-    Exit 1 when no cell is feasible (the message names the closest cell and why).
+    Exit 1 when no cell is feasible: sweep.json (every cell) and the heat-map are still written, no
+    model.json, and the message (with --json: a JSON object on stdout) names the closest cell, the
+    rows of condition (8) it fails and the constraints to widen, checked on that cell.
 
     Example: tbmpc sweep-alpha-beta data/ident.mcap --config pipelines/ardrone2.yaml
     --out build/sweep.json --jobs 2 --plot build/sweep.png
@@ -79,8 +82,13 @@ def sweep_cmd(
         inflate=parse_margin(inflate),
         warn=out.warn,
     )
-    with progress_bar("sweep", out.progress) as progress:
-        run = run_sweep(inputs, cfg, out_path, progress=progress, **kwargs)
+    try:
+        with progress_bar("sweep", out.progress) as progress:
+            run = run_sweep(inputs, cfg, out_path, progress=progress, **kwargs)
+    except SweepFailed as err:
+        if out.json:
+            typer.echo(json.dumps(err.summary, indent=1, default=float))
+        raise
     summary = {"out": str(out_path), "model": str(run.model_path), **{k: v for k, v in run.sweep.payload().items() if k != "cells"}}
     summary["chosen"] = run.chosen.summary()
     out.result(summary, _human(run, out_path, plot))

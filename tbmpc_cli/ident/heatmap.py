@@ -9,7 +9,13 @@ condition (8) fails) are light grey with a red ×, cells without an mRPI set
 (A_K not Schur, W without interior, ...) dark grey and hatched; neither is
 coloured. Feasible cells carry their width in metres when the grid is small
 enough to read it (at most :data:`ANNOTATE_MAX` cells per side). The chosen
-cell is circled.
+cell is circled. With no feasible cell the infeasible cells are coloured
+instead by their violation of condition (8) (:func:`tbmpc_cli.ident.sweep.violation`,
+the excess summed relative to the constraints' ranges; colour map
+:data:`VIOLATION_CMAP`, linear from the smallest to the largest), so the
+figure shows where the grid comes closest; the closest cell
+(:attr:`tbmpc_cli.ident.sweep.SweepResult.closest`) is circled in
+:data:`CLOSEST_COLOUR`, dashed, and the title says that no cell is feasible.
 """
 
 from __future__ import annotations
@@ -30,6 +36,11 @@ LOG_RATIO = 10.0
 ANNOTATE_MAX = 12
 INFEASIBLE_GREY = 0.82
 NO_SET_GREY = 0.45
+#: the ring around the chosen cell, and around the closest cell when none is feasible
+CHOSEN_COLOUR = "magenta"
+CLOSEST_COLOUR = "darkorange"
+#: the colour map of the violations when no cell is feasible (light: closest)
+VIOLATION_CMAP = "YlOrRd"
 
 
 @dataclass(frozen=True)
@@ -51,6 +62,10 @@ class HeatmapInfo:
     infeasible: int
     no_set: int
     centres: np.ndarray = field(repr=False)
+    #: (row, column) of the closest cell, circled when no cell is feasible (else None)
+    closest: tuple[int, int] | None = None
+    #: the colour range of the violations, drawn when no cell is feasible (else None)
+    violation_scale: ColourScale | None = None
 
 
 def colour_scale(width: np.ndarray, feasible: np.ndarray) -> ColourScale | None:
@@ -96,6 +111,16 @@ def draw_sweep(result: SweepResult) -> tuple["Figure", HeatmapInfo]:
                            cmap=matplotlib.colormaps["viridis"], norm=norm)
             label = "position width of Z: h_Z(e1) + h_Z(-e1) [m], feasible cells"
             fig.colorbar(im, ax=ax, label=label + (" (log scale)" if scale.log else ""))
+        vscale = None
+        viol = np.array([np.nan if c.violation is None else c.violation for c in result.cells],
+                        dtype=float).reshape(width.shape)
+        if scale is None and (infeas & np.isfinite(viol)).any():
+            vscale = colour_scale(viol, infeas & np.isfinite(viol))
+            assert vscale is not None
+            vscale = ColourScale(vscale.vmin, vscale.vmax, False)
+            vim = ax.imshow(np.ma.masked_where(~(infeas & np.isfinite(viol)), viol), origin="lower", aspect="auto",
+                            cmap=matplotlib.colormaps[VIOLATION_CMAP], norm=Normalize(vmin=vscale.vmin, vmax=vscale.vmax))
+            fig.colorbar(vim, ax=ax, label="violation of condition (8): Σ excess / constraint range")
         ni, nj = width.shape
         for i, j in zip(*np.nonzero(no_set)):
             ax.add_patch(matplotlib.patches.Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, hatch="///",
@@ -113,8 +138,15 @@ def draw_sweep(result: SweepResult) -> tuple["Figure", HeatmapInfo]:
         best = result.best
         if best is not None:
             i, j = result.alphas.index(best.alpha), result.betas.index(best.beta)
-            handles.append(ax.scatter([j], [i], s=260, facecolors="none", edgecolors="magenta", linewidths=2.2,
+            handles.append(ax.scatter([j], [i], s=260, facecolors="none", edgecolors=CHOSEN_COLOUR, linewidths=2.2,
                                       label=f"chosen α={best.alpha:.4g}, β={best.beta:.4g}"))
+        near = result.closest
+        closest = None
+        if near is not None:
+            closest = (result.alphas.index(near.alpha), result.betas.index(near.beta))
+            handles.append(ax.scatter([closest[1]], [closest[0]], s=260, facecolors="none", edgecolors=CLOSEST_COLOUR,
+                                      linewidths=2.2, linestyles="--",
+                                      label=f"closest α={near.alpha:.4g}, β={near.beta:.4g} (not feasible)"))
         step_a = max(1, len(a) // 10)
         step_b = max(1, len(b) // 10)
         ax.set_yticks(range(0, len(a), step_a), [f"{v:.3g}" for v in a[::step_a]])
@@ -124,7 +156,10 @@ def draw_sweep(result: SweepResult) -> tuple["Figure", HeatmapInfo]:
         ax.set_ylabel("α (bound on a_v)")
         ax.set_xlabel("β (bound on a_φ)")
         n_feas = int(feas.sum())
-        ax.set_title(f"α/β sweep: width of Z on position ({n_feas} of {feas.size} cells feasible)")
+        if n_feas:
+            ax.set_title(f"α/β sweep: width of Z on position ({n_feas} of {feas.size} cells feasible)")
+        else:
+            ax.set_title(f"α/β sweep: no cell of {feas.size} satisfies condition (8)")
         fig.legend(handles=handles, loc="lower center", ncol=2, fontsize=8, frameon=False)
         fig.tight_layout(rect=(0, 0.08, 1, 1))
         fig.canvas.draw()
@@ -136,4 +171,4 @@ def draw_sweep(result: SweepResult) -> tuple["Figure", HeatmapInfo]:
         plt.close(fig)
         raise
     return fig, HeatmapInfo(scale=scale, feasible=n_feas, infeasible=int(infeas.sum()), no_set=int(no_set.sum()),
-                       centres=centres)
+                       centres=centres, closest=closest, violation_scale=vscale)

@@ -9,6 +9,8 @@ Split topics (:func:`extract_fields`): any type, each column by field path; a fi
 path may name a fixed array (``q`` of px4_msgs and ULog: a quaternion w, x, y, z) or a
 geometry_msgs/Quaternion (x, y, z, w; returned as w, x, y, z too). ULog topics carry
 columns instead of payloads (``q[0]`` ... ``q[3]``); the same field paths apply.
+Flags (:func:`extract_flag`): one boolean field (the landed flag of PX4's
+``vehicle_land_detected``) as 0/1.
 
 Time of a message: its ``header.stamp`` when ``log.time`` is ``"header"`` and the
 type has a header (and the stamps are set); for px4_msgs types (no header) the
@@ -272,3 +274,34 @@ def extract_command(path: Path, tm: TopicMessages, time_mode: str, fields: dict[
         marks["auto_hover"] = np.zeros(len(msgs), dtype=bool)
     return Stream(tm.topic, tm.msgtype, t_ns, tm.log_ns, vals, src, marks)
 
+
+
+def extract_flag(path: Path, tm: TopicMessages, time_mode: str, spec: str, key: str) -> Stream:
+    """(n, 1) 0.0 / 1.0: a boolean field by field path (PX4 ``vehicle_land_detected.landed``: a ULog
+    ``bool``/``uint8`` column or a px4_msgs ``bool``), timed like every stream (:func:`_stamps`). A
+    value other than false/true (0/1) is refused naming ``key``: the field is no flag."""
+    _, sign = _parsed(path, spec, key)
+    if sign < 0:
+        raise LogError(f"{path}: topic '{tm.topic}': {key} = '{spec}': a flag cannot be negated; "
+                       "name the boolean field that is true on the ground")
+    msgs: list[Any] = []
+    if tm.columns is not None:
+        vals = _column(path, tm, spec, key)
+    else:
+        msgs = _decode_all(path, tm, key)
+        get, _ = field_getter(path, spec, key)
+        try:
+            raw = [get(m) for m in msgs]
+        except (AttributeError, IndexError, TypeError) as err:
+            raise LogError(f"{path}: topic '{tm.topic}' ({tm.msgtype}): {key} = '{spec}' is not a field ({err}); "
+                           f"top-level fields: {_top_fields(tm, msgs)}") from None
+        bad = next((v for v in raw if not isinstance(v, (bool, int, np.bool_, np.integer))), None)
+        if bad is not None:
+            raise LogError(f"{path}: topic '{tm.topic}' ({tm.msgtype}): {key} = '{spec}' is "
+                           f"{type(bad).__name__}, not a boolean field; top-level fields: {_top_fields(tm, msgs)}")
+        vals = np.array([int(v) for v in raw], dtype=float)
+    if vals.ndim != 1 or not np.all((vals == 0) | (vals == 1)):
+        raise LogError(f"{path}: topic '{tm.topic}' ({tm.msgtype}): {key} = '{spec}' holds values other than "
+                       "false/true (0/1); name a boolean field, e.g. landed")
+    t_ns, src = _stamps(path, tm, msgs, time_mode)
+    return Stream(tm.topic, tm.msgtype, t_ns, tm.log_ns, vals.astype(float)[:, None], src)

@@ -6,9 +6,10 @@ of the dataset's ``flags`` array (names in :data:`FLAG_NAMES`) and are excluded 
 
 * ``auto_hover`` 1, ``mocap_glitch`` 2, ``mocap_frozen`` 4, ``near_gap`` 8, ``sparse_pose`` 16;
 * ``outside_window`` 32: outside ``log.window``;
-* ``ground`` 64: less than ``log.airborne.min_height`` above the ground level (:func:`airborne`);
-* ``takeoff_landing`` 128: within ``log.airborne.margin`` s of a ground sample, or a vertical
-  speed above ``log.airborne.max_climb``;
+* ``ground`` 64: landed by the log's own flag (``log.airborne.landed_topic``), else before the takeoff
+  or after the landing by a ground level per end of the log (:func:`airborne`);
+* ``takeoff_landing`` 128: within ``log.airborne.margin`` s of a ground sample, and the first climb
+  and the last descent faster than ``log.airborne.max_climb`` (not a climb in mid-flight);
 * ``yaw_rate`` 256: heading rate above ``log.max_yaw_rate`` (the heading frame turns by ψ̇τ
   within a pair: a position p is then off by up to |p| ψ̇ τ);
 * ``one_sided`` 512: the smoothing window [t − h, t + h] overlaps a hole of the pose stream (:func:`holes`).
@@ -31,7 +32,8 @@ FLAG_HINTS = {
     "near_gap": "the streams have gaps longer than log.gap; raise log.gap or check the recording",
     "sparse_pose": "fewer than 5 pose samples per smoothing window: raise log.smoothing, or give log.velocity",
     "outside_window": "log.window excludes the flight; check its [start, end] (s from the first message)",
-    "ground": "set log.airborne.ground (the ground height) or log.airborne.enabled: false",
+    "ground": ("give log.airborne.landed_topic (the log's landed flag), log.airborne.ground (the ground height) "
+               "or log.airborne.enabled: false"),
     "takeoff_landing": "lower log.airborne.margin or raise log.airborne.max_climb",
     "yaw_rate": "raise log.max_yaw_rate (rad/s)",
     "one_sided": "the pose stream has holes; raise log.smoothing",
@@ -117,43 +119,116 @@ def holes(t: np.ndarray, tg: np.ndarray, h: float, gap: float) -> tuple[np.ndarr
     return np.cumsum(mark[:-1]) > 0, limit
 
 
+def _within(tg: np.ndarray, mask: np.ndarray, margin: float) -> np.ndarray:
+    """(m,) bool: a sample of ``mask`` lies within ``margin`` s of grid time t (``tg`` sorted)."""
+    if not mask.any():
+        return np.zeros(len(tg), dtype=bool)
+    tm = tg[mask]
+    j = np.searchsorted(tm, tg)
+    before = np.abs(tg - tm[np.clip(j - 1, 0, len(tm) - 1)])
+    after = np.abs(tm[np.clip(j, 0, len(tm) - 1)] - tg)
+    return np.minimum(before, after) <= margin
+
+
+def _run(fast: np.ndarray, tg: np.ndarray, start: int, margin: float, step: int) -> tuple[int, int] | None:
+    """Walking from ``start`` by ``step`` (+1: forward from a takeoff, −1: back from a landing): the
+    first ``fast`` sample within ``margin`` s of ``start``, then on while the samples stay fast; the
+    inclusive index range (lo, hi) from ``start`` to the run's end, or None when no fast sample begins
+    within the margin."""
+    if step > 0:
+        f = np.flatnonzero(fast[start:])
+        if not f.size or tg[start + f[0]] - tg[start] > margin:
+            return None
+        k = start + int(f[0])
+        slow = np.flatnonzero(~fast[k:])
+        return start, (k + int(slow[0]) - 1 if slow.size else len(tg) - 1)
+    f = np.flatnonzero(fast[:start + 1])
+    if not f.size or tg[start] - tg[f[-1]] > margin:
+        return None
+    k = int(f[-1])
+    slow = np.flatnonzero(~fast[:k + 1])
+    return (int(slow[-1]) + 1 if slow.size else 0), start
+
+
 def airborne(tg: np.ndarray, height: np.ndarray, vz: np.ndarray, t_pos: np.ndarray, z_pos: np.ndarray, *,
-             ground: float | None, min_height: float, margin: float, max_climb: float,
-             rest: float = 1.0) -> tuple[np.ndarray, np.ndarray, dict]:
+             ground: float | None, min_height: float, margin: float, max_climb: float, rest: float = 1.0,
+             landed: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
     """Airborne detection on the grid: (ground (m,) bool, takeoff_landing (m,) bool, description).
 
-    Ground level g: ``ground`` when given, else the lower of the median heights of the position
-    samples in the first and the last ``rest`` seconds (real logs start and end on the ground).
-    A grid sample is on the ``ground`` when its height is less than ``min_height`` above g; when
-    no sample at all rises that far (the log shows no takeoff: it starts and ends in flight)
-    nothing is ground. ``takeoff_landing``: not ground but within ``margin`` s of a ground
-    sample, or |vertical speed| > ``max_climb``.
+    ``ground``, by the first method that applies:
+
+    1. ``landed`` = (times, flags) of the log's own landed flag (PX4 ``vehicle_land_detected``): the
+       flag held (zero-order) from each message's time; before the first message, the first message's.
+    2. a level per end: g₀ = the median height of the position samples (``t_pos``, ``z_pos``) in the
+       first ``rest`` s, g₁ in the last ``rest`` s (both = ``ground`` when given). Takeoff is the
+       first grid sample whose height is ``min_height`` above g₀, landing the last one ``min_height``
+       above g₁; ground = before the takeoff or after the landing. No sample above g₀ means no
+       takeoff (the log starts in flight: no ground at its start), likewise g₁ and the landing; only
+       with a given ``ground`` does a log that never rises above it lie on the ground throughout.
+       A level per end survives an EKF height that drifts between takeoff and landing, and the
+       heights in between decide nothing (a low pass is no landing).
+
+    ``takeoff_landing`` (never ground): the samples within ``margin`` s of a ground sample, plus the
+    first climb and the last descent: from the takeoff (the first airborne sample after a ground
+    sample) through the contiguous run of |vz| > ``max_climb`` that begins within ``margin`` s of it,
+    and from the landing (the last airborne sample before ground) back through such a run. A climb
+    in mid-flight is not flagged.
+
+    The description holds the method, both levels (for the landed flag: the median grid heights
+    before the takeoff and after the landing), ``takeoff_s`` and ``landing_s`` (grid times, None when
+    the log shows none) and the counts.
     """
-    desc: dict = {"min_height_m": min_height, "margin_s": margin, "max_climb_m_s": max_climb}
-    if ground is not None:
-        g, source = float(ground), "log.airborne.ground"
+    m = len(tg)
+    desc: dict = {"min_height_m": min_height, "margin_s": margin, "max_climb_m_s": max_climb, "rest_s": rest}
+    on_ground = np.zeros(m, dtype=bool)
+    if landed is not None:
+        t_l, f_l = np.asarray(landed[0], dtype=float), np.asarray(landed[1], dtype=bool)
+        if len(t_l) == 0:
+            raise ValueError("the landed flag has no message")
+        order = np.argsort(t_l, kind="stable")
+        t_l, f_l = t_l[order], f_l[order]
+        on_ground = f_l[np.clip(np.searchsorted(t_l, tg, side="right") - 1, 0, len(t_l) - 1)]
+        method, source = "landed topic", "the log's landed flag"
+        air = np.flatnonzero(~on_ground)
+        lo, hi = (int(air[0]), int(air[-1]) + 1) if air.size else (m, m)
+        levels: list[float | None] = [float(np.median(height[s])) if len(height[s]) else None
+                                      for s in (slice(0, lo), slice(hi, m))]
     else:
-        first = z_pos[t_pos <= t_pos[0] + rest]
-        last = z_pos[t_pos >= t_pos[-1] - rest]
-        g0, g1 = float(np.median(first)), float(np.median(last))
-        g, source = (g0, "median height of the first second") if g0 <= g1 else (g1, "median height of the last second")
-    above = height - g >= min_height
-    if ground is None and not above.any():
-        on_ground = np.zeros(len(tg), dtype=bool)
-        source += " (no sample rises log.airborne.min_height above it: airborne throughout)"
-    else:
-        on_ground = ~above
-    near = np.zeros(len(tg), dtype=bool)
-    if on_ground.any() and margin > 0:
-        tgr = tg[on_ground]
-        j = np.searchsorted(tgr, tg)
-        before = np.abs(tg - tgr[np.clip(j - 1, 0, len(tgr) - 1)])
-        after = np.abs(tgr[np.clip(j, 0, len(tgr) - 1)] - tg)
-        near = np.minimum(before, after) <= margin
-    climb = np.abs(vz) > max_climb
+        if ground is not None:
+            g0 = g1 = float(ground)
+            method, source = "log.airborne.ground", f"log.airborne.ground = {g0:.3f} m"
+        else:
+            g0 = float(np.median(z_pos[t_pos <= t_pos[0] + rest]))
+            g1 = float(np.median(z_pos[t_pos >= t_pos[-1] - rest]))
+            method, source = "per-end levels", f"median heights of the first and the last {rest:g} s"
+        levels = [g0, g1]
+        up0, up1 = np.flatnonzero(height - g0 >= min_height), np.flatnonzero(height - g1 >= min_height)
+        if up0.size:
+            on_ground[:up0[0]] = True
+        if up1.size:
+            on_ground[up1[-1] + 1:] = True
+        if ground is not None and not up0.size:
+            on_ground[:] = True
+        elif not up0.size and not up1.size:
+            source += " (no sample rises log.airborne.min_height above either: airborne throughout)"
+        air = np.flatnonzero(~on_ground)
+    i_to = int(air[0]) if air.size and air[0] > 0 else None
+    i_ld = int(air[-1]) if air.size and air[-1] < m - 1 else None
+    near = _within(tg, on_ground, margin) if margin > 0 else np.zeros(m, dtype=bool)
+    fast = np.abs(vz) > max_climb
+    climb = np.zeros(m, dtype=bool)
+    for start, step in ((i_to, 1), (i_ld, -1)):
+        run = _run(fast, tg, start, margin, step) if start is not None else None
+        if run is not None:
+            climb[run[0]:run[1] + 1] = True
     tl = (near | climb) & ~on_ground
-    desc.update({"ground_level_m": g, "ground_from": source, "ground_samples": int(on_ground.sum()),
-                 "takeoff_landing_samples": int(tl.sum()), "climb_samples": int((climb & ~on_ground).sum())})
+    known = [g for g in levels if g is not None]
+    desc.update({"method": method, "ground_from": source, "ground_levels_m": levels,
+                 "ground_level_m": min(known) if known else None,
+                 "takeoff_s": float(tg[i_to]) if i_to is not None else None,
+                 "landing_s": float(tg[i_ld]) if i_ld is not None else None,
+                 "ground_samples": int(on_ground.sum()), "takeoff_landing_samples": int(tl.sum()),
+                 "climb_samples": int((climb & ~near & ~on_ground).sum())})
     return on_ground, tl, desc
 
 

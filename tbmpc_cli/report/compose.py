@@ -122,6 +122,39 @@ def model_blocks(b: Build) -> list[Block]:
     if src != "model.json":
         note += f" model.json: {b.missing.get('model.json', 'not used')}."
     out.append(Para(note))
+    if model is not None:
+        out += trim_blocks(model)
+    return out
+
+
+def trim_blocks(model: LinearModel) -> list[Block]:
+    """The trim intercepts (kept in W) and how the tilt's credit splits between a_vφ and b_v, with the
+    held-out n-step error with b_v free and with b_v = 0 (tbmpc_cli.ident.identify)."""
+    out: list[Block] = []
+    trim = model.extra.get("trim", {})
+    per_axis = trim.get("per_axis", {})
+    if per_axis:
+        rows = [[a, fmat(np.asarray(t["c"])[None, :]), fnum(t["hover_tilt_rad"], 4),
+                 fmat(np.asarray(t["shift_over_W_half_width"])[None, :])] for a, t in per_axis.items()]
+        out += [Heading(3, "Trim"),
+                Table(["axis", "c (x, v, φ)", "hover tilt −c_v/a_vφ [rad]", "|c| / half-width of W"], rows),
+                Para("A and B are fitted with one intercept per axis and row (a hover tilt bias, a steady wind), so "
+                     "they are not biased by it. The law does not use the intercepts: they stay in the residuals, so W "
+                     "contains them and the tube's guarantee holds as for any other disturbance; the last column is "
+                     "what the trim costs in W.")]
+    vi = model.extra.get("velocity_input")
+    if vi:
+        free, zero = vi.get("multi_step_rms_b_v_free"), vi.get("multi_step_rms_b_v_zero")
+        rows = [["a_vφ / (gτ)", fnum(vi["a_vphi_over_g_tau"], 3)], ["b_v / (gτ)", fnum(vi["b_v_over_g_tau"], 3)],
+                ["b_v in this model", "free" if vi["b_v_free"] else "fixed at 0"]]
+        if free is not None and zero is not None:
+            h = vi["horizon"]
+            rows += [[f"held-out {h}-step RMS, b_v free (x, v, φ)", fmat(np.asarray(free)[None, :])],
+                     [f"held-out {h}-step RMS, b_v = 0 (x, v, φ)", fmat(np.asarray(zero)[None, :])]]
+        out += [Heading(3, "Tilt to velocity: a_vφ and b_v"), Table(["quantity", "value"], rows),
+                Para("A zero-order hold on the tilt predicts b_v ≈ b_φ/2 of a_vφ's scale; a larger b_v means the command "
+                     "predicts the tilt a few steps later (an attitude-loop lag). Choose b_v = 0 "
+                     "(identification.velocity_input: false) when it predicts as well on the held-out data.")]
     return out
 
 

@@ -16,7 +16,7 @@ hand-written form (e.g. the paper's published model)::
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 from tbmpc_cli.core.artifacts import load_json_artifact, write_json_artifact
 from tbmpc_cli.core.config import Config
@@ -41,6 +41,7 @@ def load_model(path: str | Path) -> LinearModel:
         raise art.error("B", f"expected 3 entries (3×1), got shape {B.shape}")
     rms = art.array("residual_rms", (3,)) if "residual_rms" in art else None
     opt = {k: art.number(k) for k in ("alpha", "beta") if k in art}
+    extra = _identification_report(art)
     return LinearModel(
         tau=art.number("tau", positive=True),
         A=A,
@@ -48,8 +49,40 @@ def load_model(path: str | Path) -> LinearModel:
         n_samples=art.integer("n_samples", minimum=0) if "n_samples" in art else 0,
         residual_rms=rms,
         inputs=recorded_inputs(art),
+        extra=extra,
         **opt,
     )
+
+
+def _identification_report(art: Any) -> dict[str, Any]:
+    """The trim and b_v report of a model.json (tbmpc_cli.ident.identify), checked: finite numbers of the
+    right shapes (an older model.json has neither: {})."""
+    out: dict[str, Any] = {}
+    if "trim" in art:
+        trim = art.mapping("trim")
+        per_axis = trim.get("per_axis", {})
+        if not isinstance(per_axis, dict) or not set(per_axis) <= {"x", "y"}:
+            raise art.error("trim", "per_axis must map the axes x, y to their trim")
+        checked = {}
+        for a, t in per_axis.items():
+            if not isinstance(t, dict):
+                raise art.error("trim", f"per_axis.{a} must be a mapping")
+            c = art.array("trim", (3,), value=t.get("c"))
+            tilt = t.get("hover_tilt_rad")
+            tilt = None if tilt is None else float(art.array("trim", (), value=tilt))
+            checked[a] = {"c": c.tolist(), "hover_tilt_rad": tilt,
+                          "shift_over_W_half_width": art.array("trim", (3,), value=t.get("shift_over_W_half_width")).tolist()}
+        out["trim"] = {"enabled": bool(trim.get("enabled", True)), "kept_in_W": True, "per_axis": checked}
+    if "velocity_input" in art:
+        vi = art.mapping("velocity_input")
+        rep: dict[str, Any] = {"b_v_free": bool(vi.get("b_v_free", True))}
+        for k in ("a_vphi_over_g_tau", "b_v_over_g_tau"):
+            rep[k] = float(art.array("velocity_input", (), value=vi.get(k)))
+        rep["horizon"] = int(art.array("velocity_input", (), value=vi.get("horizon", 20)))
+        for k in ("multi_step_rms_b_v_free", "multi_step_rms_b_v_zero"):
+            rep[k] = None if vi.get(k) is None else art.array("velocity_input", (3,), value=vi.get(k)).tolist()
+        out["velocity_input"] = rep
+    return out
 
 
 def run_identify(

@@ -29,7 +29,7 @@ from tbmpc_cli.core.config import Config
 from tbmpc_cli.logs import delay as D
 from tbmpc_cli.logs.dataset import AXES, Dataset
 from tbmpc_cli.logs.errors import LogError
-from tbmpc_cli.logs.extract import extract_command, extract_fields, extract_pose, extract_velocity
+from tbmpc_cli.logs.extract import extract_command, extract_fields, extract_flag, extract_pose, extract_velocity
 from tbmpc_cli.logs.reader import RawLog, read_log, require_regular
 from tbmpc_cli.logs.resample import Extracted, IngestSettings, clock_offsets, concatenate, resample
 from tbmpc_cli.logs.states import wxyz_to_xyzw
@@ -115,6 +115,8 @@ def _roles(cfg: Config) -> dict[str, tuple[str, str]]:
     roles["command"] = (lc.command.topic, "log.command")
     if lc.velocity is not None:
         roles["velocity"] = (lc.velocity.topic, "log.velocity")
+    if lc.airborne.enabled and lc.airborne.landed_topic is not None:
+        roles["landed"] = (lc.airborne.landed_topic, "log.airborne.landed_topic")
     return roles
 
 
@@ -151,11 +153,12 @@ def _extract_one(path: Path, raw: RawLog, sha: str, cfg: Config, warn: Callable[
     for w in raw.warnings:
         warn(w)
     for role, (topic, key) in roles.items():
+        where = key if key.endswith("_topic") else f"{key}.topic"
         if topic not in raw.topics:
-            raise _topic_error(path, raw, topic, f"{key}.topic", cfg)
+            raise _topic_error(path, raw, topic, where, cfg)
         tm = raw.messages.get(topic)
         if tm is None or tm.count == 0:
-            raise LogError(f"{path}: topic '{topic}' ({key}.topic) has 0 messages; the {role} stream was not recorded")
+            raise LogError(f"{path}: topic '{topic}' ({where}) has 0 messages; the {role} stream was not recorded")
     msgs = raw.messages
     cmd_fields = {a: getattr(lc.command, a) for a in ("x", "y")}  # both: the control frame rotates the pair
     ex = Extracted(path, raw, sha, extract_command(path, msgs[lc.command.topic], lc.time, cmd_fields,
@@ -176,6 +179,9 @@ def _extract_one(path: Path, raw: RawLog, sha: str, cfg: Config, warn: Callable[
         else:
             ex.velocity = extract_fields(path, msgs[vc.topic], lc.time, {"x": vc.x, "y": vc.y, "z": vc.z},
                                          "log.velocity", {"x": 1, "y": 1, "z": 1})
+    ab = lc.airborne
+    if ab.enabled and ab.landed_topic is not None:
+        ex.landed = extract_flag(path, msgs[ab.landed_topic], lc.time, ab.landed_field, "log.airborne.landed_field")
     ex.clock = clock_offsets(ex, ingest_settings(cfg), warn)
     return ex
 
