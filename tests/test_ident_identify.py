@@ -12,7 +12,7 @@ from ident_helpers import PAPER_A, PAPER_B, simulate_dataset
 from tbmpc_cli.stages.inputs import concat_datasets, select_axes
 from tbmpc_cli.ident.errors import IdentError
 from tbmpc_cli.ident.identify import (
-    pair_groups,
+    pair_axes,
     MIN_PAIRS,
     PARAMETERS,
     ReducedRow,
@@ -62,7 +62,7 @@ def noisy() -> Dataset:
 def test_scipy_rows_agree_with_cvxpy_whole_problem(noisy: Dataset, alpha: float, beta: float, trim: bool) -> None:
     X, U, Xn = noisy.pairs()
     r = identify(noisy, alpha=alpha, beta=beta, trim=trim)
-    A_cv, B_cv = cvxpy_problem_12(X, U, Xn, alpha, beta, pair_groups(noisy, noisy.axes) if trim else None)
+    A_cv, B_cv = cvxpy_problem_12(X, U, Xn, alpha, beta, pair_axes(noisy, noisy.axes) if trim else None)
     np.testing.assert_allclose(r.model.A, A_cv, atol=1e-6)
     np.testing.assert_allclose(r.model.B, B_cv, atol=1e-6)
     assert "b_x = 0" in r.active

@@ -147,20 +147,36 @@ class VelocityTopic:
 
 @dataclass(frozen=True)
 class AirborneConfig:
-    """Airborne detection: grid samples less than ``min_height`` above the ground level are ``ground``;
-    within ``margin`` s of ground, or climbing/sinking faster than ``max_climb``, ``takeoff_landing``."""
+    """Airborne detection (tbmpc_cli.logs.flags.airborne): ``ground`` is what the log's landed flag
+    (``landed_topic``) says, else before the takeoff (the height first ``min_height`` above the level of
+    the first ``rest`` s) and after the landing (last ``min_height`` above the level of the last ``rest`` s);
+    ``takeoff_landing``: within ``margin`` s of ground, and the first climb and last descent faster than
+    ``max_climb``."""
 
     enabled: bool = True
-    #: ground level (m, world z up); default: the lower of the median heights of the first and last second
+    #: one ground level for both ends (m, world z up); default: a level per end, the median heights of the
+    #: first and of the last ``rest`` s (an EKF height drifts between takeoff and landing)
     ground: Optional[float] = None
     min_height: float = 0.15
     margin: float = 1.0
     max_climb: float = 0.3
+    #: the span (s) at each end of the log whose median height is that end's ground level
+    rest: float = 1.0
+    #: a topic with the log's own landed flag (PX4: vehicle_land_detected, /fmu/out/vehicle_land_detected):
+    #: when given, ground = landed (held from each message), and the heights decide nothing
+    landed_topic: Optional[str] = None
+    #: the boolean field of ``landed_topic`` that is true on the ground
+    landed_field: str = "landed"
 
     def _check(self, where: str) -> None:
         _require(self.min_height > 0, f"{where}.min_height", "must be > 0 (m)")
         _require(self.margin >= 0, f"{where}.margin", "must be >= 0 (s)")
         _require(self.max_climb > 0, f"{where}.max_climb", "must be > 0 (m/s)")
+        _require(0 < self.rest <= 60, f"{where}.rest", "must be > 0 and <= 60 (s)")
+        _require(self.ground is None or self.landed_topic is None, f"{where}.ground",
+                 "give log.airborne.ground or log.airborne.landed_topic, not both")
+        _require(not self.landed_field.startswith("-"), f"{where}.landed_field",
+                 "a landed flag cannot be negated: name the boolean field that is true on the ground")
 
 
 @dataclass(frozen=True)
@@ -176,8 +192,12 @@ class LogConfig:
     #: [start, end] (s from the first message of the topics read): only this part is identified from
     window: Optional[tuple[float, float]] = None
     airborne: AirborneConfig = field(default_factory=AirborneConfig)
-    #: a heading rate above this (rad/s) is flagged ``yaw_rate``
-    max_yaw_rate: float = 0.5
+    #: the control frame's yaw ψ_c [rad] from the world's x axis (ENU: east), counter-clockwise: every state,
+    #: input and waypoint is expressed in this fixed frame (tbmpc_cli.core.frames); 0 = the world axes
+    control_yaw: float = 0.0
+    #: a heading rate above this (rad/s) is flagged ``yaw_rate`` (the control frame does not turn, so only
+    #: a turn fast enough to make the tilt's own frame turn within a step matters)
+    max_yaw_rate: float = 1.5
     #: half-width (s) of the local quadratic fit of the yaw that gives each sample's heading and yaw rate
     heading_smoothing: float = 0.5
     #: "header": header stamps where a message has one, else log time; "log": log time always
@@ -207,6 +227,8 @@ class LogConfig:
         if self.window is not None:
             _require(0 <= self.window[0] < self.window[1], f"{where}.window", "must be [start, end] with 0 <= start < end (s)")
         _require(self.max_yaw_rate > 0, f"{where}.max_yaw_rate", "must be > 0 (rad/s)")
+        _require(_finite(self.control_yaw) and abs(self.control_yaw) <= 2 * math.pi, f"{where}.control_yaw",
+                 "must be a finite angle in radians, |ψ_c| <= 2π")
         _require(self.heading_smoothing >= self.smoothing, f"{where}.heading_smoothing", "must be >= log.smoothing")
 
     @property
@@ -297,6 +319,11 @@ class IdentificationConfig:
     #: W from residuals: the smallest scaled-box margin whose cross-validated coverage (leave one
     #: log / segment out) reaches this fraction (tbmpc_cli.ident.coverage); None: off
     coverage: Optional[float] = None
+    #: an affine trim term per axis and row (hover tilt bias, steady wind) fitted beside A and B, kept in W
+    #: (tbmpc_cli.ident.identify); false: no intercept
+    hover_trim: bool = True
+    #: b_v free (true) or fixed at 0 (false): the velocity row's direct input coefficient
+    velocity_input: bool = True
 
     def _check(self, where: str) -> None:
         for key in ("alpha", "beta"):
@@ -335,12 +362,19 @@ class SetsConfig:
 
 @dataclass(frozen=True)
 class SimulateConfig:
-    """The flight simulator of ``tbmpc simulate`` (``tbmpc_cli.sim``), per horizontal axis.
+    """The flight simulator of ``tbmpc simulate`` (``tbmpc_cli.sim``).
 
-    Truth per axis in the heading frame (x uses pitch, y uses minus roll)::
+    Truth in the world frame: the body tilts φ = (pitch forward, roll left) in the heading frame
+    of the yaw ψ(t), the body velocity v_b = R₂(−ψ) v, per body axis::
 
-        φ̇ = sat_ω(−C (φ − φ_r)),   φ_r = G · clip(U, −1, 1)   (auto-hover: φ_r = clip(−k_h v, ±G))
-        v̇ = g tan φ − d₁ v − d₂ v|v| + f_gust,   ẋ = v
+        φ̇ = sat_ω(−C (φ + b − φ_r)),   φ_r = G · clip(U, −1, 1)   (auto-hover: φ_r = clip(−k_h v_b, ±G))
+        v̇ = R₂(ψ) (g tan φ − d₁ v_b − d₂ v_b|v_b|) + f_gust + f_wind,   ṗ = v
+
+    (b: ``tilt_bias``; at a constant yaw each heading axis is the paper's model (1) made physical).
+    The traps of real flights are options, all off by default: a yaw profile (``yaw_rate``,
+    ``yaw_turns``), ground phases with takeoff and landing (``ground``), an EKF height drift
+    (``height_drift``), mid-flight climbs (``altitude_steps``), a tilt bias and a steady wind
+    (hover trim), and a first-order attitude lag (``attitude_lag``, on top of the link ``delay``).
 
     The defaults are argued from the paper's AR.Drone 2.0 indoors (τ = 0.05 s) and
     its identified model A = [[1, .049, .0524], [0, .97, .4294], [0, 0, .9389]],
@@ -379,7 +413,7 @@ class SimulateConfig:
     gust_max: float = 0.09
     #: auto-hover (all-zero Twist) braking gain k_h [rad per m/s]: the firmware's optical-flow velocity loop
     hover_gain: float = 0.3
-    #: constant flight altitude [m]
+    #: flight altitude [m] (constant unless altitude_steps)
     altitude: float = 1.0
     # --- command link (ground PC -> WiFi -> drone) ---
     #: transport delay of each command, uniform in [lo, hi] [s]; an older command arriving late is dropped (AT sequence numbers)
@@ -403,8 +437,34 @@ class SimulateConfig:
     #: the controller's causal estimate: least-squares line through the frames received in this window [s]
     estimator_window: float = 0.1
     # --- flight ---
-    #: constant heading ψ [rad] (overridden by tbmpc simulate --yaw)
+    #: initial heading ψ₀ [rad] (overridden by tbmpc simulate --yaw); constant unless yaw_rate or yaw_turns
     yaw: float = 0.0
+    #: yaw while moving: ψ̇(t) = yaw_rate · sin(2π t / yaw_period) [rad/s], t from the start of the
+    #: scenario (after the takeoff), so ψ swings between ψ₀ and ψ₀ + yaw_rate·yaw_period/π (0: off)
+    yaw_rate: float = 0.0
+    #: period of the yaw swing [s]
+    yaw_period: float = 20.0
+    #: scheduled turns: (start [s from the start of the scenario], angle [rad]) each, flown at yaw_turn_rate
+    yaw_turns: tuple[tuple[float, float], ...] = ()
+    #: |ψ̇| of a scheduled turn [rad/s]
+    yaw_turn_rate: float = 0.5
+    #: hover trim: the attitude the vehicle logs (and its own attitude loop holds) is the thrust direction
+    #: tilted by this (forward, left) [rad] in the body frame (an IMU or marker misalignment), so it hovers
+    #: with a mean logged tilt of about the bias
+    tilt_bias: tuple[float, float] = (0.0, 0.0)
+    #: a steady wind: a constant world-frame acceleration (x, y) [m/s²] added to the gusts
+    wind: tuple[float, float] = (0.0, 0.0)
+    #: attitude-loop lag: the tilt set-point passes a first-order lag of this time constant [s] before
+    #: the attitude loop (0: none); with a constant ``delay: [d, d]`` it makes a PX4-like 60-80 ms response
+    attitude_lag: float = 0.0
+    #: EKF height drift: added to the logged height (not the truth), linear from the first value at the
+    #: first frame to the second at the last one [m] (a real PX4 EKF: e.g. [0.6, 0.02])
+    height_drift: tuple[float, float] = (0.0, 0.0)
+    #: mid-flight altitude changes: (time [s from the start of the scenario], altitude [m]) each, flown
+    #: at altitude_speed from the altitude in force (e.g. a climb between two waypoints)
+    altitude_steps: tuple[tuple[float, float], ...] = ()
+    #: vertical speed of an altitude change [m/s]
+    altitude_speed: float = 0.5
     #: ROS time of the first mocap frame [s]
     start_time: float = 1.7e9
     #: mocap-only time before the first command [s]
@@ -415,7 +475,7 @@ class SimulateConfig:
     hover_interval: float = 30.0
     #: ... for this long [s]
     hover_duration: float = 0.5
-    #: identification waypoints (x, y) [m] in the heading frame, visited in sequence and cyclically (paper Fig. 3)
+    #: identification waypoints (x, y) [m] in the control frame (log.control_yaw), visited in sequence and cyclically (paper Fig. 3)
     #: (steps of at most 0.3 m: a jump ΔU = K₁Δr reaches the drone 20–80 ms late, which the model
     #: X⁺ = AX + BU cannot represent, so large jumps would inflate W and Z)
     waypoints: tuple[tuple[float, float], ...] = (
@@ -438,6 +498,33 @@ class SimulateConfig:
     #: the flight starts at rest within this distance (per axis) of the first waypoint [m]
     start_offset: float = 0.05
 
+    @dataclass(frozen=True)
+    class Ground:
+        """Ground phases (``simulate.ground``): the flight starts and ends on the ground, motionless
+        (zero velocity, commands ignored) and tilted by ``tilt``; it climbs to ``altitude`` at
+        ``climb_speed``, flies the scenario, descends at ``descent_speed`` and stays ``after`` s."""
+
+        enabled: bool = False
+        #: seconds on the ground after the first command, before the takeoff
+        before: float = 3.0
+        #: seconds on the ground after the touchdown
+        after: float = 3.0
+        #: the airframe's tilt while it sits on the ground (forward, left) [rad], e.g. [0.22, 0]
+        tilt: tuple[float, float] = (0.0, 0.0)
+        #: takeoff climb speed [m/s]
+        climb_speed: float = 0.5
+        #: landing descent speed [m/s]
+        descent_speed: float = 0.3
+
+        def _check(self, where: str) -> None:
+            for key in ("before", "after"):
+                _require(getattr(self, key) >= 0, f"{where}.{key}", "must be >= 0 (s)")
+            for key in ("climb_speed", "descent_speed"):
+                _require(getattr(self, key) > 0, f"{where}.{key}", "must be > 0 (m/s)")
+            _require(all(abs(a) < 1.0 for a in self.tilt), f"{where}.tilt", "needs (forward, left) with |tilt| < 1 rad")
+
+    ground: Ground = field(default_factory=Ground)
+
     def _check(self, where: str) -> None:
         _require(self.rate >= 500, f"{where}.rate", "the truth is integrated at >= 500 Hz")
         for key in ("euler_angle_max", "tilt_bandwidth", "tilt_rate_max", "gravity", "gust_time", "mocap_rate",
@@ -459,6 +546,21 @@ class SimulateConfig:
         _require(self.excitation < 1, f"{where}.excitation", "must be < 1 (U is clipped to [-1, 1])")
         for key in ("waypoints", "validation_waypoints"):
             _require(len(getattr(self, key)) >= 1, f"{where}.{key}", "needs at least one (x, y) waypoint")
+        for key in ("yaw_rate", "attitude_lag"):
+            _require(getattr(self, key) >= 0, f"{where}.{key}", "must be >= 0")
+        _require(self.yaw_rate <= 3.0, f"{where}.yaw_rate", "must be <= 3 rad/s")
+        for key in ("yaw_period", "yaw_turn_rate", "altitude_speed"):
+            _require(getattr(self, key) > 0, f"{where}.{key}", "must be > 0")
+        _require(self.attitude_lag <= 1.0, f"{where}.attitude_lag", "must be <= 1 s (a time constant)")
+        _require(all(abs(b) < 0.5 for b in self.tilt_bias), f"{where}.tilt_bias", "needs (forward, left) with |bias| < 0.5 rad")
+        _require(all(abs(w) <= 5.0 for w in self.wind), f"{where}.wind", "needs (x, y) with |wind| <= 5 m/s²")
+        _require(all(abs(d) <= 100.0 for d in self.height_drift), f"{where}.height_drift", "needs [start, end] within ±100 m")
+        _require(self.altitude > 0, f"{where}.altitude", "must be > 0 (m)")
+        for key in ("yaw_turns", "altitude_steps"):
+            times = [t for t, _ in getattr(self, key)]
+            _require(all(t >= 0 for t in times) and times == sorted(times), f"{where}.{key}",
+                     "needs (time, value) pairs with times >= 0 in increasing order")
+        _require(all(a > 0 for _, a in self.altitude_steps), f"{where}.altitude_steps", "altitudes must be > 0 (m)")
 
 
 @dataclass(frozen=True)

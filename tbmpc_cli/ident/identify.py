@@ -229,7 +229,7 @@ class Regression:
         """The rows of the usable pairs of ``axes`` (pooled), with one trim intercept per axis when ``trim``."""
         X, U, Xn = usable_pairs(ds, axes)
         return cls.from_pairs(X, U, Xn, where or str(ds.path or "dataset"),
-                              groups=pair_groups(ds, axes) if trim else None, velocity_input=velocity_input)
+                              groups=pair_axes(ds, axes) if trim else None, velocity_input=velocity_input)
 
     def solve(self, row: int, alpha: float, beta: float) -> np.ndarray:
         return self.rows[row].solve(row_upper(row, alpha, beta, self.velocity_input))
@@ -264,7 +264,7 @@ def usable_pairs(ds: Dataset, axes: Sequence[str]) -> tuple[np.ndarray, np.ndarr
     return ds.pairs(axes)
 
 
-def pair_groups(ds: Dataset, axes: Sequence[str]) -> np.ndarray:
+def pair_axes(ds: Dataset, axes: Sequence[str]) -> np.ndarray:
     """(m,) the index in ``axes`` of each pooled pair of :meth:`Dataset.pairs` (the trim's groups)."""
     n = int(ds.pair_mask().sum())
     return np.repeat(np.arange(len(axes)), n)
@@ -509,7 +509,7 @@ def _validate(ds: Dataset, axes: list[str], alpha: float, beta: float, horizon: 
     if len(Uv) == 0:
         notes.append("no held-out errors: the held-out part has no usable pairs")
         return None
-    cv = c[pair_groups(val, axes)] if len(c) else 0.0
+    cv = c[pair_axes(val, axes)] if len(c) else 0.0
     one = rms(Xnv - Xv @ A.T - Uv[:, None] * B.reshape(1, 3) - cv)
     multi, nwin = prediction_rms(val, axes, A, B, horizon, c)
     if multi is None:
