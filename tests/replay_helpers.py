@@ -94,7 +94,8 @@ def _record(f: Flight, refs, noms) -> FlightRecord:
     t_pose = T0 + TAU * np.arange(n + 1)
     t_cmd = t_pose[:n]
     x, y = f.X["x"], f.X["y"]
-    q = _quaternion(x[:, 2], -y[:, 2])
+    # control-frame tilts (tbmpc_cli.core.frames) at yaw 0: pitch θ = tilt_x, roll φ = −atan(tan(tilt_y) cos θ)
+    q = _quaternion(x[:, 2], -np.arctan(np.tan(y[:, 2]) * np.cos(x[:, 2])))
     pose = np.column_stack([x[:, 0], y[:, 0], np.ones(n + 1), q])
     cmd = np.zeros((n, 6))
     cmd[:, 0], cmd[:, 1] = f.U["x"], f.U["y"]

@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 
 from tbmpc_cli.cli import app
 from tbmpc_cli.core.config import load_config
+from tbmpc_cli.logs.flags import GROUND, TAKEOFF_LANDING
 from tbmpc_cli.stages.ingest import load_dataset
 from tbmpc_cli.stages.simulate import fly
 from tbmpc_cli.sim.topics import _world_velocity
@@ -170,6 +171,17 @@ def test_ulog_gives_ned_split_topics_and_px4_command_signs(px4_flight, tmp_path:
     ds = ingest([str(ulg)], starter, tmp_path / "d.npz")
     assert ds["valid"] == s["check"]["valid"] and ds["usable_pairs"] > 500
     assert ds["flagged"]["ground"] > 0 and ds["flagged"]["takeoff_landing"] > 0  # airborne detection, by default
+    # the starter fits the vehicle: PX4's template, U in radians, every airborne state of the dataset in X
+    assert s["template"].endswith("px4.yaml") and ins["input_unit"] == "rad"
+    assert not any(w in starter.read_text().lower() for w in ("ar.drone", "ardrone", "wifi"))
+    c = load_config(starter).constraints
+    d = load_dataset(Path(ds["dataset"]))
+    air = (d.extra["flags"] & (GROUND | TAKEOFF_LANDING)) == 0
+    for axis in ("x", "y"):
+        X = d.X[axis][air]
+        assert c.position[0] + 0.5 < X[:, 0].min() and X[:, 0].max() < c.position[1] - 0.5
+        assert np.abs(X[:, 1]).max() <= c.velocity and np.abs(X[:, 2]).max() <= c.angle
+        assert np.abs(d.U[axis][air]).max() <= c.input
 
 
 def test_px4_msgs_ros2_bag_from_simulate_gives_back_its_config(tmp_path: Path) -> None:
@@ -180,8 +192,14 @@ def test_px4_msgs_ros2_bag_from_simulate_gives_back_its_config(tmp_path: Path) -
     assert res.exit_code == 0, res.output
     starter = tmp_path / "starter.yaml"
     s = inspect(str(bag), "--write-config", str(starter))
-    assert s["log"] == yaml.safe_load(PX4_ROS2)["log"]
-    mine, theirs = ingest([str(bag)], starter, tmp_path / "a.npz"), ingest([str(bag)], cfg, tmp_path / "b.npz")
+    # the simulator logs PX4's landed flag beside the state topics: the suggestion detects the ground by it
+    landed = "  airborne: {landed_topic: /fmu/out/vehicle_land_detected}\n"
+    assert s["log"] == yaml.safe_load(PX4_ROS2 + landed)["log"]
+    topics = {t["topic"]: t for t in s["logs"][0]["topics"]}
+    assert topics["/fmu/out/vehicle_land_detected"]["roles"] == {
+        "landed": {"topic": "/fmu/out/vehicle_land_detected", "field": "landed"}}
+    theirs_cfg = with_log_section(tmp_path, PX4_ROS2 + landed, "theirs.yaml")
+    mine, theirs = ingest([str(bag)], starter, tmp_path / "a.npz"), ingest([str(bag)], theirs_cfg, tmp_path / "b.npz")
     assert (mine["valid"], mine["usable_pairs"]) == (theirs["valid"], theirs["usable_pairs"])
 
 
@@ -200,6 +218,7 @@ log:
     assert s["log"]["pose"] == {"topic": "/optitrack/quad/pose", "up_axis": "y"}
     # the signs come from the correlation; the scale cannot be known (the fields stay within ±1)
     assert s["log"]["command"] == {"topic": "/quad/attitude_cmd", "x": "-attitude.pitch", "y": "attitude.roll", "scale": 1.0}
+    assert s["logs"][0]["input_unit"] == "field" and "in the field's unit" in starter.read_text()
     a = load_dataset(Path(ingest([str(log)], starter, tmp_path / "a.npz")["dataset"]))
     b = load_dataset(Path(ingest([str(log)], rig, tmp_path / "b.npz")["dataset"]))
     for axis in ("x", "y"):

@@ -112,3 +112,40 @@ def test_bad_inputs_are_one_line_exit_2_and_write_nothing(env, tmp_path):
         err = [line for line in res.stderr.splitlines() if not line.startswith("warning:")]
         assert len(err) == 1 and expect[name] in err[0] and "Traceback" not in res.output, (name, err)
         assert not (tmp_path / "r.json").exists()
+
+
+def test_topic_times_meet_the_grid_through_the_receive_clock():
+    """t + median(log − t) − m_g: a boot clock (grid) and header stamps (topic) of one flight, each with
+    its own receive latency; one time source shared: unchanged but for the command's clock_offset."""
+    from tbmpc_cli.replay.nominal import GridClock, onto_grid_clock
+
+    boot, ros = 10_000_000_000, 1_700_000_000_000_000_000  # the same instant on both clocks, ns
+    src = {"grid_start_ns": boot, "clock": {"command": {"topic": "/sp", "time_source": "px4 timestamp",
+                                                      "clock_offset_s": 0.0, "receive_minus_stamp_s": (ros - boot) * 1e-9}}}
+    grid = GridClock.from_source(src, 5.0)
+    assert (grid.time_source, grid.end_ns) == ("px4 timestamp", boot + 5_000_000_000)
+    t = ros + np.arange(0, 100) * 50_000_000  # header stamps every τ
+    log = t + 3_000_000 + (np.arange(100) % 3) * 1_000_000  # received 3..5 ms later (median 4 ms)
+    on_grid, c = onto_grid_clock("/ref", t, log, "header", grid)
+    assert c.receive_minus_time_s == pytest.approx(0.004, abs=1e-9)
+    np.testing.assert_allclose((on_grid - boot) * 1e-9, np.arange(100) * 0.05 + 0.004, atol=1e-6)
+    assert c.log_range_s == pytest.approx(((ros + 3_000_000) * 1e-9, float(log.max()) * 1e-9))
+    # the grid on log time with a clock_offset of 0.2 s: a log-time topic is shifted by it, nothing else
+    grid = GridClock.from_source({"grid_start_ns": ros, "clock": {"command": {
+        "topic": "/cmd_vel", "time_source": "log", "clock_offset_s": 0.2, "receive_minus_stamp_s": None}}}, 5.0)
+    assert grid.receive_minus_time_s == pytest.approx(-0.2)
+    on_grid, c = onto_grid_clock("/nominal", log, log, "log", grid)
+    np.testing.assert_array_equal(on_grid, log + 200_000_000)
+    assert c.shift_ns == 200_000_000 and "same time source" in c.rule
+    # no clock entry (an older dataset): the grid is taken to run on the receive time
+    assert GridClock.from_source({"grid_start_ns": ros}, 1.0).time_source == "log"
+
+
+def test_waypoints_are_read_into_the_control_frame():
+    from tbmpc_cli.replay.nominal import waypoints_in_control_frame
+
+    xy = np.array([[1.0, 0.0]] * 3)
+    out = waypoints_in_control_frame(xy, ["control", "heading", "world"], yaw=0.5, control_yaw=0.2)
+    np.testing.assert_allclose(out[0], [1.0, 0.0])  # per control axis: as logged
+    np.testing.assert_allclose(out[1], [np.cos(0.3), np.sin(0.3)])  # heading ψ = 0.5 -> control ψ_c = 0.2
+    np.testing.assert_allclose(out[2], [np.cos(-0.2), np.sin(-0.2)])  # world -> control: Rz(−ψ_c)

@@ -53,8 +53,21 @@ def _human(r: InspectResult) -> str:
                      f"{c['usable_pairs']} usable pairs")
     else:
         lines.append(f"check: FAILED: {c.get('error', 'no usable pair')}")
+    st = r.starter
+    if st is not None and st.source != "template":
+        c = st.constraints
+        unit = {"rad": " rad", "fraction": " (fraction of euler_angle_max)", "field": ""}[st.unit]
+        lines.append(f"constraints ({st.source}; control frame): position [{c['position'][0]:g}, {c['position'][1]:g}] m, "
+                     f"|v| <= {c['velocity']:g} m/s, |tilt| <= {c['angle']:g} rad, |U| <= {c['input']:g}{unit}")
+        if st.fit is not None:
+            a, b = st.sweep["alpha"], st.sweep["beta"]
+            lines.append(f"alpha/beta grid: alpha [{a[0]:g}, {a[1]:g}] x {a[2]} containing the unconstrained a_v = "
+                         f"{st.fit.a_v:.4f}, beta [{b[0]:g}, {b[1]:g}] x {b[2]} containing a_phi = {st.fit.a_phi:.4f}")
     if r.written is not None:
-        lines.append(f"wrote {r.written} (the template config with this log section and run.logs)")
+        tp = r.template
+        shown = tp.relative_to(Path.cwd()) if tp is not None and tp.is_relative_to(Path.cwd()) else tp
+        lines.append(f"wrote {r.written} ({shown} with this log section, the constraints and the alpha/beta "
+                     "grid above, and run.logs)")
     return "\n".join(lines)
 
 
@@ -65,7 +78,8 @@ def inspect_cmd(
     write_config: Optional[Path] = typer.Option(None, "--write-config", "-w",
                                                 help="Write a starter pipeline config with the suggested log section."),
     template: Optional[Path] = typer.Option(None, "--template",
-                                            help="Config to base --write-config on (default pipelines/ardrone2.yaml)."),
+                                            help="Config to base --write-config on (default pipelines/px4.yaml "
+                                                 "for a tilt set-point in radians, else pipelines/ardrone2.yaml)."),
     force: bool = typer.Option(False, "--force", help="Replace an existing --write-config file."),
     recover: bool = typer.Option(False, "--recover", help="Use what can be read of a truncated log (with a warning)."),
     json_out: bool = JSON_OPTION,
@@ -73,6 +87,8 @@ def inspect_cmd(
     """List the topics of flight logs (types, counts, rates, spans), tell which look like pose,
     position, attitude or command, which frame and up axis the motion supports, and suggest the
     config's log: section (command signs from the tilt/command correlation), checked by ingesting.
+    --write-config writes a starter config whose constraints span the airborne flight and whose
+    alpha/beta grid contains the unconstrained fit of the log.
 
     Example: tbmpc inspect flight.ulg --write-config pipelines/myquad.yaml
     """

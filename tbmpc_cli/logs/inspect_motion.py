@@ -29,15 +29,44 @@ each heading-frame tilt shifted by a lag in [0, :data:`MAX_LAG`] s (the tilt fol
 reference through the attitude loop and the link delay); each axis takes the field (a
 different one per axis) with the largest |correlation| at its best lag, and the sign of that
 correlation is the sign of the field path (``-pitch_body``).
+
+A starter config's numbers, from the ingested dataset (its states are in the control frame: the
+world axes turned by ``log.control_yaw``, and U is in the command's own unit):
+
+* **airborne samples** (:func:`airborne`): those the ingest did not flag ``ground`` or
+  ``takeoff_landing`` (its airborne detection: heights above the ground level today, and any
+  other detector the config's ``log.airborne`` names, without a change here); when fewer than
+  :data:`MIN_AIRBORNE` remain, every sample;
+* **the envelope** (:func:`flight_envelope`): the extent of the position over both axes (X's
+  position bound is shared by the axes), and per axis the :data:`ENVELOPE_PERCENTILE`-th
+  percentile and the largest value of |v|, |tilt| and |U|;
+* **the bounds** (:func:`starter_bounds`): the position range is the extent widened on each side
+  by :data:`POSITION_MARGIN_FRACTION` of its span plus :data:`POSITION_MARGIN_FIXED` m (a
+  validation flight of the same kind wanders as far again, and the tube Z takes its width off
+  each side of X), rounded outwards to a twentieth of its order of magnitude; the velocity,
+  tilt and input bounds are :data:`ENVELOPE_FACTOR` times the largest per-axis percentile and at
+  least the largest value seen (so the identification flight itself lies in X and U), rounded up
+  to two significant digits, the tilt capped at :data:`MAX_TILT_BOUND` rad and an input in
+  radians or in fractions of a tilt limit at :data:`MAX_INPUT_BOUND`;
+* **the unconstrained fit** (:func:`free_fit`): ordinary least squares of the velocity row
+  ``v⁺ = a_v v + a_vφ φ + b_v U + c`` and the tilt row ``φ⁺ = a_φ φ + b_φ U + c`` on the usable
+  pairs of both axes (each axis its own constant c: a trim offset), no bounds, no signs imposed;
+* **the (α, β) grid** (:func:`grid_around`): the template's ``[lo, hi, count]`` is kept when the
+  fitted a_v (a_φ) lies at least one grid step inside it; otherwise a grid of the same step and
+  count (at least 5 values) is placed with the fitted value nearest three quarters of it (the
+  sweep tightens α and β below the fit), its values multiples of the step, shifted into [0, 1].
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Any, Optional
 
 import numpy as np
 
+from tbmpc_cli.logs.dataset import Dataset
+from tbmpc_cli.logs.flags import GROUND, TAKEOFF_LANDING
 from tbmpc_cli.logs.states import (FRD_TO_FLU, NED_TO_ENU, frame_matrix, heading_tilts, local_quadratic, nlerp,
                                    rotate_to_heading, world_attitude, yaw_of)
 from tbmpc_cli.logs.timebase import hold_index
@@ -256,3 +285,174 @@ def assign_axes(corrs: dict[str, list[FieldCorr]]) -> dict[str, Optional[FieldCo
             if total > best[0]:
                 best = (total, {"x": fx, "y": fy})
     return best[1]
+
+
+# --------------------------------------------------------------------------- a starter config's numbers
+
+#: fewer airborne samples than this: the envelope is taken over every sample
+MIN_AIRBORNE = 20
+#: the flight zone is the airborne extent widened on each side by this fraction of its span ...
+POSITION_MARGIN_FRACTION = 0.25
+#: ... plus this [m]
+POSITION_MARGIN_FIXED = 0.5
+#: the velocity, tilt and input bounds are ENVELOPE_FACTOR times this percentile of |.| (per axis, the largest)
+ENVELOPE_PERCENTILE = 99.0
+ENVELOPE_FACTOR = 1.5
+#: the tilt bound never exceeds this [rad] (the model is a small-angle one)
+MAX_TILT_BOUND = 1.0
+#: an input in radians or in fractions of a tilt limit never exceeds this
+MAX_INPUT_BOUND = 1.0
+#: the smallest bounds written (a motionless log would give 0, which X and U refuse)
+MIN_BOUNDS = {"velocity": 0.05, "angle": 0.01, "input": 0.01}
+#: the quantities of the envelope: the state column of each (the input is U)
+QUANTITIES = {"velocity": 1, "angle": 2, "input": None}
+
+
+def airborne(ds: Dataset) -> np.ndarray:
+    """(K,) bool: the samples the ingest did not flag ``ground`` or ``takeoff_landing`` (module docstring)."""
+    flags = ds.extra.get("flags")
+    if flags is None:
+        return np.ones(len(ds.t), dtype=bool)
+    return (np.asarray(flags, dtype=np.int64) & (GROUND | TAKEOFF_LANDING)) == 0
+
+
+@dataclass
+class Envelope:
+    """What a dataset's airborne samples span (module docstring)."""
+
+    n: int
+    #: False when too few samples were airborne and every sample was used
+    airborne_only: bool
+    #: (lowest, highest) position over the axes [m]
+    position: tuple[float, float]
+    #: quantity ("velocity", "angle", "input") -> axis -> (percentile, largest) of |.|
+    per_axis: dict[str, dict[str, tuple[float, float]]]
+
+    def percentile(self, q: str) -> float:
+        return max(p for p, _ in self.per_axis[q].values())
+
+    def largest(self, q: str) -> float:
+        return max(m for _, m in self.per_axis[q].values())
+
+    def outside(self, position: tuple[float, float], velocity: float, angle: float, input: float) -> dict[str, str]:
+        """What of the envelope lies outside these constraints: constraint -> how (empty: all of it inside)."""
+        out = {}
+        lo, hi = self.position
+        if lo < position[0] or hi > position[1]:
+            out["position"] = f"position [{lo:.3g}, {hi:.3g}] m not in [{position[0]:g}, {position[1]:g}]"
+        for q, bound in (("velocity", velocity), ("angle", angle), ("input", input)):
+            if self.largest(q) > bound:
+                out[q] = f"|{q}| up to {self.largest(q):.4g} > {bound:g}"
+        return out
+
+    def summary(self) -> dict:
+        return {"samples": self.n, "airborne_only": self.airborne_only, "position": list(self.position),
+                "percentile": ENVELOPE_PERCENTILE,
+                **{q: {a: {"percentile": p, "largest": m} for a, (p, m) in v.items()} for q, v in self.per_axis.items()}}
+
+
+def flight_envelope(ds: Dataset, axes: Optional[list[str]] = None) -> Envelope:
+    """The envelope of ``ds``'s airborne samples over ``axes`` (default: all; module docstring)."""
+    axes = list(axes or ds.axes)
+    mask = airborne(ds)
+    only = int(mask.sum()) >= MIN_AIRBORNE
+    if not only:
+        mask = np.ones(len(ds.t), dtype=bool)
+    pos = np.concatenate([ds.X[a][mask, 0] for a in axes])
+    per_axis: dict[str, dict[str, tuple[float, float]]] = {}
+    for q, col in QUANTITIES.items():
+        per_axis[q] = {}
+        for a in axes:
+            v = np.abs(ds.U[a][mask] if col is None else ds.X[a][mask, col])
+            per_axis[q][a] = (float(np.percentile(v, ENVELOPE_PERCENTILE)), float(v.max()))
+    return Envelope(int(mask.sum()), only, (float(pos.min()), float(pos.max())), per_axis)
+
+
+def nice_up(x: float) -> float:
+    """``x`` rounded up to two significant digits."""
+    if x <= 0:
+        return 0.0
+    e = int(np.floor(np.log10(x))) - 1
+    return round(float(np.ceil(round(x / 10.0 ** e, 9)) * 10.0 ** e), max(0, -e))
+
+
+def round_out(lo: float, hi: float) -> tuple[float, float]:
+    """[lo, hi] widened to multiples of a twentieth of the order of magnitude of its width."""
+    step = 10.0 ** np.floor(np.log10(hi - lo)) / 20
+    d = max(0, int(-np.floor(np.log10(step))))
+    return round(float(np.floor(round(lo / step, 9)) * step), d), round(float(np.ceil(round(hi / step, 9)) * step), d)
+
+
+def starter_bounds(env: Envelope, capped_input: bool) -> dict[str, Any]:
+    """Constraints ``position``, ``velocity``, ``angle``, ``input`` from ``env`` (module docstring);
+    ``capped_input``: U is in radians or a fraction of a tilt limit (capped at :data:`MAX_INPUT_BOUND`)."""
+    lo, hi = env.position
+    margin = POSITION_MARGIN_FRACTION * (hi - lo) + POSITION_MARGIN_FIXED
+    out: dict[str, Any] = {"position": round_out(lo - margin, hi + margin)}
+    caps = {"velocity": math.inf, "angle": MAX_TILT_BOUND, "input": MAX_INPUT_BOUND if capped_input else math.inf}
+    for q in QUANTITIES:
+        raw = max(ENVELOPE_FACTOR * env.percentile(q), env.largest(q), MIN_BOUNDS[q])
+        out[q] = min(nice_up(raw), caps[q])
+    return out
+
+
+@dataclass
+class FreeFit:
+    """The unconstrained least-squares fit of the velocity and tilt rows (module docstring)."""
+
+    a_v: float
+    a_vphi: float
+    b_v: float
+    a_phi: float
+    b_phi: float
+    #: axis -> (c of the velocity row, c of the tilt row)
+    offsets: dict[str, tuple[float, float]]
+    n_pairs: int
+
+    def summary(self) -> dict:
+        return {"a_v": self.a_v, "a_vphi": self.a_vphi, "b_v": self.b_v, "a_phi": self.a_phi, "b_phi": self.b_phi,
+                "offsets": {a: list(c) for a, c in self.offsets.items()}, "n_pairs": self.n_pairs}
+
+
+def free_fit(ds: Dataset, axes: Optional[list[str]] = None) -> Optional[FreeFit]:
+    """The rows ``v⁺ = a_v v + a_vφ φ + b_v U + c_a`` and ``φ⁺ = a_φ φ + b_φ U + c_a`` by ordinary least
+    squares on the usable pairs of ``axes`` (a constant c_a per axis); None with fewer pairs than
+    unknowns + 10 or a rank-deficient regressor (no excitation)."""
+    axes = list(axes or ds.axes)
+    mask = ds.pair_mask()
+    blocks = []
+    for i, a in enumerate(axes):
+        X, U, Xn = ds.X[a][:-1][mask], ds.U[a][:-1][mask], ds.X[a][1:][mask]
+        one = np.zeros((len(U), len(axes)))
+        one[:, i] = 1.0
+        blocks.append((X, U, Xn, one))
+    X = np.vstack([b[0] for b in blocks])
+    U = np.concatenate([b[1] for b in blocks])
+    Xn = np.vstack([b[2] for b in blocks])
+    C = np.vstack([b[3] for b in blocks])
+    rows = []
+    for Phi, y in ((np.column_stack([X[:, 1], X[:, 2], U, C]), Xn[:, 1]), (np.column_stack([X[:, 2], U, C]), Xn[:, 2])):
+        if len(y) < Phi.shape[1] + 10 or np.linalg.matrix_rank(Phi) < Phi.shape[1]:
+            return None
+        rows.append(np.linalg.lstsq(Phi, y, rcond=None)[0])
+    v, t = rows
+    offsets = {a: (float(v[3 + i]), float(t[2 + i])) for i, a in enumerate(axes)}
+    return FreeFit(float(v[0]), float(v[1]), float(v[2]), float(t[0]), float(t[1]), offsets, len(U))
+
+
+def grid_around(value: float, template: tuple[float, float, int]) -> tuple[tuple[float, float, int], bool]:
+    """((lo, hi, count), kept): the template's grid when ``value`` lies at least one step inside it, else
+    one of the template's step and count (at least 5 values, a step of at least 0.01) whose values
+    are multiples of the step, with ``value`` nearest three quarters of it, shifted into [0, 1]
+    (module docstring)."""
+    lo, hi, n = template
+    step = (hi - lo) / (n - 1) if n > 1 else 0.0
+    if n > 1 and lo + step <= value <= hi - step:
+        return (lo, hi, n), True
+    n, step = max(n, 5), max(round(step, 6), 0.01)
+    width = round((n - 1) * step, 6)
+    if width > 1.0:
+        n, width = int(1.0 / step) + 1, round(int(1.0 / step) * step, 6)
+    new_lo = round(round((value - 0.75 * width) / step) * step, 6)
+    new_lo = min(max(new_lo, 0.0), round(1.0 - width, 6))
+    return (new_lo, round(new_lo + width, 6), n), False

@@ -32,7 +32,7 @@ class Section:
 
 @dataclass
 class AxisTrace:
-    """One axis of the validation flight on the τ grid (heading frame).
+    """One axis of the validation flight on the τ grid (control frame, tbmpc_cli.core.frames).
 
     ``t`` (K,) s from the grid start; ``X`` (K, 3) measured [position, velocity, tilt];
     ``U`` (K,) applied input; ``Xbar`` (K, 3) nominal state X̄_k; ``Ubar`` (K,) nominal
@@ -85,6 +85,8 @@ class ReplayRecord:
     rebuild_max_diff: float | None = None
     #: observed vs predicted fraction of residuals outside W (replay.json ``coverage``), when recorded
     coverage: dict[str, Any] | None = None
+    #: how the waypoints and nominal states were put on the grid's clock (replay.json ``alignment``), when recorded
+    alignment: dict[str, Any] | None = None
     #: the per-axis traces of ``series``; None when the loader was not asked for them
     traces: dict[str, AxisTrace] | None = None
 

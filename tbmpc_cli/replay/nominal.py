@@ -7,28 +7,44 @@ is aligned to the grid by time.
 Rebuilt: the nominal system (4) does not depend on measurements — X̄_{k+1} =
 A X̄_k + B Ū_k with Ū_k the first move of QP (10) at X̄_k for the tracked
 waypoint — so it is replayed exactly from ``/tbmpc/reference``
-(geometry_msgs/PointStamped: per heading axis when ``frame_id`` is "heading",
-as tbmpc's flights log it, else world coordinates rotated by the flight's yaw) with the runtime itself
-(:class:`tbmpc_cli.controller.runtime.TubeMPC`), starting each control phase
-(a run of steps after an auto-hover pause, where the runtime is reset) from
+(geometry_msgs/PointStamped: per control-frame axis when ``frame_id`` is "control",
+as tbmpc's flights log it; "heading" — an older log's per-axis waypoints of a
+constant-yaw flight — is turned from the flight's heading ψ into the control frame
+ψ_c by R₂(ψ − ψ_c); anything else is world coordinates, turned by Rz(−ψ_c)) with the
+runtime itself (:class:`tbmpc_cli.controller.runtime.TubeMPC`), starting each control
+phase (a run of steps after an auto-hover pause, where the runtime is reset) from
 X̄_0 — the first logged nominal state of the phase when the log has one, else
 the measured state there (the runtime's reset rule nominal := x0; then the
 rebuilt X̄ differs from the flown one by the difference between the two
 state estimates at the reset instant, which the report states).
+
+Clocks (:func:`onto_grid_clock`): the grid runs on the clock of the states' topics
+(e.g. PX4's µs since boot), the waypoints and the nominal states on theirs (header
+stamps, or the log's receive time). The common clock is the log (receive) time: a
+topic's times t map onto it by the median m of (log time − t) over its messages, and
+the grid by the median m_g its ingest measured for the command topic (the clock the
+grid's commands are held on; the controller publishes waypoint, nominal and command at
+one instant), so a message time t lands on the grid's clock at t + m − m_g. A topic on
+the grid's own time source is taken as it is (shifted only by the command topic's
+``clock_offset``, which ingest added to the grid's times).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from tbmpc_cli.core.design import TubeDesign
+from tbmpc_cli.core.frames import rotate_planar
 from tbmpc_cli.replay.errors import ReplayError
 
 NOMINAL_TOPIC = "/tbmpc/nominal"
 REFERENCE_TOPIC = "/tbmpc/reference"
-#: header.frame_id of a waypoint given per heading axis (anything else is world coordinates)
+#: header.frame_id of a waypoint given per control-frame axis (what tbmpc's flights log)
+CONTROL_FRAME = "control"
+#: header.frame_id of an older log's per-axis waypoint, in the heading frame of a constant-yaw flight
 HEADING_FRAME = "heading"
 NOMINAL_LAYOUT = {"x": (slice(0, 3), 6), "y": (slice(3, 6), 7)}
 
@@ -46,10 +62,119 @@ def align(grid_t: np.ndarray, msg_t: np.ndarray, tau: float, what: str) -> np.nd
     return np.where(ok, j, -1)
 
 
-def heading_frame(xy_world: np.ndarray, yaw: float) -> np.ndarray:
-    """World (x, y) to the heading frame of :mod:`tbmpc_cli.logs.record`."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.column_stack([c * xy_world[:, 0] + s * xy_world[:, 1], -s * xy_world[:, 0] + c * xy_world[:, 1]])
+def waypoints_in_control_frame(xy: np.ndarray, frame_ids: Sequence[str], yaw: float,
+                               control_yaw: float) -> np.ndarray:
+    """(n, 2) waypoints (x, y) of ``/tbmpc/reference`` in the control frame (module docstring): frame_id
+    "control" as they are, "heading" turned by R₂(ψ − ψ_c) (ψ = ``yaw``, the flight's heading), any other
+    frame_id world coordinates turned by Rz(−ψ_c)."""
+    out = np.array(xy, dtype=float).reshape(-1, 2)
+    ids = np.asarray(list(frame_ids), dtype=object)
+    heading = ids == HEADING_FRAME
+    world = (ids != CONTROL_FRAME) & ~heading
+    out[heading] = rotate_planar(out[heading], yaw - control_yaw)
+    out[world] = rotate_planar(out[world], -control_yaw)
+    return out
+
+
+def _log_time(source: str) -> bool:
+    """True for a time source that is the log's receive time ("log", "log (… all zero)"; a ULog's one clock)."""
+    return source == "log" or source.startswith("log ") or source == "ulog timestamp"
+
+
+@dataclass(frozen=True)
+class GridClock:
+    """The clock of the dataset grid: the command topic's time source (ingest's ``clock`` entry of the
+    dataset source), the ``clock_offset`` ingest added to it, and m_g = median(log time − time used)."""
+
+    topic: str
+    time_source: str
+    clock_offset_s: float
+    receive_minus_time_s: float
+    start_ns: int
+    end_ns: int
+
+    @classmethod
+    def from_source(cls, src: Mapping[str, Any], duration: float) -> "GridClock":
+        """From one entry of a dataset's ``meta["sources"]`` (``duration``: the grid's last time, s). Without
+        a ``clock`` entry the grid is taken to run on the log's receive time."""
+        start = int(src["grid_start_ns"])
+        clock = src.get("clock") if isinstance(src.get("clock"), Mapping) else {}
+        cmd = clock.get("command") if isinstance(clock.get("command"), Mapping) else {}
+        source = str(cmd.get("time_source", "log"))
+        off = float(cmd.get("clock_offset_s") or 0.0)
+        m = cmd.get("receive_minus_stamp_s")
+        m_g = float(m) if isinstance(m, (int, float)) and not isinstance(m, bool) else -off
+        return cls(str(cmd.get("topic", "")), source, off, m_g, start, start + int(round(duration * 1e9)))
+
+    def log_range_s(self) -> tuple[float, float]:
+        """The grid's span on the log (receive) clock, s."""
+        return ((self.start_ns * 1e-9) + self.receive_minus_time_s, (self.end_ns * 1e-9) + self.receive_minus_time_s)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"topic": self.topic, "time_source": self.time_source, "clock_offset_s": self.clock_offset_s,
+                "receive_minus_time_s": self.receive_minus_time_s,
+                "range_s": [self.start_ns * 1e-9, self.end_ns * 1e-9]}
+
+
+@dataclass(frozen=True)
+class TopicClock:
+    """How one topic's times were put on the grid's clock: its time source and range (own clock, s),
+    m = median(log time − time used), the shift added (ns) and the rule that chose it."""
+
+    topic: str
+    time_source: str
+    messages: int
+    first_s: float
+    last_s: float
+    receive_minus_time_s: float
+    shift_ns: int
+    rule: str
+    #: the first and last log (receive) time of its messages, s
+    log_range_s: tuple[float, float] = (0.0, 0.0)
+    on_grid: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"time_source": self.time_source, "messages": self.messages, "range_s": [self.first_s, self.last_s],
+                "receive_minus_time_s": self.receive_minus_time_s, "shift_s": self.shift_ns * 1e-9,
+                "rule": self.rule, "log_range_s": list(self.log_range_s), "on_grid": self.on_grid}
+
+    def describe(self) -> str:
+        return (f"'{self.topic}' ({self.messages} messages, {self.time_source} times "
+                f"{self.first_s:.3f}..{self.last_s:.3f} s, received {self.log_range_s[0]:.3f}..{self.log_range_s[1]:.3f} s, "
+                f"shifted {self.shift_ns * 1e-9:+.3f} s onto the grid's clock)")
+
+
+def message_times(msgs: Sequence[Any], log_ns: np.ndarray, time_mode: str) -> tuple[np.ndarray, str]:
+    """The time ingest would use for these messages (tbmpc_cli.logs.extract): the header stamps when
+    ``time_mode`` is "header" and the messages have headers whose stamps are set, else the log time."""
+    log_ns = np.asarray(log_ns, dtype=np.int64)
+    if time_mode != "header" or not msgs or not all(hasattr(m, "header") for m in msgs):
+        return log_ns.copy(), "log"
+    st = np.array([(m.header.stamp.sec, m.header.stamp.nanosec) for m in msgs], dtype=np.int64).reshape(-1, 2)
+    ns = st[:, 0] * 1_000_000_000 + st[:, 1]
+    if np.all(ns == 0):
+        return log_ns.copy(), "log (header stamps are all zero)"
+    return ns, "header"
+
+
+def onto_grid_clock(topic: str, t_ns: np.ndarray, log_ns: np.ndarray, source: str,
+                    grid: GridClock) -> tuple[np.ndarray, TopicClock]:
+    """``t_ns`` (the topic's times, on its ``source``) on the grid's clock (module docstring): unchanged but
+    for the command topic's ``clock_offset`` when both share a time source, else t + m − m_g."""
+    t_ns = np.asarray(t_ns, dtype=np.int64)
+    m = float(np.median(np.asarray(log_ns, dtype=np.int64) - t_ns)) * 1e-9 if len(t_ns) else 0.0
+    same = source == grid.time_source or (_log_time(source) and _log_time(grid.time_source))
+    if same:
+        shift = int(round(grid.clock_offset_s * 1e9))
+        rule = f"same time source as the grid ({grid.time_source})"
+    else:
+        shift = int(round((m - grid.receive_minus_time_s) * 1e9))
+        rule = (f"onto the log clock: median(log − {source}) = {m:+.6f} s; the grid's "
+                f"median(log − {grid.time_source}) = {grid.receive_minus_time_s:+.6f} s")
+    first, last = (float(t_ns.min()) * 1e-9, float(t_ns.max()) * 1e-9) if len(t_ns) else (0.0, 0.0)
+    lg = np.asarray(log_ns, dtype=np.int64)
+    log_range = (float(lg.min()) * 1e-9, float(lg.max()) * 1e-9) if len(lg) else (0.0, 0.0)
+    return t_ns + shift, TopicClock(topic, source, len(t_ns), first, last, m, shift, rule, log_range)
 
 
 @dataclass

@@ -10,16 +10,40 @@ through :func:`tbmpc_cli.logs.reader.read_log` only:
    TransformStamped, Odometry), *position* (numeric ``x, y, z`` under one prefix that is not a
    quaternion, a twist or an acceleration, or ``position[0..2]``), *velocity* (``vx, vy, vz``,
    ``velocity[0..2]``, TwistStamped), *attitude* (a 4-array ``q``, w first), *command*
-   (Twist, TwistStamped, or a topic named like a command or setpoint, :data:`COMMAND_NAME`);
+   (Twist, TwistStamped, or a topic named like a command or setpoint, :data:`COMMAND_NAME`),
+   *landed* (a boolean or integer field ``landed``: PX4's ``vehicle_land_detected``);
 3. **frame and up axis**, and **command signs**, from the motion (:mod:`tbmpc_cli.logs.inspect_motion`);
-4. the suggested ``log:`` section (:func:`log_section`, rendered by :func:`render_log_yaml`).
+4. the suggested ``log:`` section (:func:`_suggest`, rendered by :func:`render_log_yaml`), with
+   the **unit of U** (:func:`command_unit`): radians for a tilt set-point (PX4's
+   ``vehicle_attitude_setpoint``, or a ``roll_body`` / ``pitch_body`` field), a fraction of
+   ``euler_angle_max`` for a Twist (the AR.Drone's ``cmd_vel``), else the field's own unit; a log
+   with a landed flag (PX4's ``vehicle_land_detected``: role *landed*) gets
+   ``airborne.landed_topic``: the ingest's airborne detection then follows the flag.
 
 With several logs each is inspected and the first whose frame and command are found gives
 the suggestion; a log that disagrees is noted. The suggestion is checked by ingesting every
-log with the full starter config (:func:`starter_config`: a template config, by default
-``pipelines/ardrone2.yaml``, with its ``log:`` section replaced and ``run.logs`` set to the
-logs), from the messages inspect read (each log is listed, then read once and hashed meanwhile:
-:func:`tbmpc_cli.stages.ingest.read_hashed`); ``--write-config`` writes that config atomically.
+log with the full starter config (:func:`starter_config`: a template config with its ``log:``
+section replaced and ``run.logs`` set to the logs), from the messages inspect read (each log
+is listed, then read once and hashed meanwhile: :func:`tbmpc_cli.stages.ingest.read_hashed`).
+The template is ``--template``, else ``pipelines/px4.yaml`` when U is in radians and
+``pipelines/ardrone2.yaml`` otherwise, so the comments fit the log's format.
+
+**Fitting the vehicle** (:func:`fit_starter`): from that check's dataset (states in the control
+frame, U in its unit) the starter config gets the airborne flight's ``constraints`` and an
+(α, β) grid containing the unconstrained fit of the log's pairs, by the rules of
+:mod:`tbmpc_cli.logs.inspect_motion` (the flight zone: the airborne extent ± 25 % of its span
++ 0.5 m; |v|, |tilt|, |U|: 1.5 × the 99th percentile, at least the largest seen). One exception,
+the paper's rule: when the template's constraints are the paper's (AR.Drone 2.0, §5.1: position
+[−0.6, 1.8], |v| ≤ 1, |tilt| ≤ 0.3, |U| ≤ 0.56) and U is a fraction of ``euler_angle_max``, each
+constraint keeps the paper's value when every airborne sample lies within it, and is otherwise
+widened to the flight's (the position on the side the flight leaves, a bound to the larger of the
+two): the paper's tube needs
+bounds wider than a 1.5 × envelope of an AR.Drone flight, whose W holds the link delay's residuals
+(the sample logs' envelope, 0.37 m/s, 0.06 rad, 0.23, leaves no sweep cell feasible).
+``identification.alpha`` / ``beta`` keep
+the template's value when it lies in the grid, else take the grid's first value at or above the
+fit. When the check fails there is no dataset and the template's values stay, with a note.
+``--write-config`` writes the config atomically, after it has loaded with the config loader.
 """
 
 from __future__ import annotations
@@ -32,14 +56,21 @@ from pathlib import Path
 from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
+import yaml
 
+from tbmpc_cli.core import paper
+from tbmpc_cli.core.config import Config
 from tbmpc_cli.core.artifacts import atomic_path, guard_outputs, out_file
 from tbmpc_cli.core.errors import ConfigError, TbmpcError
 from tbmpc_cli.logs.errors import LogError
 from tbmpc_cli.logs.extract import POSE_FIELDS
+from tbmpc_cli.logs.dataset import Dataset
 from tbmpc_cli.logs.fastdecode import decode_fixed
-from tbmpc_cli.logs.inspect_motion import (MIN_COMMAND_CORR, MIN_SUPPORT, FieldCorr, FrameScore, Motion,
-                                           assign_axes, choose_frame, command_correlations)
+from tbmpc_cli.logs.inspect_motion import (ENVELOPE_FACTOR, ENVELOPE_PERCENTILE, MIN_COMMAND_CORR, MIN_SUPPORT,
+                                           POSITION_MARGIN_FIXED, POSITION_MARGIN_FRACTION, Envelope, FieldCorr,
+                                           FrameScore, FreeFit, Motion, airborne, assign_axes, choose_frame,
+                                           command_correlations, flight_envelope, free_fit, grid_around,
+                                           starter_bounds)
 from tbmpc_cli.logs.reader import RawLog, TopicMessages, read_log
 from tbmpc_cli.stages.ingest import read_hashed
 from tbmpc_cli.logs.states import wxyz_to_xyzw
@@ -64,10 +95,20 @@ FAST_COLUMNS = {
 MAX_DECODE = 200_000
 _NOT_POSITION = re.compile(r"(linear|angular|twist|vel|acc|delta|magnet|gyro|force|torque|thrust|rate|wind)", re.I)
 DEFAULT_TEMPLATE = Path(__file__).resolve().parents[2] / "pipelines" / "ardrone2.yaml"
+#: the template when U is a tilt set-point in radians (PX4)
+PX4_TEMPLATE = DEFAULT_TEMPLATE.with_name("px4.yaml")
+#: the paper's constraints (AR.Drone 2.0, §5.1), kept by a starter config when the flight lies within them
+PAPER_CONSTRAINTS = {"position": (float(paper.X_LO[0]), float(paper.X_HI[0])), "velocity": float(paper.X_HI[1]),
+                     "angle": float(paper.X_HI[2]), "input": float(paper.U_MAX)}
+#: U's unit -> (its words in a comment, whether bounds are capped at 1: radians or a fraction of a tilt limit)
+UNITS = {"rad": ("rad: the tilt set-point", True), "fraction": ("fraction of euler_angle_max", True),
+         "field": ("the command field's unit times log.command.scale", False)}
 _SAFE_SCALAR = re.compile(r"^-?[A-Za-z_/][A-Za-z0-9_/.\[\]\-]*$")
 #: a topic named like this is a reference or set-point, not a measured position
 _NOT_MEASURED = re.compile(r"(ref|setpoint|set_point|target|goal|waypoint|nominal|desired|cmd|command)", re.I)
 _COMMAND_PX4 = ("roll_body", "pitch_body")
+#: a topic named like this, with a boolean or integer field ``landed``, is a land detector (PX4)
+_LANDED_NAME = "vehicle_land_detected"
 
 
 class InspectError(LogError):
@@ -209,6 +250,8 @@ def roles_of(td: TopicData) -> dict[str, dict[str, str]]:
         roles["velocity"] = {"topic": td.topic, "x": "velocity[0]", "y": "velocity[1]", "z": "velocity[2]"}
     elif td.msgtype == "geometry_msgs/msg/TwistStamped" and not COMMAND_NAME.search(td.topic):
         roles["velocity"] = {"topic": td.topic, "x": "twist.linear.x", "y": "twist.linear.y", "z": "twist.linear.z"}
+    if td.kinds.get("landed") == "i" and "landed" in td.columns and not roles:
+        roles["landed"] = {"topic": td.topic, "field": "landed"}
     if td.msgtype in TWIST_TYPES or (COMMAND_NAME.search(td.topic) and "pose" not in roles
                                      and "position" not in roles and "attitude" not in roles):
         if command_fields(td):
@@ -245,6 +288,8 @@ class LogInspection:
     command: dict[str, Optional[FieldCorr]] = field(default_factory=dict)
     section: dict[str, Any] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    #: U's unit (:func:`command_unit`): "rad", "fraction" or "field"
+    unit: str = "field"
 
     def summary(self) -> dict[str, Any]:
         cmd = {a: (None if f is None else {"topic": f.topic, "field": f.path, "corr": f.corr, "lag_s": f.lag})
@@ -253,7 +298,7 @@ class LogInspection:
                 "topics": [t.summary() for t in self.topics],
                 "frame": None if self.frame is None else self.frame.summary(),
                 "frame_candidates": [f.summary() for f in self.frames], "command": cmd,
-                "log": self.section, "notes": self.notes}
+                "log": self.section, "input_unit": self.unit, "notes": self.notes}
 
 
 def _by_role(topics: list[TopicData], role: str) -> list[TopicData]:
@@ -396,10 +441,28 @@ def _suggest(ins: LogInspection) -> None:
             ins.notes.append(f"no command field follows the tilts clearly (|corr| < {MIN_COMMAND_CORR}); "
                              f"{best.topic} suggested with default fields: check log.command")
             ordered["command"] = _default_command(best)
+            ins.unit = command_unit(best, ordered["command"])
     else:
-        scale = _scale(fields[(fx.topic, fx.path)][1], fields[(fy.topic, fy.path)][1])
+        td = next(t for t in cands if t.topic == fx.topic)
+        ins.unit = command_unit(td, {"x": fx.path, "y": fy.path})
+        scale = _scale(fields[(fx.topic, fx.path)][1], fields[(fy.topic, fy.path)][1], ins.unit)
         ordered["command"] = {"topic": fx.topic, "x": _signed(fx), "y": _signed(fy), "scale": scale}
+    # airborne detection: by the log's own landed flag where it has one (role "landed"), else the ingest
+    # flags ground and takeoff/landing by the heights (log.airborne's defaults)
+    landed = [t for t in _by_role(ins.topics, "landed") if t.topic not in used]
+    if landed:
+        ordered["airborne"] = {"landed_topic": landed[0].topic}
     ins.section = ordered
+
+
+def command_unit(td: TopicData, command: dict[str, Any]) -> str:
+    """U's unit for the command fields ``command["x"]``, ``command["y"]`` of topic ``td``: "rad" for a
+    tilt set-point (PX4's ``vehicle_attitude_setpoint``, or fields ``roll_body`` / ``pitch_body``),
+    "fraction" (of ``euler_angle_max``) for a Twist (the AR.Drone's ``cmd_vel``), else "field"."""
+    names = {str(command.get(k, "")).lstrip("-").rsplit(".", 1)[-1] for k in ("x", "y")}
+    if td.topic.rsplit("/", 1)[-1].startswith("vehicle_attitude_setpoint") or names <= set(_COMMAND_PX4):
+        return "rad"
+    return "fraction" if td.msgtype in TWIST_TYPES else "field"
 
 
 def _command_rank(td: TopicData) -> tuple[int, int]:
@@ -431,13 +494,206 @@ def _default_command(td: TopicData) -> dict[str, Any]:
     return {"topic": td.topic, "x": "linear.x", "y": "linear.y", "scale": 1.0}
 
 
-def _scale(ux: np.ndarray, uy: np.ndarray) -> float:
-    """1.0 unless the commands exceed 1 (U is a fraction of the tilt limit): then 1 / the rounded-up
-    99.9th percentile of |field|, so that U stays within [−1, 1]."""
+def _scale(ux: np.ndarray, uy: np.ndarray, unit: str) -> float:
+    """1.0 for a tilt set-point in radians, and unless the commands exceed 1 (U is then taken as a
+    fraction of a tilt limit): 1 / the rounded-up 99.9th percentile of |field|, so that U stays
+    within [−1, 1]."""
     m = float(np.percentile(np.abs(np.concatenate([ux, uy])), 99.9))
-    if m <= 1.0:
+    if unit == "rad" or m <= 1.0:
         return 1.0
     return float(1.0 / (10 ** math.ceil(math.log10(m)) if m > 10 else math.ceil(m)))
+
+
+# --------------------------------------------------------------------------- fitting the vehicle
+
+
+@dataclass
+class Starter:
+    """The starter config's constraints and (α, β) grid, and what they came from (:func:`fit_starter`)."""
+
+    #: position (lo, hi), velocity, angle, input
+    constraints: dict[str, Any]
+    #: "log" (the flight's), "paper" (the paper's, kept: the template's, and the flight within them),
+    #: "paper, widened" (the paper's where the flight lies within, else widened to the flight's) or "template"
+    source: str
+    unit: str
+    envelope: Optional[Envelope]
+    fit: Optional[FreeFit]
+    #: "alpha" / "beta" -> (lo, hi, count)
+    sweep: dict[str, tuple[float, float, int]]
+    #: "alpha" / "beta" -> the template's grid was kept
+    kept: dict[str, bool]
+    #: identification.alpha and .beta
+    bounds: dict[str, float]
+    notes: list[str] = field(default_factory=list)
+    #: constraint -> "log", "paper" or "widened" (the paper's widened to the flight's)
+    origin: dict[str, str] = field(default_factory=dict)
+
+    def summary(self) -> dict[str, Any]:
+        c = dict(self.constraints, position=list(self.constraints["position"]))
+        return {"constraints": c, "source": self.source, "origin": self.origin, "input_unit": self.unit,
+                "envelope": None if self.envelope is None else self.envelope.summary(),
+                "unconstrained_fit": None if self.fit is None else self.fit.summary(),
+                "sweep": {k: list(v) for k, v in self.sweep.items()}, "grid_kept": self.kept,
+                "identification": self.bounds, "notes": self.notes}
+
+
+def _same(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    return all(np.allclose(np.asarray(a[k], dtype=float), np.asarray(b[k], dtype=float), rtol=0, atol=1e-12) for k in b)
+
+
+def fit_starter(ds: Optional[Dataset], cfg: Config, unit: str) -> Starter:
+    """Constraints and (α, β) grid of the starter config from the dataset ``ds`` of the check ingest
+    (module docstring, *Fitting the vehicle*); ``cfg``: the template config with the suggested log
+    section; ``unit``: U's (:func:`command_unit`). ``ds`` None: the template's values, with a note."""
+    c, ident = cfg.constraints, cfg.identification
+    template = {"position": tuple(c.position), "velocity": c.velocity, "angle": c.angle, "input": c.input}
+    sweep = {"alpha": tuple(ident.sweep.alpha), "beta": tuple(ident.sweep.beta)}
+    bounds = {"alpha": ident.alpha, "beta": ident.beta}
+    if ds is None:
+        return Starter(template, "template", unit, None, None, sweep, {"alpha": True, "beta": True}, bounds,
+                       ["the logs did not ingest: constraints and the alpha/beta grid are the template's"])
+    axes = [a for a in cfg.axes if a in ds.X]
+    env = flight_envelope(ds, axes)
+    notes = [] if env.airborne_only else [f"only {int(airborne(ds).sum())} airborne samples: the constraints "
+                                          "span every sample, on the ground too"]
+    paper_like = unit == "fraction" and _same(template, PAPER_CONSTRAINTS)
+    values = starter_bounds(env, UNITS[unit][1])
+    origin = dict.fromkeys(values, "log")
+    source = "log"
+    if paper_like:
+        outside = env.outside(**PAPER_CONSTRAINTS)
+        for q, paper_value in PAPER_CONSTRAINTS.items():
+            if q not in outside:
+                values[q], origin[q] = paper_value, "paper"
+            elif q == "position":
+                (p_lo, p_hi), (d_lo, d_hi) = paper_value, values[q]  # widened only on the side the flight leaves
+                values[q] = (min(p_lo, d_lo) if env.position[0] < p_lo else p_lo,
+                             max(p_hi, d_hi) if env.position[1] > p_hi else p_hi)
+                origin[q] = "widened"
+            else:
+                values[q], origin[q] = max(paper_value, values[q]), "widened"
+        source = "paper, widened" if outside else "paper"
+        if outside:
+            notes.append("the flight leaves the paper's constraints (" + "; ".join(outside.values()) + "): those "
+                         "are widened to the flight's")
+    capped = env.outside(values["position"], *(values[q] * 1.001 for q in ("velocity", "angle", "input")))
+    if capped:
+        notes.append("the flight exceeds the largest bounds written (" + "; ".join(capped.values()) + ")")
+    fit = free_fit(ds, axes)
+    kept = {"alpha": True, "beta": True}
+    if fit is None:
+        notes.append("too few or unexcited pairs for the unconstrained fit: the alpha/beta grid is the template's")
+    else:
+        for key, value, name in (("alpha", fit.a_v, "a_v"), ("beta", fit.a_phi, "a_phi")):
+            grid, kept[key] = grid_around(value, sweep[key])
+            sweep[key] = grid
+            lo, hi, n = grid
+            step = (hi - lo) / (n - 1) if n > 1 else 0.0
+            if not lo + step <= value <= hi - step:  # grids stay in [0, 1]
+                notes.append(f"the unconstrained fit has {name} = {value:.4f}: the {key} grid [{lo:g}, {hi:g}] "
+                             "(within [0, 1]) cannot hold it a step inside its ends")
+            if not lo <= bounds[key] <= hi:
+                values_grid = [lo + step * i for i in range(n)]
+                bounds[key] = round(next((v for v in values_grid if v >= value), hi), 6)
+    return Starter(values, source, unit, env, fit, sweep, kept, bounds, notes, origin)
+
+
+def _line(text: str, note: str = "") -> str:
+    return text + (f"{' ' * max(1, 34 - len(text))}# {note}" if note else "")
+
+
+def _num(v: float) -> str:
+    return repr(float(v))
+
+
+def render_constraints_yaml(st: Starter, control_yaw: float) -> str:
+    """The ``constraints:`` section of the starter config, each value with where it came from."""
+    env, words = st.envelope, UNITS[st.unit][0]
+    lo, hi = st.constraints["position"]
+    text = [f"  position: [{_num(lo)}, {_num(hi)}]", f"  velocity: {_num(st.constraints['velocity'])}",
+            f"  angle: {_num(st.constraints['angle'])}", f"  input: {_num(st.constraints['input'])}"]
+    assert env is not None
+    head = f"X and U of (3), in the control frame (the world axes turned by log.control_yaw = {control_yaw:g} rad)"
+    how = {"log": f"  # from the airborne flight ({env.n} samples of the logs)",
+           "paper": f"  # the paper's values (AR.Drone 2.0): the airborne flight ({env.n} samples) lies within them",
+           "paper, widened": (f"  # the paper's values (AR.Drone 2.0) where the airborne flight ({env.n} samples) lies "
+                              "within them, else the flight's")}[st.source]
+    p, f = f"{ENVELOPE_PERCENTILE:g}th percentile", f"{ENVELOPE_FACTOR:g} x"
+    derived = {
+        "position": (f"the flight's extent [{env.position[0]:.3g}, {env.position[1]:.3g}] (both axes) widened by "
+                     f"{POSITION_MARGIN_FRACTION:.0%} of its span + {POSITION_MARGIN_FIXED:g} m each side"),
+        **{q: (f"{f} the {p} of |{name}| ({env.percentile(q):.3g}), at least its largest ({env.largest(q):.3g})")
+           for q, name in (("velocity", "v"), ("angle", "tilt"), ("input", "U"))}}
+    seen = {"position": f"the flight spans [{env.position[0]:.3g}, {env.position[1]:.3g}]",
+            **{q: f"the flight's largest {env.largest(q):.3g}" for q in ("velocity", "angle", "input")}}
+    units = {"position": "m", "velocity": "m/s", "angle": "rad", "input": words}
+    notes = []
+    for q in ("position", "velocity", "angle", "input"):
+        origin = st.origin.get(q, "log")
+        notes.append(f"[{units[q]}] " + {"log": derived[q], "paper": f"the paper's; {seen[q]}",
+                                         "widened": f"the paper's widened to {derived[q]}"}[origin])
+    return "\n".join([_line("constraints:", head), how] + [_line(t, n) for t, n in zip(text, notes)]) + "\n"
+
+
+def _identification_lines(st: Starter) -> list[str]:
+    out = [_line(f"  alpha: {_num(st.bounds['alpha'])}", "upper bound on a_v in (12)"),
+           _line(f"  beta: {_num(st.bounds['beta'])}", "upper bound on a_phi in (12)"),
+           _line("  sweep:", "grid for the alpha/beta sweep: [lo, hi, count]")]
+    for key, name, value in (("alpha", "a_v", st.fit and st.fit.a_v), ("beta", "a_phi", st.fit and st.fit.a_phi)):
+        lo, hi, n = st.sweep[key]
+        if st.fit is None:
+            note = "the template's (no unconstrained fit)"
+        else:
+            how = "the template's, which contains" if st.kept[key] else "around"
+            note = f"{how} the unconstrained fit {name} = {value:.4f}"
+        out.append(_line(f"    {key}: [{_num(lo)}, {_num(hi)}, {int(n)}]", note))
+    return out
+
+
+def _span(lines: list[str], key: str, trim_comments: bool = False) -> Optional[tuple[int, int]]:
+    """[start, end) of the top-level section ``key`` (its header to the next top-level key), without
+    trailing blank lines (and, with ``trim_comments``, column-0 comments: they introduce what follows)."""
+    start = next((i for i, l in enumerate(lines) if re.match(rf"^{key}:(\s|$)", l)), None)
+    if start is None:
+        return None
+    end = next((i for i in range(start + 1, len(lines)) if re.match(r"^[A-Za-z_]", lines[i])), len(lines))
+    while end > start + 1 and (not lines[end - 1].strip() or (trim_comments and lines[end - 1].startswith("#"))):
+        end -= 1
+    return start, end
+
+
+def _replace_section(lines: list[str], key: str, new: list[str]) -> list[str]:
+    span = _span(lines, key, trim_comments=True)
+    if span is None:
+        return lines + [""] + new
+    return lines[:span[0]] + new + lines[span[1]:]
+
+
+def _edit_identification(lines: list[str], st: Starter) -> list[str]:
+    """The template's ``identification:`` section with ``alpha``, ``beta`` and ``sweep`` set to ``st``'s
+    (its other keys and comments kept; a flow-style section is rewritten key by key)."""
+    new = _identification_lines(st)
+    span = _span(lines, "identification", trim_comments=True)
+    if span is None:
+        return lines + ["", "identification:"] + new
+    start, end = span
+    if not re.match(r"^identification:\s*(#.*)?$", lines[start]):  # flow style: keep the other keys as JSON
+        doc = yaml.safe_load("\n".join(lines[start:end])) or {}
+        rest = {k: v for k, v in (doc.get("identification") or {}).items() if k not in ("alpha", "beta", "sweep")}
+        body = [f"  {k}: {json.dumps(v)}" for k, v in rest.items()]
+        return lines[:start] + ["identification:"] + new + body + lines[end:]
+    body = lines[start + 1:end]
+    indents = [len(l) - len(l.lstrip()) for l in body if l.strip() and not l.lstrip().startswith("#")]
+    ind = min(indents) if indents else 2
+    kept, dropping = [], False
+    for l in body:
+        depth = len(l) - len(l.lstrip())
+        if l.strip() and depth <= ind:
+            dropping = depth == ind and re.match(r"^(alpha|beta|sweep)\s*:", l.lstrip()) is not None
+        if not dropping:
+            kept.append(l)
+    return lines[:start + 1] + new + kept + lines[end:]
 
 
 # --------------------------------------------------------------------------- several logs, the config
@@ -453,11 +709,15 @@ class InspectResult:
     check: dict[str, Any]
     written: Optional[Path] = None
     notes: list[str] = field(default_factory=list)
+    #: the template the starter config is based on, and its constraints and grid (:func:`fit_starter`)
+    template: Optional[Path] = None
+    starter: Optional[Starter] = None
 
     def summary(self) -> dict[str, Any]:
         return {"logs": [i.summary() for i in self.logs], "log": self.section, "yaml": self.yaml,
                 "check": self.check, "config": None if self.written is None else str(self.written),
-                "notes": self.notes}
+                "template": None if self.template is None else str(self.template),
+                "starter": None if self.starter is None else self.starter.summary(), "notes": self.notes}
 
 
 def _scalar(v: Any) -> str:
@@ -505,14 +765,21 @@ def _comments(ins: LogInspection) -> dict[str, str]:
     for axis, f in ins.command.items():
         if f is not None and "command" in ins.section:
             c[f"command.{axis}"] = f"corr {f.corr:+.2f} with tilt_{axis} at lag {f.lag:.2f} s"
+    if "airborne" in ins.section:
+        c["airborne.landed_topic"] = "the log's landed flag: the ground samples, not the heights"
     if "command" in ins.section:
-        c["command.scale"] = "U = sign * scale * field, a fraction of the tilt limit in [-1, 1]"
+        c["command.scale"] = {"rad": "U = sign * scale * field: the tilt set-point [rad]",
+                              "fraction": "U = sign * scale * field, a fraction of euler_angle_max in [-1, 1]",
+                              "field": "U = sign * scale * field, in the field's unit (scaled into [-1, 1])"}[ins.unit]
     return c
 
 
-def starter_config(template: str | Path, section_yaml: str, logs: Sequence[str | Path], name: str) -> str:
+def starter_config(template: str | Path, section_yaml: str, logs: Sequence[str | Path], name: str,
+                   starter: Optional[Starter] = None, control_yaw: float = 0.0) -> str:
     """The template config's text with its ``log:`` section replaced by ``section_yaml``, ``name``
-    set and ``run.logs`` listing ``logs`` (comments elsewhere kept)."""
+    set and ``run.logs`` listing ``logs`` (comments elsewhere kept); with ``starter`` (not the
+    template's own values) also its ``constraints:`` section and the ``alpha``, ``beta`` and ``sweep``
+    of ``identification:``."""
     tp = Path(template)
     try:
         text = tp.read_text(encoding="utf-8")
@@ -527,6 +794,9 @@ def starter_config(template: str | Path, section_yaml: str, logs: Sequence[str |
     while end > start + 1 and not lines[end - 1].strip():
         end -= 1
     out = lines[:start] + section_yaml.rstrip("\n").splitlines() + lines[end:]
+    if starter is not None and starter.source != "template":
+        out = _replace_section(out, "constraints", render_constraints_yaml(starter, control_yaw).rstrip("\n").splitlines())
+        out = _edit_identification(out, starter)
     out = [re.sub(r"^name:\s*\S+", f"name: {_scalar(name)}", l, count=1) if l.startswith("name:") else l for l in out]
     if any(re.match(r"^run:", l) for l in out):
         raise InspectError(f"{tp}: the template has a 'run:' section; tbmpc inspect writes run.logs itself: "
@@ -559,13 +829,20 @@ def inspect_logs(paths: Sequence[str | Path], *, template: str | Path | None = N
     from tbmpc_cli.core.config import parse_config
     from tbmpc_cli.stages.ingest import ingest_logs
 
+    def parsed(text: str) -> Config:
+        try:
+            return parse_config(text, source=str(out_path or "<starter config>"))
+        except ConfigError as err:
+            raise InspectError(f"the suggested config does not load ({err}); inspect's suggestion is wrong here: "
+                               "write the log section by hand (README: Bringing your own logs)") from err
+
     if not paths:
         raise InspectError("no log given; pass one or more .mcap/.ulg/.bag files or ROS 2 bag directories")
     logs = [Path(p) for p in paths]
     out_path = Path(write_config) if write_config is not None else None
-    tp = Path(template) if template is not None else DEFAULT_TEMPLATE
     if out_path is not None:
-        _check_output(out_path, [*logs, tp], force)
+        _check_output(out_path, [*logs, *([Path(template)] if template is not None else [DEFAULT_TEMPLATE, PX4_TEMPLATE])],
+                      force)
     found = [inspect_log(p, recover=recover) for p in logs]
     lead = next((i for i in found if i.frame is not None and "command" in i.section and i.command.get("x")), found[0])
     if not ({"pose", "position"} & set(lead.section)):
@@ -579,15 +856,15 @@ def inspect_logs(paths: Sequence[str | Path], *, template: str | Path | None = N
         if i is not lead and i.section != lead.section:
             notes.append(f"{i.path}: its own suggestion differs from that of {lead.path}: "
                          + json.dumps(i.section, sort_keys=True))
+    tp = Path(template) if template is not None else PX4_TEMPLATE if lead.unit == "rad" else DEFAULT_TEMPLATE
     yaml_text = render_log_yaml(lead.section, _comments(lead))
     yaml_text = (f"# log section suggested by tbmpc inspect from {', '.join(str(p) for p in logs)}\n"
-                 "# (more log keys: window, airborne, command.delay, ...: README, Bringing your own logs)\n" + yaml_text)
+                 "# (more log keys: window, airborne, command.delay, ...: README, Bringing your own logs)\n" + yaml_text
+                 + "  # control_yaw: 0.0              # [rad] the control frame, the world axes turned by this: states,\n"
+                 "  #                               # inputs, waypoints and constraints (rerun tbmpc inspect after a change)\n")
     config_text = starter_config(tp, yaml_text, logs, _name_of(logs))
-    try:
-        cfg = parse_config(config_text, source=str(out_path or "<starter config>"))
-    except ConfigError as err:
-        raise InspectError(f"the suggested config does not load ({err}); inspect's suggestion is wrong here: "
-                           "write the log section by hand (README: Bringing your own logs)") from err
+    cfg = parsed(config_text)
+    ds: Optional[Dataset] = None
     try:
         ds = ingest_logs(logs, cfg, recover=recover, read=[i.read for i in found])
         c = ds.meta["counts"]
@@ -597,10 +874,15 @@ def inspect_logs(paths: Sequence[str | Path], *, template: str | Path | None = N
         check = {"ok": False, "error": str(err)}
     if not check["ok"]:
         notes.append("the suggested config does not ingest these logs: " + check.get("error", "no usable pair"))
+    starter = fit_starter(ds if check["ok"] else None, cfg, lead.unit)
+    notes += starter.notes
+    if starter.source != "template":
+        config_text = starter_config(tp, yaml_text, logs, _name_of(logs), starter, cfg.log.control_yaw)
+        parsed(config_text)
     for n in notes:
         if on_warning is not None:
             on_warning(n)
     if out_path is not None:
         with atomic_path(out_path) as tmp:
             tmp.write_text(config_text, encoding="utf-8")
-    return InspectResult(found, lead.section, yaml_text, config_text, check, out_path, notes)
+    return InspectResult(found, lead.section, yaml_text, config_text, check, out_path, notes, tp, starter)

@@ -17,6 +17,13 @@ reads may be one of them (e.g. a ``run.validation.log`` pointing at
 ``BUILD/replay.json``), and each must be a regular file or absent. The default
 build folder ``build/NAME`` needs a ``name`` without a path separator or
 ``..``, so that it stays inside ``build/``.
+
+The simulated validation flight (no ``run.validation.log``) is written in the format of the
+first identification log (:func:`validation_format`), so that the replay reads it with the
+reader, serialisation and time sources the identification logs were read with: a ROS 1 bag
+gives ``validation.bag``, a ROS 1 MCAP ``validation.mcap`` in ROS 1 serialisation, anything
+else (ROS 2 MCAP, a ROS 2 bag directory, a PX4 ULog, which the simulator writes as px4_msgs)
+``validation.mcap`` in ROS 2 CDR.
 """
 
 from __future__ import annotations
@@ -139,14 +146,40 @@ def _c_code(cfg: Config) -> bool:
     return cfg.run.c_code and cfg.controller.solver == "daqp"
 
 
+def validation_format(logs: Sequence[Path]) -> tuple[str, str]:
+    """(``tbmpc simulate`` format, file suffix) of the simulated validation flight: the format of the first
+    identification log, told by its first bytes (a ROS 1 bag's ``#ROSBAG V2.0``; an MCAP's header record,
+    whose profile says ``ros1`` or ``ros2``); "mcap" for anything else (module docstring)."""
+    from tbmpc_cli.logs.mcapfile import MAGIC as MCAP_MAGIC
+    from tbmpc_cli.logs.reader import BAG1_MAGIC
+
+    if not logs or not Path(logs[0]).is_file():
+        return "mcap", ".mcap"
+    try:
+        with open(logs[0], "rb") as fh:
+            head = fh.read(64)
+    except OSError:
+        return "mcap", ".mcap"
+    if head.startswith(BAG1_MAGIC):
+        return "bag", ".bag"
+    # MCAP: magic, then the header record: opcode 0x01, u64 length, profile (u32 length + UTF-8)
+    if head.startswith(MCAP_MAGIC) and len(head) >= 21 and head[8] == 0x01:
+        n = int.from_bytes(head[17:21], "little")
+        if head[21:21 + n] == b"ros1":
+            return "mcap-ros1", ".mcap"
+    return "mcap", ".mcap"
+
+
 def _simulate(c: Context) -> str:
     from tbmpc_cli.stages.simulate import simulate_to_log
 
     v = c.cfg.run.validation
+    fmt, _ = validation_format(c.logs)
     with progress_bar("simulating", c.progress) as progress:
-        s = simulate_to_log(c.cfg, "validation", v.seed, v.duration, c.validation_log,
+        s = simulate_to_log(c.cfg, "validation", v.seed, v.duration, c.validation_log, fmt=fmt,
                             controller=c.p("controller.json"), progress=progress)
-    return f"validation flight, seed {v.seed}, {v.duration:g} s" + (f": {s['summary']}" if "summary" in s else "")
+    return (f"validation flight ({fmt}), seed {v.seed}, {v.duration:g} s"
+            + (f": {s['summary']}" if "summary" in s else ""))
 
 
 def _replay(c: Context) -> str:
@@ -166,7 +199,8 @@ def _report(c: Context) -> str:
 
 #: what each output file of a stage holds (for the output guard: suffix and message)
 _KINDS = {".npz": "the dataset", ".json": "an artifact", ".png": "an image", ".md": "the Markdown report",
-          ".html": "the HTML report", ".mcap": "the validation log"}
+          ".html": "the HTML report", ".mcap": "the validation log",
+          ".bag": "the validation log"}
 
 
 def _guard(c: Context, stages: list["Stage"]) -> None:
@@ -335,7 +369,7 @@ def run_pipeline(
                           "or remove the key to simulate one with the controller")
     logs = resolve_logs(cfg.run.logs)
     ctx = Context(cfg=cfg, build=build, logs=logs, say=say, warn=warn, progress=progress,
-                  validation_log=Path(v.log) if v.log else build / "validation.mcap")
+                  validation_log=Path(v.log) if v.log else build / f"validation{validation_format(logs)[1]}")
     stages = [s for s in STAGES if not (s.name == "simulate" and v.log)]
     _guard(ctx, stages)
     try:

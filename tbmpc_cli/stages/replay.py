@@ -9,13 +9,20 @@ trajectory), and ``series``: per axis the arrays of :class:`tbmpc_cli.replay.dat
 that figures and reports are redrawn from the file alone. ``coverage``: the observed
 fraction of the flight's residuals outside W next to the fraction ``tbmpc hull``
 predicted for it (the disturbance.json the controller was made from, found through
-the artifacts' provenance; None when it is not found). Its one writer is
+the artifacts' provenance; None when it is not found). ``alignment``: how the
+waypoints and nominal states were put on the grid (:mod:`tbmpc_cli.replay.nominal`,
+*Clocks*): the grid's clock (the command topic's time source, its median of log time
+minus time used, its range), per topic its time source, range, median, the shift
+applied, the rule and how many messages fell on a grid step; the waypoints' frame ids
+and ``control_yaw``. Its one writer is
 :func:`run_replay`, its one loader :func:`load_replay` (a :class:`tbmpc_cli.replay.data.ReplayRecord`).
 
 A replay never passes on nothing: a log in which no sample is both valid and
 under control (every sample flagged, no nominal, ...) or that leaves a check
 without a single sample is refused (exit 2) with the reason (the flag counts
-of ingest), never reported as "0/0 inside". Logged nominal rows holding NaN or
+of ingest), never reported as "0/0 inside"; so is one whose waypoints or nominal
+states, on the grid's clock, fall on no grid step (naming the topics, their time
+sources and ranges, the grid's, and the key that fixes it). Logged nominal rows holding NaN or
 Inf (the runtime's ``nominal_input`` is NaN before its first step) mark their
 grid steps as not controlled, with a warning. When the replay fails, a figures
 folder it created is removed again.
@@ -23,6 +30,7 @@ folder it created is removed again.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Optional
@@ -42,14 +50,17 @@ from tbmpc_cli.replay.checks import TOLERANCE, check_flight, disturbances
 from tbmpc_cli.replay.data import FIGURES, SECTIONS, SERIES_KEYS, AxisTrace, ReplayRecord, Section
 from tbmpc_cli.replay.errors import ReplayError
 from tbmpc_cli.replay.nominal import (
-    HEADING_FRAME,
     NOMINAL_TOPIC,
     REFERENCE_TOPIC,
+    GridClock,
     Nominal,
+    TopicClock,
     align,
-    heading_frame,
     logged_nominal,
+    message_times,
+    onto_grid_clock,
     rebuild_nominal,
+    waypoints_in_control_frame,
 )
 
 SCHEMA = "tbmpc.replay/1"
@@ -65,6 +76,8 @@ class ReplayResult:
     figures: dict[str, Path] = field(default_factory=dict)
     #: observed vs predicted fraction of residuals outside W (:func:`coverage_summary`)
     coverage: dict[str, Any] | None = None
+    #: how the waypoints and nominal states were put on the grid's clock and frame (replay.json ``alignment``)
+    alignment: dict[str, Any] | None = None
 
     @property
     def ok(self) -> bool:
@@ -78,6 +91,7 @@ class ReplayResult:
                for k, s in self.sections.items()},
             "figures": {k: str(v) for k, v in self.figures.items()},
             "coverage": self.coverage,
+            "alignment": self.alignment,
         }
 
 
@@ -94,29 +108,51 @@ def _decode(raw, topic: str) -> tuple[np.ndarray, list[Any]]:
 
 
 def nominal_on_grid(log: Path, raw: RawLog, ds: Dataset, art: TubeDesign, axes: tuple[str, ...],
-                    warn: Warn = None) -> tuple[Nominal, float | None]:
-    """The nominal trajectory on the dataset grid, logged or rebuilt (:mod:`tbmpc_cli.replay.nominal`). Logged rows
-    with NaN or Inf leave their grid steps uncontrolled (a warning says how many). ``raw``: the log as
-    read for ``ds``, with the nominal and reference topics."""
+                    warn: Warn = None, *, time_mode: str = "header",
+                    control_yaw: float = 0.0) -> tuple[Nominal, float | None, dict[str, Any]]:
+    """The nominal trajectory on the dataset grid, logged or rebuilt (:mod:`tbmpc_cli.replay.nominal`), and the
+    alignment used (replay.json ``alignment``). The waypoints and nominal states are put on the grid's clock
+    (:func:`tbmpc_cli.replay.nominal.onto_grid_clock`: their header stamps per ``time_mode``, i.e. ``log.time``, or
+    log times, mapped through the log's receive clock) and the waypoints into the control frame of yaw
+    ``control_yaw``. Logged rows with NaN or Inf leave their grid steps uncontrolled (a warning says how many).
+    ``raw``: the log as read for ``ds``, with the nominal and reference topics."""
     src = ds.meta["sources"][0]
-    t0_ns = int(src["grid_start_ns"])
-    yaw = float(src.get("yaw", 0.0))
     K = len(ds.t)
-    rel = lambda ns: (ns - t0_ns) * 1e-9  # noqa: E731
+    grid = GridClock.from_source(src, float(ds.t[-1]) if K else 0.0)
+    rel = lambda ns: (ns - grid.start_ns) * 1e-9  # noqa: E731
 
-    ref_ns, ref_msgs = _decode(raw, REFERENCE_TOPIC)
+    ref_log_ns, ref_msgs = _decode(raw, REFERENCE_TOPIC)
     if not ref_msgs:
         raise ReplayError(f"{log}: topic '{REFERENCE_TOPIC}' is missing or empty; a validation log flown with "
                           "tbmpc's controller logs the waypoint there (tbmpc simulate --controller ...)")
-    xy = np.array([[m.point.x, m.point.y] for m in ref_msgs], dtype=float)
-    world = np.array([m.header.frame_id != HEADING_FRAME for m in ref_msgs])
-    xy[world] = heading_frame(xy[world], yaw)  # a world-frame waypoint: into the heading frame
+    frame_ids = [str(m.header.frame_id) for m in ref_msgs]
+    xy = waypoints_in_control_frame(np.array([[m.point.x, m.point.y] for m in ref_msgs], dtype=float), frame_ids,
+                                    float(src.get("yaw", 0.0)), control_yaw)
+    ref_t, ref_src = message_times(ref_msgs, ref_log_ns, time_mode)
+    ref_ns, ref_clock = onto_grid_clock(REFERENCE_TOPIC, ref_t, ref_log_ns, ref_src, grid)
     ridx = align(ds.t, rel(ref_ns), ds.tau, REFERENCE_TOPIC)
+    clocks = {REFERENCE_TOPIC: dataclasses.replace(ref_clock, on_grid=int((ridx >= 0).sum()))}
     reference = {a: np.full(K, np.nan) for a in axes}
     for a in axes:
         reference[a][ridx[ridx >= 0]] = xy[ridx >= 0, 0 if a == "x" else 1]
 
-    nom_ns, nom_msgs = _decode(raw, NOMINAL_TOPIC)
+    nom_log_ns, nom_msgs = _decode(raw, NOMINAL_TOPIC)
+    nidx = np.zeros(0, dtype=int)
+    if nom_msgs:
+        nom_t, nom_src = message_times(nom_msgs, nom_log_ns, time_mode)
+        nom_ns, nom_clock = onto_grid_clock(NOMINAL_TOPIC, nom_t, nom_log_ns, nom_src, grid)
+        nidx = align(ds.t, rel(nom_ns), ds.tau, NOMINAL_TOPIC)
+        clocks[NOMINAL_TOPIC] = dataclasses.replace(nom_clock, on_grid=int((nidx >= 0).sum()))
+    _require_overlap(log, grid, clocks, time_mode, ds.tau)
+    alignment = {
+        "clock": "log (receive) time: a topic's times t become t + median(log − t) − m_g on the grid's clock, "
+                 "m_g = the grid's median(log − time used); a topic on the grid's own time source is taken as it is",
+        "grid": grid.to_dict(),
+        "topics": {t: c.to_dict() for t, c in clocks.items()},
+        "waypoint_frames": sorted(set(frame_ids)),
+        "control_yaw": control_yaw,
+    }
+
     flags = ds.extra.get("flags", np.zeros(K, dtype=np.int64))
     X0 = {a: ds.X[a].copy() for a in axes}  # X̄_0 at phase starts: the measured state unless logged
     if nom_msgs:
@@ -125,7 +161,6 @@ def nominal_on_grid(log: Path, raw: RawLog, ds: Dataset, art: TubeDesign, axes: 
             raise ReplayError(f"topic '{NOMINAL_TOPIC}': messages of different lengths "
                               f"({sorted({len(r) for r in rows})}); expected 8 numbers per message (X̄x, X̄y, Ūx, Ūy)")
         data = np.array(rows)
-        nidx = align(ds.t, rel(nom_ns), ds.tau, NOMINAL_TOPIC)
         Xbar, Ubar, controlled = logged_nominal(K, nidx, data, axes)
         finite = np.logical_and.reduce([np.isfinite(Xbar[a]).all(axis=1) & np.isfinite(Ubar[a]) for a in axes])
         bad = controlled & ~finite
@@ -150,7 +185,36 @@ def nominal_on_grid(log: Path, raw: RawLog, ds: Dataset, art: TubeDesign, axes: 
     else:
         Xbar = {a: rebuilt[a][0] for a in axes}
         Ubar = {a: rebuilt[a][1] for a in axes}
-    return Nominal(Xbar=Xbar, Ubar=Ubar, reference=reference, controlled=controlled, source=source), diff
+    return Nominal(Xbar=Xbar, Ubar=Ubar, reference=reference, controlled=controlled, source=source), diff, alignment
+
+
+def _require_overlap(log: Path, grid: GridClock, clocks: dict[str, TopicClock], time_mode: str, tau: float) -> None:
+    """Refuse (one line) a log whose waypoints or nominal states, on the grid's clock, fall on no grid step:
+    name the topics, their time sources and ranges, the grid's, and the key that fixes it — ``log.time: log``
+    when their receive times do overlap the grid's span on the receive clock (a clock that is not a constant
+    offset from the receive time), ``log.command.clock_offset`` when that moved the grid; none when even
+    their receive times lie outside the flight."""
+    missing = [c for c in clocks.values() if c.on_grid == 0]
+    if not missing:
+        return
+    g0, g1 = grid.log_range_s()
+    received = any(c.log_range_s[0] <= g1 + tau and c.log_range_s[1] >= g0 - tau for c in missing)
+    if grid.clock_offset_s:
+        fix = (f"log.command.clock_offset = {grid.clock_offset_s:g} s puts the grid on another clock than the "
+               "log's receive time; correct it")
+    elif received and time_mode == "header":
+        fix = ("their receive times do overlap the flight, so a clock is not a constant offset from the receive "
+               "time: set log.time: log to read every topic on the log's receive time")
+    elif received:
+        fix = "their receive times overlap the grid but no message lands within τ/4 of a grid time: is τ the controller's period?"
+    else:
+        fix = (f"even their receive times lie outside the states' ({g0:.3f}..{g1:.3f} s), so no clock setting "
+               "aligns them: replay the log the validation flight was recorded in")
+    what = "; ".join(c.describe() for c in missing)
+    raise ReplayError(
+        f"{log}: no message of {what} falls on a grid step of the states ({grid.time_source} times of "
+        f"'{grid.topic or 'the command topic'}', {grid.start_ns * 1e-9:.3f}..{grid.end_ns * 1e-9:.3f} s); {fix}"
+    )
 
 
 def build_traces(ds: Dataset, art: TubeDesign, nom: Nominal, axes: tuple[str, ...]) -> dict[str, AxisTrace]:
@@ -195,7 +259,8 @@ def run_replay(
     ds = ingest_logs([log], cfg, on_warning=on_warning, progress=progress, read=[(raw, sha)])
     axes = tuple(a for a in cfg.axes if a in ds.X)
     try:
-        nom, diff = nominal_on_grid(log, raw, ds, art, axes, on_warning)
+        nom, diff, alignment = nominal_on_grid(log, raw, ds, art, axes, on_warning, time_mode=cfg.log.time,
+                                               control_yaw=cfg.log.control_yaw)
     except ReplayError as err:  # errors about a topic of the log: name the log too
         if str(err).startswith(str(log)):
             raise
@@ -206,7 +271,7 @@ def run_replay(
     _require_something_checked(log, ds, nom, traces)
     sections = check_flight(traces, art.W, art.mrpi, art.X, art.U, tol)
     result = ReplayResult(sections=sections, traces=traces, nominal_source=nom.source, rebuild_max_diff=diff,
-                          coverage=coverage_summary(sections["disturbance"], controller))
+                          coverage=coverage_summary(sections["disturbance"], controller), alignment=alignment)
     payload = {
         "coverage": result.coverage,
         **{name: sections[name].to_dict() for name in SECTIONS},
@@ -215,6 +280,7 @@ def run_replay(
         "axes": list(axes),
         "ok": result.ok,
         "nominal": {"source": nom.source, "rebuild_max_diff": diff},
+        "alignment": alignment,
         "series": {a: _series(tr) for a, tr in traces.items()},
     }
     fig_dir = Path(figures) if figures is not None else None
@@ -299,6 +365,7 @@ def load_replay(path: str | Path, *, series: bool = True) -> ReplayRecord:
         nominal_source=str(nom.get("source", "")),
         rebuild_max_diff=float(diff) if _isnum(diff) else None,
         coverage=cov if isinstance(cov, dict) else None,
+        alignment=art.get("alignment") if isinstance(art.get("alignment"), dict) else None,
         traces=_traces(art) if series else None,
     )
 
