@@ -12,7 +12,7 @@ import pytest
 from tbmpc_cli.core.config import ConfigError, load_config, parse_config
 from tbmpc_cli.stages.simulate import fly
 from tbmpc_cli.sim import LinearFeedback, Policy, SimError
-from tbmpc_cli.sim.mocap import euler_zyx_from_quat, world_to_heading
+from tbmpc_cli.sim.mocap import euler_zyx_from_quat
 
 CFG = load_config("pipelines/ardrone2.yaml")
 SIM = CFG.simulate
@@ -96,25 +96,32 @@ def test_the_truth_obeys_the_drag_law_with_positive_tilt_accelerating_forward(fl
         np.testing.assert_allclose(np.gradient(T[:, i], dt)[2:-2], v[2:-2], atol=1e-4)
 
 
-def test_yawed_flight_rotates_the_world_pose_and_keeps_the_heading_frame_truth(yawed):
+def test_yawed_flight_logs_the_yaw_and_keeps_the_control_frame_truth(yawed):
+    """ψ = 1.2, ψ_c = 0: the truth is in the control frame (here the world), its tilts the body
+    tilts (pitch, −roll of the pose) turned by ψ − ψ_c; waypoints are control-frame ones."""
     r = yawed
-    assert r.yaw == 1.2
+    assert r.yaw == 1.2 and r.metadata["control_yaw"] == "0.0"
     idx = np.searchsorted(r.truth.stamp, r.pose.stamp)
     T = r.truth.data[idx]
-    xh, yh = world_to_heading(r.pose.data[:, 0], r.pose.data[:, 1], 1.2)
-    assert np.abs(xh - T[:, 0]).max() < 8 * SIM.mocap_noise
-    assert np.abs(yh - T[:, 3]).max() < 8 * SIM.mocap_noise
-    # the world pose is not the heading-frame one
-    assert np.abs(r.pose.data[:, 0] - T[:, 0]).max() > 0.1
+    assert np.abs(r.pose.data[:, 0] - T[:, 0]).max() < 8 * SIM.mocap_noise
+    assert np.abs(r.pose.data[:, 1] - T[:, 3]).max() < 8 * SIM.mocap_noise
     yaw, pitch, roll = euler_zyx_from_quat(r.pose.data[:, 3:])
     assert np.abs(yaw - 1.2).max() < 8 * SIM.mocap_angle_noise
-    assert np.abs(pitch - T[:, 2]).max() < 8 * SIM.mocap_angle_noise
-    assert np.abs(-roll - T[:, 5]).max() < 8 * SIM.mocap_angle_noise
-    # references are logged per heading axis, exactly as tracked (frame_id "heading")
-    assert r.reference_frame == "heading"
+    c, s = math.cos(1.2), math.sin(1.2)
+    # body tilts of the truth: R₂(−ψ) [tilt_x, tilt_y]
+    tf, tl = c * T[:, 2] + s * T[:, 5], -s * T[:, 2] + c * T[:, 5]
+    assert np.abs(pitch - tf).max() < 8 * SIM.mocap_angle_noise
+    assert np.abs(-roll - tl).max() < 8 * SIM.mocap_angle_noise
+    assert np.abs(T[:, 2] - tf).max() > 0.01  # the control-frame tilt is not the body one
+    # references are logged per control axis, exactly as tracked (frame_id "control")
+    assert r.reference_frame == "control"
     rx, ry = r.reference.data[:, 0], r.reference.data[:, 1]
     wp = np.asarray(SIM.waypoints)
     assert np.abs(np.c_[rx, ry][:, None, :] - wp[None]).sum(axis=2).min(axis=1).max() < 1e-9
+    # the flight flies the control-frame waypoints: the position follows them in the world
+    ends = r.cmd.stamp[::round(SIM.waypoint_hold / CFG.tau)][1:]
+    reached = np.column_stack([np.interp(ends, r.truth.stamp, r.truth.data[:, i]) for i in (0, 3)])
+    assert np.abs(reached[:, None, :] - wp[None]).max(axis=2).min(axis=1).max() < 0.06
 
 
 def test_auto_hover_phases_send_all_zero_twists_and_brake(flight):

@@ -206,16 +206,25 @@ def test_paper_K_stabilises_the_discretised_linearisation_with_the_link_delay(de
 
 
 def test_estimator_is_exact_on_straight_lines_and_causal():
-    est = MocapEstimator(yaw=0.4, window=0.1)
+    """Control yaw 0.4: the control frame is the world turned by 0.4; the vehicle yaws at 0.8 rad/s
+    (through ±π, unwrapped), so the yaw estimate is the line extrapolated to t and the tilts are the
+    thrust axis b = R e₃ seen in the control frame."""
+    est = MocapEstimator(control_yaw=0.4, window=0.1)
     c, s = math.cos(0.4), math.sin(0.4)
     for j in range(40):
         t = j / 120
         xh, yh = 0.3 + 0.5 * t, -0.2 - 0.25 * t
-        pose = np.r_[c * xh - s * yh, s * xh + c * yh, 1.0, quat_from_euler_zyx(0.4, 0.05, -0.02)]
+        yaw = math.pi - 0.1 + 0.8 * t  # crosses +π: the quaternion's yaw wraps to −π
+        pose = np.r_[c * xh - s * yh, s * xh + c * yh, 1.0, quat_from_euler_zyx(yaw, 0.05, -0.02)]
         est.add(t, t + 0.004, pose)
     t = 30 / 120 + 0.002  # frames with log time after t are not yet received
     X = est.estimate(t)
-    assert X["x"] == pytest.approx([0.3 + 0.5 * t, 0.5, 0.05], abs=1e-9)
-    assert X["y"] == pytest.approx([-0.2 - 0.25 * t, -0.25, 0.02], abs=1e-9)
+    assert est.yaw == pytest.approx(math.pi - 0.1 + 0.8 * t, abs=1e-9)
+    # the newest received frame (j = 29): b in the world, then turned by −0.4
+    yaw29 = math.pi - 0.1 + 0.8 * 29 / 120
+    R = Rotation.from_euler("ZYX", [yaw29, 0.05, -0.02]).as_matrix()
+    b = np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]]) @ R[:, 2]
+    assert X["x"] == pytest.approx([0.3 + 0.5 * t, 0.5, math.atan2(b[0], b[2])], abs=1e-9)
+    assert X["y"] == pytest.approx([-0.2 - 0.25 * t, -0.25, math.atan2(b[1], b[2])], abs=1e-9)
     with pytest.raises(ValueError):
         MocapEstimator(0.0, 0.1).estimate(0.0)

@@ -172,7 +172,9 @@ def test_px4_split_topics_in_ned_ingest_to_the_same_states(tmp_path: Path, fmt: 
     assert topics == {"position": {"topic": "/fmu/out/vehicle_local_position", "type": "px4_msgs/msg/VehicleLocalPosition"},
                       "attitude": {"topic": "/fmu/out/vehicle_attitude", "type": "px4_msgs/msg/VehicleAttitude"},
                       "command": {"topic": "/fmu/out/vehicle_attitude_setpoint",
-                                  "type": "px4_msgs/msg/VehicleAttitudeSetpoint"}}
+                                  "type": "px4_msgs/msg/VehicleAttitudeSetpoint"},
+                      "landed": {"topic": "/fmu/out/vehicle_land_detected",
+                                 "type": "px4_msgs/msg/VehicleLandDetected"}}
     log = read_log(a, {"/fmu/out/vehicle_local_position", "/fmu/out/vehicle_attitude"})
     lp = log.messages["/fmu/out/vehicle_local_position"]
     m = lp.decode(lp.data[0])
@@ -189,7 +191,9 @@ def test_px4_split_topics_in_ned_ingest_to_the_same_states(tmp_path: Path, fmt: 
         np.testing.assert_allclose(ra.X[axis][:, 0], rb.X[axis][:, 0], atol=5e-5)
         np.testing.assert_allclose(ra.X[axis][:, 1], rb.X[axis][:, 1], atol=2e-5)
         np.testing.assert_allclose(ra.X[axis][:, 2], rb.X[axis][:, 2], atol=1e-6)
-        np.testing.assert_allclose(ra.U[axis], rb.U[axis], atol=1e-7)
+        # U in the control frame is turned by each sample's heading estimate, a fit over a window whose edge
+        # moves with the µs stamps: ~1e-5 rad of heading, ~1e-6 of U
+        np.testing.assert_allclose(ra.U[axis], rb.U[axis], atol=1e-5)
 
 
 def test_types_are_chosen_by_the_field_paths(tmp_path: Path) -> None:

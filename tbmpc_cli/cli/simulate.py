@@ -27,7 +27,7 @@ def simulate_cmd(
     out_path: Path = typer.Option(..., "--out", "-o", help="Log to write (.mcap, .bag, or a ROS 2 bag directory)."),
     fmt: str = typer.Option("mcap", "--format", "-f", help=f"Log format: {', '.join(FORMATS)}."),
     storage: str = typer.Option("sqlite3", "--storage", help="ROS 2 bag storage (with --format rosbag2): sqlite3 or mcap."),
-    yaw: Optional[float] = typer.Option(None, "--yaw", help="Constant heading [rad] (default: simulate.yaw of the config)."),
+    yaw: Optional[float] = typer.Option(None, "--yaw", help="Initial heading [rad] (default: simulate.yaw of the config; constant unless simulate.yaw_rate or yaw_turns)."),
     controller: Optional[Path] = typer.Option(
         None, "--controller", help="controller.json (from tbmpc export): fly the Tube-Based MPC (needed by --scenario validation)."
     ),
@@ -58,5 +58,9 @@ def simulate_cmd(
         f"{s['pose_messages']} poses ({s['dropped_frames']} dropped), {s['command_messages']} commands "
         f"({s['hover_commands']} hover); x in [{s['position_x'][0]:.2f}, {s['position_x'][1]:.2f}], "
         f"y in [{s['position_y'][0]:.2f}, {s['position_y'][1]:.2f}] m ({zone} the flight zone), "
-        f"max |v| {s['max_speed']:.2f} m/s, max |tilt| {s['max_tilt']:.3f} rad",
+        f"max |v| {s['max_speed']:.2f} m/s, max |tilt| {s['max_tilt']:.3f} rad"
+        + (f"; yaw in [{s['yaw_range'][0]:.2f}, {s['yaw_range'][1]:.2f}] rad" if "yaw_range" in s
+           and s["yaw_range"][1] > s["yaw_range"][0] else "")
+        + (f"; takeoff {s['takeoff_time'] - s['start_time']:.2f} s, landing {s['landing_time'] - s['start_time']:.2f} s"
+           if "takeoff_time" in s else ""),
     )

@@ -1,18 +1,23 @@
 """One simulated flight: truth, command link, motion capture and ground station in closed loop.
 
-Timeline (integer integration steps n at Δt = 1/rate, ROS time start_time + nΔt):
+Timeline (integer integration steps n at Δt = 1/rate, ROS time start_time + nΔt; the phases
+— ground, takeoff climb, scenario, descent, ground — and the yaw ψ(t) of tbmpc_cli.sim.phases):
 
 * mocap frames are exposed every rate/mocap_rate steps from n = 0; the truth is
-  logged at every exposure (``/sim/truth``), the kept frames as PoseStamped
-  (stamp = exposure, log time = stamp + latency);
+  logged at every exposure (``/sim/truth``: control-frame [x, v_x, tilt_x, y, v_y, tilt_y],
+  the tilts the body tilts turned by ψ − ψ_c), the kept frames as PoseStamped
+  (stamp = exposure, log time = stamp + latency; the true yaw, the logged height);
 * from n = lead·rate the ground station runs every τ·rate steps: it estimates
-  X_meas causally from the frames received (tbmpc_cli.sim.estimator), asks the
-  policy (or sends an all-zero Twist in a hover phase), adds the excitation,
-  clips to [−1, 1] and publishes the Twist at that instant (log time);
+  X_meas in the control frame and the yaw ψ̂ causally from the frames received
+  (tbmpc_cli.sim.estimator), asks the policy for control-frame inputs (or sends an
+  all-zero Twist in a hover phase, and on the ground, in the climb and in the descent),
+  adds the excitation, turns them into body set-points with ψ̂
+  (``core.frames.to_body``), clips each to [−1, 1] and publishes them at that instant;
 * each command reaches the drone after its transport delay and is held until a
   newer one arrives (tbmpc_cli.sim.disturbance); the drone hovers (brakes)
   until the first command arrives and while the command in force is all-zero;
-* each axis is integrated by RK4 over every step (tbmpc_cli.sim.vehicle).
+  on the ground it is motionless (zero velocity, the ground tilt) and ignores commands;
+* the world-frame model is integrated by RK4 over every step (tbmpc_cli.sim.vehicle).
 
 Randomness: one ``numpy`` SeedSequence per flight seed, spawned into independent
 streams (gusts, link, mocap, excitation, start), so a flight is a pure function of
@@ -22,13 +27,14 @@ streams (gusts, link, mocap, excitation, start), so a flight is a pure function 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, Optional
 
 import numpy as np
 
 from tbmpc_cli import __version__
 from tbmpc_cli.core.config import SimulateConfig
+from tbmpc_cli.core.frames import control_to_world, rotate_planar, to_body, world_to_control
 from tbmpc_cli.logs.record import FlightRecord, TimedArray
 from tbmpc_cli.sim.disturbance import active_commands, command_delays, gust_series
 from tbmpc_cli.sim.errors import SimError
@@ -36,7 +42,8 @@ from tbmpc_cli.sim.estimator import MocapEstimator
 from tbmpc_cli.sim.mocap import MocapSchedule
 from tbmpc_cli.sim.policy import LinearFeedback, Policy
 from tbmpc_cli.sim.scenario import SCENARIOS, build_scenario
-from tbmpc_cli.sim.vehicle import AxisParams, continuous_linearization, discretize, rk4_step
+from tbmpc_cli.sim.phases import Phases
+from tbmpc_cli.sim.vehicle import AxisParams, continuous_linearization, discretize, world_rk4_step
 
 MAX_DURATION = 4 * 3600.0
 AXES = ("x", "y")
@@ -45,14 +52,31 @@ AXES = ("x", "y")
 @dataclass(frozen=True)
 class FlightSettings:
     """What a simulated flight takes from the pipeline config: the simulator's settings, the sampling
-    period τ, the identification law's K (``controller.K``) and, for the log's metadata, where they
-    came from (the config file and the sha256 of its ``tau``, ``controller`` and ``simulate`` sections)."""
+    period τ, the identification law's K (``controller.K``), the control frame's yaw ψ_c
+    (``log.control_yaw``) and, for the log's metadata, where they came from (the config file and the
+    sha256 of its ``tau``, ``controller`` and ``simulate`` sections)."""
 
     sim: SimulateConfig
     tau: float
     K: tuple[float, ...]
     config: str = "<config>"
     config_sha256: str = ""
+    control_yaw: float = 0.0
+
+
+#: columns of :attr:`SimulatedFlight.world`
+WORLD_COLUMNS = ("x", "y", "z", "vx", "vy", "vz", "yaw", "tilt_f", "tilt_l", "landed")
+
+
+@dataclass
+class SimulatedFlight(FlightRecord):
+    """A :class:`FlightRecord` plus the simulator's whole truth at every mocap exposure, in memory only
+    (tests recover the phases, the yaw and the world motion from it; the log has ``/sim/truth``):
+    ``world`` data (p, 10) = world x, y, true z, v_x, v_y, v_z, yaw ψ, body tilts (forward, left) of the
+    thrust direction, landed (1/0) (:data:`WORLD_COLUMNS`); ``phases`` the flight's timeline."""
+
+    world: Optional[TimedArray] = None
+    phases: Optional[Phases] = field(default=None, repr=False)
 
 
 def require_stabilising(s: FlightSettings) -> None:
@@ -94,12 +118,14 @@ def simulate_flight(
     policy: Optional[Policy] = None,
     yaw: Optional[float] = None,
     progress: Optional[Callable[[float], None]] = None,
-) -> FlightRecord:
-    """Fly ``scenario`` for ``duration`` seconds of commands and return the :class:`FlightRecord`.
+) -> SimulatedFlight:
+    """Fly ``scenario`` for ``duration`` seconds of scenario and return the :class:`SimulatedFlight`.
 
     ``policy`` defaults to the paper's linear law U = K (X_meas − X_r) with K = ``settings.K``
     for the identification scenario; the validation scenario needs one (the TBMPC). ``yaw``
-    overrides ``simulate.yaw``. ``progress`` is called with the fraction done.
+    overrides ``simulate.yaw`` (the initial heading ψ₀). With ``simulate.ground`` the log also holds
+    the ground phases, the climb and the descent around the scenario. ``progress`` is called with
+    the fraction done.
     """
     sim, tau = settings.sim, settings.tau
     if scenario not in SCENARIOS:
@@ -120,15 +146,19 @@ def simulate_flight(
         raise SimError(f"seed must be an integer >= 0 (got {seed!r})")
     if not (math.isfinite(duration) and 0 < duration <= MAX_DURATION):
         raise SimError(f"duration must be in (0, {MAX_DURATION:.0f}] seconds (got {duration!r})")
-    psi = sim.yaw if yaw is None else float(yaw)
-    if not math.isfinite(psi):
+    psi0 = sim.yaw if yaw is None else float(yaw)
+    if not math.isfinite(psi0):
         raise SimError(f"yaw must be a finite angle in radians (got {yaw!r})")
+    psi_c = float(settings.control_yaw)
+    if not math.isfinite(psi_c):
+        raise SimError(f"key 'log.control_yaw' must be a finite angle in radians (got {psi_c!r})")
 
     dt = 1.0 / sim.rate
     per_frame = _ratio(sim.rate / sim.mocap_rate, "rate", "rate / mocap_rate")
     per_cmd = _ratio(sim.rate * tau, "rate", "rate * tau")
+    phases = Phases.plan(sim, duration, psi0)
     n_lead = int(round(sim.lead * sim.rate))
-    n_steps = n_lead + int(round(duration * sim.rate)) + 1
+    n_steps = n_lead + int(round(phases.t_end * sim.rate)) + 1
     publish = np.arange(n_lead, n_steps, per_cmd, dtype=np.int64)
     n_cmd = len(publish)
     n_frames = (n_steps - 1) // per_frame + 1
@@ -140,18 +170,37 @@ def simulate_flight(
     gust = np.column_stack(
         [gust_series(rng_gust, n_steps, dt, sim.gust_sigma, sim.gust_time, sim.gust_max) for _ in AXES]
     )
+    force = (gust + np.asarray(sim.wind, dtype=float)).tolist()  # world-frame gusts plus the steady wind
     delays = command_delays(rng_link, n_cmd, sim.delay)
     active = active_commands(publish, delays, dt, n_steps)
     frames = MocapSchedule.draw(rng_mocap, n_frames, sim)
     plan = build_scenario(sim, scenario, rng_exc, n_cmd, tau, duration)
     p = AxisParams.from_config(sim)
-    estimator = MocapEstimator(psi, sim.estimator_window)
+    estimator = MocapEstimator(psi_c, sim.estimator_window)
+
+    # the timeline on the integration grid: ψ at every half step (RK4's stages), landed per step,
+    # true and logged heights per frame (the EKF drift: linear over the frames)
+    t_half = (np.arange(2 * n_steps - 1) * 0.5 - n_lead) * dt
+    psi_half = phases.yaw(t_half)
+    cos_h, sin_h = np.cos(psi_half).tolist(), np.sin(psi_half).tolist()
+    landed = phases.landed((np.arange(n_steps) - n_lead) * dt).tolist()
+    t_frame_rel = (np.arange(n_frames) * per_frame - n_lead) * dt
+    z_true = phases.height(t_frame_rel)
+    vz_true = phases.climb_rate(t_frame_rel)
+    d0, d1 = sim.height_drift
+    z_log = (z_true + (d0 + (d1 - d0) * np.arange(n_frames) / max(1, n_frames - 1))).tolist()
+    bias = (float(sim.tilt_bias[0]), float(sim.tilt_bias[1]))
+    gf, gl = (float(sim.ground.tilt[0]), float(sim.ground.tilt[1])) if phases.ground else (0.0, 0.0)
 
     r0 = plan.reference(0.0)
     offset = rng_start.uniform(-sim.start_offset, sim.start_offset, 2)
-    state = [[r0[0] + offset[0], 0.0, 0.0], [r0[1] + offset[1], 0.0, 0.0]]
+    x0, y0 = control_to_world(np.array([[r0[0] + offset[0], r0[1] + offset[1], 0.0]]), psi_c)[0, :2]
+    # x, y, v_x, v_y, body tilts, lagged set-points (the loop at rest: the set-point is the shown tilt)
+    state = (float(x0), float(y0), 0.0, 0.0, gf, gl, gf + bias[0], gl + bias[1])
+    ground_xy = (state[0], state[1])
+    on_ground = False
 
-    truth = np.empty((n_frames, 6))
+    world = np.empty((n_frames, len(WORLD_COLUMNS)))
     pose_rows: list[np.ndarray] = []
     pose_idx: list[int] = []
     cmd = np.zeros((n_cmd, 2))
@@ -166,20 +215,28 @@ def simulate_flight(
     tick = max(1, n_steps // 100)
 
     for n in range(n_steps):
+        if landed[n]:  # on the ground: motionless, tilted by the ground, commands ignored
+            if not on_ground:
+                ground_xy, on_ground = (state[0], state[1]), True
+            state = (ground_xy[0], ground_xy[1], 0.0, 0.0, gf, gl, gf + bias[0], gl + bias[1])
+        else:
+            on_ground = False
         if n % per_frame == 0:
             j = n // per_frame
-            (x0, v0, f0), (x1, v1, f1) = state
-            truth[j] = (x0, v0, f0, x1, v1, f1)
+            x, y, vx, vy, tf, tl = state[:6]
+            psi = psi_half[2 * n]
+            world[j] = (x, y, z_true[j], vx, vy, vz_true[j], psi, tf, tl, 1.0 if landed[n] else 0.0)
             if frames.kept[j]:
-                pose = frames.measure(j, x0, x1, f0, f1, sim.altitude, psi)
+                pose = frames.measure(j, x, y, z_log[j], tf + bias[0], tl + bias[1], psi)
                 estimator.add(n * dt, n * dt + frames.latency[j], pose)
                 pose_rows.append(pose)
                 pose_idx.append(j)
         if k < n_cmd and n == publish[k]:
             t_rel = (n - n_lead) * dt
-            sched = plan.reference(t_rel)
+            t_scn = t_rel - phases.t_air
+            sched = plan.reference(t_scn)
             references = {"x": sched[0], "y": sched[1]}
-            if plan.hovering(t_rel):
+            if not phases.in_scenario(t_rel) or plan.hovering(t_scn):
                 cmd_zero[k] = True
                 was_active = False
             else:
@@ -193,14 +250,16 @@ def simulate_flight(
                 if not was_active:
                     policy.reset(X, references)
                     was_active = True
-                u = policy.command(t_rel, X, references)
+                u = policy.command(t_scn, X, references)
                 if not all(axis in u for axis in AXES):
                     raise SimError(f"the policy {type(policy).__name__} must return a command for axes x and y, got {sorted(u)}")
+                u_c = np.empty(2)
                 for a, axis in enumerate(AXES):
-                    ua = float(u[axis]) + plan.excitation[k, a]
-                    if not math.isfinite(ua):
-                        raise SimError(f"the policy returned a non-finite command on axis {axis} at t = {t_rel:.2f} s")
-                    cmd[k, a] = max(-1.0, min(1.0, ua))
+                    u_c[a] = float(u[axis]) + plan.excitation[k, a]
+                    if not math.isfinite(u_c[a]):
+                        raise SimError(f"the policy returned a non-finite command on axis {axis} at t = {t_scn:.2f} s")
+                u_b = to_body(u_c, estimator.yaw, psi_c)  # the body set-points of the measured yaw
+                cmd[k] = np.clip(u_b, -1.0, 1.0)
                 cmd_zero[k] = bool(cmd[k, 0] == 0.0 and cmd[k, 1] == 0.0)
                 if ref_hook is not None:
                     tracked = ref_hook()
@@ -216,12 +275,14 @@ def simulate_flight(
             k += 1
         if n == n_steps - 1:
             break
-        a = active[n]
-        hover = a < 0 or cmd_zero[a]
-        for i in (0, 1):
-            u = 0.0 if hover else cmd[a, i]
-            s = state[i]
-            state[i] = list(rk4_step(p, s[0], s[1], s[2], u, hover, gust[n, i], dt))
+        if not landed[n]:
+            a = active[n]
+            hover = a < 0 or cmd_zero[a]
+            uf, ul = (0.0, 0.0) if hover else (cmd[a, 0], cmd[a, 1])
+            i = 2 * n
+            cs = ((cos_h[i], sin_h[i]), (cos_h[i + 1], sin_h[i + 1]), (cos_h[i + 2], sin_h[i + 2]))
+            f = force[n]
+            state = world_rk4_step(p, bias, cs, state, uf, ul, hover, f[0], f[1], dt)
         if progress is not None and n % tick == 0:
             progress(n / n_steps)
 
@@ -232,25 +293,37 @@ def simulate_flight(
     t_cmd = sim.start_time + publish * dt
     twist = np.zeros((n_cmd, 6))
     twist[:, :2] = cmd
-    record = FlightRecord(
+    zeros = np.zeros(n_frames)
+    pos_c = world_to_control(np.column_stack([world[:, 0], world[:, 1], zeros]), psi_c)
+    vel_c = world_to_control(np.column_stack([world[:, 3], world[:, 4], zeros]), psi_c)
+    tilt_c = rotate_planar(world[:, 7:9], world[:, 6] - psi_c)  # body tilts in the control frame
+    truth = np.column_stack([pos_c[:, 0], vel_c[:, 0], tilt_c[:, 0], pos_c[:, 1], vel_c[:, 1], tilt_c[:, 1]])
+    t0 = sim.start_time + n_lead * dt  # the ROS time of the first command
+    record = SimulatedFlight(
         pose=TimedArray(t_frames[idx], t_frames[idx] + frames.latency[idx], np.asarray(pose_rows)),
         cmd=TimedArray(t_cmd, t_cmd, twist),
         truth=TimedArray(t_frames, t_frames, truth),
-        # the waypoint per heading axis, exactly as the policy tracked it (frame_id "heading"), so that
+        # the waypoint per control axis, exactly as the policy tracked it (frame_id "control"), so that
         # a replay rebuilds the nominal trajectory bit for bit without re-estimating the yaw
-        reference=TimedArray(t_cmd, t_cmd, np.column_stack([refs[:, 0], refs[:, 1], np.full(n_cmd, sim.altitude)])),
-        yaw=psi,
+        reference=TimedArray(t_cmd, t_cmd, np.column_stack([refs[:, 0], refs[:, 1],
+                                                            phases.height((publish - n_lead) * dt)])),
+        yaw=psi0,
+        reference_frame="control",
         metadata={
             "simulator": f"tbmpc {__version__}",
             "scenario": scenario,
             "seed": str(seed),
             "duration": repr(float(duration)),
-            "yaw": repr(psi),
+            "yaw": repr(psi0),
+            "control_yaw": repr(psi_c),
             "tau": repr(tau),
             "config": settings.config,
             "config_sha256": settings.config_sha256,
             "policy": type(policy).__name__,
+            **phases.metadata(t0),
         },
+        world=TimedArray(t_frames, t_frames, world),
+        phases=phases,
     )
     if has_nominal:
         rows = ~np.isnan(nominal[:, 0])

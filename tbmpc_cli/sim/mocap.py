@@ -1,10 +1,13 @@
 """Motion capture (OptiTrack via vrpn_client_ros) and the frame conventions of a pose.
 
 Frames (REP-103, z up; tbmpc_cli.logs.record): the heading frame is the world
-rotated by the constant yaw ψ, so world = R_z(ψ)·heading. The attitude is the
+rotated by the yaw ψ, so world = R_z(ψ)·heading. The attitude is the
 ZYX Euler sequence (yaw ψ, pitch θ, roll φ): q = q_z(ψ) ⊗ q_y(θ) ⊗ q_x(φ).
 Positive pitch tilts the thrust toward +x (body), positive roll toward −y, so
-the per-axis tilt states are tilt_x = θ and tilt_y = −φ (docs/design.md §5).
+the body tilts (forward, left) are θ and −φ (docs/design.md §5). A frame carries
+the true world position, the logged height (the true one plus an EKF drift, where
+configured), the true yaw ψ(t) and the body tilts plus the tilt bias (the attitude
+the vehicle shows is the thrust direction tilted by the bias).
 
 Frames are exposed at the mocap rate; each is dropped independently with
 probability p_drop, and occlusion bursts of 2..n_burst frames start with
@@ -79,9 +82,9 @@ class MocapSchedule:
         angle_noise = rng.standard_normal((n, 3)) * sim.mocap_angle_noise
         return cls(kept=kept, latency=latency, position_noise=position_noise, angle_noise=angle_noise)
 
-    def measure(self, j: int, xh: float, yh: float, tilt_x: float, tilt_y: float, z: float, yaw: float) -> np.ndarray:
-        """(7,) noisy pose of frame j: world position and quaternion."""
-        c, s = math.cos(yaw), math.sin(yaw)
+    def measure(self, j: int, xw: float, yw: float, z: float, tilt_f: float, tilt_l: float, yaw: float) -> np.ndarray:
+        """(7,) noisy pose of frame j: world position (xw, yw, z) and the quaternion of yaw ψ,
+        pitch ``tilt_f`` and roll ``−tilt_l`` (body tilts forward, left)."""
         pn, an = self.position_noise[j], self.angle_noise[j]
-        q = quat_from_euler_zyx(yaw + an[0], tilt_x + an[1], -tilt_y + an[2])
-        return np.array([c * xh - s * yh + pn[0], s * xh + c * yh + pn[1], z + pn[2], q[0], q[1], q[2], q[3]])
+        q = quat_from_euler_zyx(yaw + an[0], tilt_f + an[1], -tilt_l + an[2])
+        return np.array([xw + pn[0], yw + pn[1], z + pn[2], q[0], q[1], q[2], q[3]])

@@ -1,11 +1,14 @@
 """The control policy a simulated flight is flown with.
 
 A policy is called at every control instant (period τ) of an active phase of
-the flight, with the estimated state X_meas per heading axis (``"x"``, ``"y"``:
-arrays [position, velocity, tilt]) and the scheduled waypoint per axis
-(X_r = [r, 0, 0]). It returns U per axis; the simulator adds the scenario's
-excitation, clips to [−1, 1] (the firmware's range) and sends the Twist.
-Note that an exactly all-zero command engages the AR.Drone's auto-hover.
+the flight, with the estimated state X_meas per axis of the CONTROL frame
+(``"x"``, ``"y"``: arrays [position, velocity, tilt], the world turned by the
+fixed control yaw ψ_c, tbmpc_cli.core.frames) and the scheduled waypoint per
+control axis (X_r = [r, 0, 0]). It returns U per control axis; the simulator adds
+the scenario's excitation, turns the pair into the body set-points of the yaw
+ψ̂ the estimator measured (``frames.to_body(u_c, ψ̂, ψ_c)``), clips each to
+[−1, 1] (the firmware's range) and sends them. Note that an exactly all-zero
+command engages the AR.Drone's auto-hover.
 
 Required::
 
@@ -40,7 +43,7 @@ class Policy(Protocol):
 
 
 class LinearFeedback:
-    """The paper's identification law U = K (X_meas − X_r), X_r = [r, 0, 0], per axis (§4.3)."""
+    """The paper's identification law U = K (X_meas − X_r), X_r = [r, 0, 0], per control axis (§4.3)."""
 
     def __init__(self, K: tuple[float, float, float] | np.ndarray) -> None:
         self.K = np.asarray(K, dtype=float).reshape(3)

@@ -106,12 +106,29 @@ uint8 reset_counter
 int8 quality
 """
 
+VEHICLE_LAND_DETECTED = """\
+uint64 timestamp          # time since system start (microseconds)
+bool freefall             # true if vehicle is currently in free-fall
+bool ground_contact       # true if vehicle has ground contact but is not landed (1. stage)
+bool maybe_landed         # true if the vehicle might have landed (2. stage)
+bool landed               # true if vehicle is currently landed on the ground (3. stage)
+bool in_ground_effect
+bool in_descend
+bool has_low_throttle
+bool vertical_movement
+bool horizontal_movement
+bool rotational_movement
+bool close_to_ground_or_skipped_check
+bool at_rest
+"""
+
 #: uORB topic name -> (px4_msgs type, definition)
 PX4_TYPES: dict[str, tuple[str, str]] = {
     "vehicle_local_position": ("px4_msgs/msg/VehicleLocalPosition", VEHICLE_LOCAL_POSITION),
     "vehicle_attitude": ("px4_msgs/msg/VehicleAttitude", VEHICLE_ATTITUDE),
     "vehicle_attitude_setpoint": ("px4_msgs/msg/VehicleAttitudeSetpoint", VEHICLE_ATTITUDE_SETPOINT),
     "vehicle_odometry": ("px4_msgs/msg/VehicleOdometry", VEHICLE_ODOMETRY),
+    "vehicle_land_detected": ("px4_msgs/msg/VehicleLandDetected", VEHICLE_LAND_DETECTED),
 }
 
 

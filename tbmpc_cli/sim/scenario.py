@@ -11,7 +11,9 @@
   (close to one another), ``validation_hold`` seconds each, no excitation, an
   auto-hover only at the start; it needs a controller policy.
 
-Times here are seconds since the first command.
+Waypoints are in the control frame (the world turned by log.control_yaw). Times here are
+seconds since the scenario started: the first command, or the end of the takeoff climb
+when the flight starts on the ground (tbmpc_cli.sim.phases).
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ SCENARIOS: tuple[str, ...] = ("identification", "validation")
 @dataclass(frozen=True)
 class Scenario:
     name: str
-    waypoints: np.ndarray  #: (m, 2) heading-frame (x, y) [m]
+    waypoints: np.ndarray  #: (m, 2) control-frame (x, y) [m]
     hold: float  #: seconds per waypoint
     hover: tuple[tuple[float, float], ...]  #: [start, end) intervals of auto-hover
     excitation: np.ndarray  #: (n_commands, 2) added to U at each command

@@ -3,7 +3,7 @@ types, field paths, frames and command signs, so that ``tbmpc ingest`` and ``tbm
 with the same config read back the flight the simulator flew.
 
 The simulator's :class:`~tbmpc_cli.logs.record.FlightRecord` is in the z-up ENU world with an
-FLU body (REP 103) and carries the command U per heading axis as a Twist. Ingest maps what it
+FLU body (REP 103) and carries the body set-points U (forward, left) as a Twist. Ingest maps what it
 reads to that world by ``p_world = M p_raw`` and ``R_world = M R_raw B`` (:func:`tbmpc_cli.logs.states.log_frame`):
 
 * ``log.frame: ned`` (PX4): ``M = T`` with ``T = [[0, 1, 0], [1, 0, 0], [0, 0, −1]]`` (north,
@@ -25,7 +25,16 @@ float64 leaves, a header), whose definition is embedded in the log like any cust
 Every configured path must resolve to a number (a 4-array for ``log.attitude.q``); a topic's
 message carries all the roles configured on it (position and velocity of
 ``vehicle_local_position`` share one message). Velocities are the simulator's true
-velocity at each mocap frame (PX4's estimator outputs a smooth velocity).
+velocity at each mocap frame (PX4's estimator outputs a smooth velocity); a
+``vehicle_local_position`` message also carries vx, vy, vz and the NED ``heading`` when the
+config does not read them.
+
+The landed flag (:func:`land_detected`): a PX4 log (any configured topic of a px4_msgs type)
+also gets ``<namespace>/vehicle_land_detected`` (px4_msgs/VehicleLandDetected), or the config's
+``log.airborne.landed_topic`` when it names one; PX4's land detector publishes it at 1 Hz and at
+every change, so the messages come every second from the first pose and at the true takeoff and
+touchdown (the log's metadata ``takeoff_time``, ``landing_time``); ``landed``, ``maybe_landed``,
+``ground_contact`` (and ``at_rest``, ``has_low_throttle``) are true exactly on the ground.
 """
 
 from __future__ import annotations
@@ -41,7 +50,7 @@ from scipy.spatial.transform import Rotation
 from tbmpc_cli.core.config import LogConfig
 from tbmpc_cli.logs.extract import parse_field_path
 from tbmpc_cli.logs.messages import typestore
-from tbmpc_cli.logs.record import FlightRecord
+from tbmpc_cli.logs.record import FlightRecord, TimedArray
 from tbmpc_cli.logs.states import log_frame, quat_to_matrix
 from tbmpc_cli.logs.writer import ExtraTopic, POSE_TYPES
 from tbmpc_cli.sim.errors import SimError
@@ -93,6 +102,8 @@ class _Topic:
     fields: list[_Field] = field(default_factory=list)
     #: a type that must be used (log.pose: a pose type the readers know)
     only: tuple[str, ...] = ()
+    #: further top-level number fields per message (PX4 fields the config does not read)
+    defaults: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 def _resolve(ts: Any, msgtype: str, path: FieldPath, width: int) -> bool:
@@ -239,13 +250,86 @@ class Layout:
     topics: dict[str, dict[str, str]]
 
 
+def _at_poses(rec: FlightRecord, stream: TimedArray) -> np.ndarray:
+    j = np.clip(np.searchsorted(stream.stamp, rec.pose.stamp), 0, len(stream.stamp) - 1)
+    return stream.data[j]
+
+
 def _world_velocity(rec: FlightRecord) -> np.ndarray:
-    """The true world velocity at each pose (heading-frame truth rotated by the flight's yaw)."""
-    j = np.searchsorted(rec.truth.stamp, rec.pose.stamp)
-    j = np.clip(j, 0, len(rec.truth.stamp) - 1)
-    T = rec.truth.data[j]
-    c, s = np.cos(rec.yaw), np.sin(rec.yaw)
-    return np.stack([c * T[:, 1] - s * T[:, 4], s * T[:, 1] + c * T[:, 4], np.zeros(len(j))], axis=1)
+    """The true world velocity at each pose: the simulator's world truth where the record has it,
+    else the control-frame truth turned by the control yaw (metadata ``control_yaw``, default 0)."""
+    world = getattr(rec, "world", None)
+    if world is not None:
+        return _at_poses(rec, world)[:, 3:6]
+    T = _at_poses(rec, rec.truth)
+    psi_c = float(rec.metadata.get("control_yaw", "0.0"))
+    c, s = np.cos(psi_c), np.sin(psi_c)
+    return np.stack([c * T[:, 1] - s * T[:, 4], s * T[:, 1] + c * T[:, 4], np.zeros(len(T))], axis=1)
+
+
+def _landed_at(rec: FlightRecord, t: np.ndarray) -> np.ndarray:
+    """Landed at times t: before ``takeoff_time`` or from ``landing_time`` on (the record's metadata)."""
+    md = rec.metadata
+    if "takeoff_time" not in md or "landing_time" not in md:
+        return np.zeros(len(t), dtype=bool)
+    return (t < float(md["takeoff_time"])) | (t >= float(md["landing_time"]))
+
+
+def land_detected(rec: FlightRecord, period: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """(times, landed) of the land detector's messages: every ``period`` s from the first pose and at
+    each change of the true landed state (module docstring)."""
+    if len(rec.pose.stamp) == 0:
+        return np.zeros(0), np.zeros(0, dtype=bool)
+    t0, t1 = float(rec.pose.stamp[0]), float(rec.pose.stamp[-1])
+    ticks = t0 + period * np.arange(int(np.floor((t1 - t0) / period)) + 1)
+    changes = [float(rec.metadata[k]) for k in ("takeoff_time", "landing_time") if k in rec.metadata]
+    t = np.unique(np.concatenate([ticks, [c for c in changes if t0 <= c <= t1]]))
+    return t, _landed_at(rec, t)
+
+
+def _land_topic_name(lc: LogConfig, planned: dict[str, "_Topic"]) -> Optional[str]:
+    """The landed flag's topic: ``log.airborne.landed_topic``, else vehicle_land_detected beside the
+    PX4 topics of a PX4 log (none for another log)."""
+    airborne = getattr(lc, "airborne", None)
+    named = getattr(airborne, "landed_topic", None)
+    if named:
+        return named
+    px4 = [t for t in planned if px4_type(t) is not None]
+    if not px4:
+        return None
+    namespace = px4[0].rstrip("/").rsplit("/", 1)[0] if "/" in px4[0].rstrip("/") else ""
+    return f"{namespace}/vehicle_land_detected" if namespace or px4[0].startswith("/") else "vehicle_land_detected"
+
+
+def _land_topic(rec: FlightRecord, lc: LogConfig, topic: str, ros_version: int) -> tuple[ExtraTopic, dict[str, str]]:
+    """The landed flag as an extra topic: px4_msgs/VehicleLandDetected for a PX4 topic name, else a
+    ``tbmpc_sim/msg/<Topic>`` type with a header and the bool ``log.airborne.landed_field``."""
+    t, landed = land_detected(rec)
+    start = float(rec.pose.stamp[0]) if len(rec.pose.stamp) else 0.0
+    px4 = px4_type(topic)
+    field_name = getattr(getattr(lc, "airborne", None), "landed_field", "landed")
+    if px4 is not None:
+        msgtype, text = px4
+        stamps = _px4_time(t, start)
+        flags = ("landed", "maybe_landed", "ground_contact", "has_low_throttle", "at_rest")
+
+        def px4_msgs():
+            for i in range(len(t)):
+                on = bool(landed[i])
+                yield {"timestamp": int(stamps[i]), **{f: on for f in flags}, "close_to_ground_or_skipped_check": on}
+
+        return ExtraTopic(topic, msgtype, t, px4_msgs(), text), {"topic": topic, "type": msgtype}
+    if not re.fullmatch(r"[a-z][a-z0-9_]*", field_name):
+        raise SimError(f"key 'log.airborne.landed_field' = {field_name!r}: the simulator writes the landed flag as a "
+                       "plain bool field (e.g. landed) of its own message")
+    msgtype = f"tbmpc_sim/msg/{_camel(topic)}"
+    text = f"std_msgs/Header header\nbool {field_name}\n"
+
+    def made():
+        for i in range(len(t)):
+            yield {"header": {"stamp": float(t[i]), "frame_id": "world"}, field_name: bool(landed[i])}
+
+    return ExtraTopic(topic, msgtype, t, made(), text), {"topic": topic, "type": msgtype}
 
 
 def _px4_time(t: np.ndarray, start: float) -> np.ndarray:
@@ -263,6 +347,9 @@ def config_layout(record: FlightRecord, lc: LogConfig, ros_version: int = 2) -> 
     q_raw = matrix_to_quat_wxyz(R_raw)  # (w, x, y, z)
     p_raw = world_p @ M  # rows: Mᵀ p
     v_raw = _world_velocity(record) @ M
+    # the NED heading of each pose (PX4's vehicle_local_position.heading): π/2 − the ENU yaw
+    R_w = quat_to_matrix(xyzw)
+    heading_ned = np.angle(np.exp(1j * (np.pi / 2 - np.arctan2(R_w[:, 1, 0], R_w[:, 0, 0]))))
     pose_t, pose_log = record.pose.stamp, record.pose.log_time
     planned: dict[str, _Topic] = {}
     skip: list[str] = []
@@ -328,7 +415,21 @@ def config_layout(record: FlightRecord, lc: LogConfig, ros_version: int = 2) -> 
         msgtype, text = choose_type(ts, t, ros_version)
         for r in {f.key.split(".")[1] for f in t.fields}:
             roles[r] = {"topic": t.topic, "type": msgtype}
+        if msgtype == "px4_msgs/msg/VehicleLocalPosition":  # what PX4 fills in and the config does not read
+            configured = {f.path.parts[0][0] for f in t.fields}
+            t.defaults = {k: v for k, v in (("vx", v_raw[:, 0]), ("vy", v_raw[:, 1]), ("vz", v_raw[:, 2]),
+                                            ("z_deriv", v_raw[:, 2]), ("heading", heading_ned))
+                          if k not in configured}
         extra.append(ExtraTopic(t.topic, msgtype, t.log_time, _messages(t, msgtype, start), text))
+    land = _land_topic_name(lc, planned)
+    if land is not None:
+        used = {pose.topic} if pose is not None else set()
+        if land in used | set(planned) | {cmd.topic}:
+            raise SimError(f"key 'log.airborne.landed_topic': '{land}' is also a pose, position, attitude or command "
+                           "topic; the simulator writes the landed flag on a topic of its own")
+        topic, role = _land_topic(record, lc, land, ros_version)
+        extra.append(topic)
+        roles["landed"] = role
     return Layout(rec, tuple(skip), extra, roles)
 
 
@@ -344,6 +445,8 @@ def _messages(t: _Topic, msgtype: str, start: float):
                 doc["timestamp_sample"] = int(stamps[i])
         elif msgtype not in ("geometry_msgs/msg/Twist", "std_msgs/msg/Float64MultiArray"):
             doc["header"] = {"stamp": float(t.stamp[i]), "frame_id": "world"}
+        for name, values in t.defaults.items():
+            doc[name] = float(values[i])
         for f in t.fields:
             v = f.values[i]
             _set(doc, f.path, [float(x) for x in v] if np.ndim(v) else float(v))

@@ -1,4 +1,4 @@
-"""Truth dynamics of one horizontal axis of the AR.Drone 2.0, in the heading frame.
+"""Truth dynamics of the AR.Drone 2.0's horizontal motion: per heading axis, and in the world frame.
 
 The paper's continuous model (1) (x, v, φ with φ̇ = −C(φ − φ^r), m v̇ = Fφ + f)
 made physical. Per axis, with the tilt φ signed so that φ > 0 accelerates
@@ -14,6 +14,22 @@ the firmware's auto-hover, which brakes on its own optical-flow velocity:
 φ_r = clip(−k_h v, −G, G). The step integrator is classical fourth-order
 Runge–Kutta with φ_r's mode, U and f_gust held over the step (they change only
 at integration-step boundaries in :mod:`tbmpc_cli.sim.flight`).
+
+**The world frame** (:func:`world_rk4_step`, what a flight integrates). The vehicle yaws with a
+prescribed ψ(t); its body tilts φ = (φ_f, φ_l) (pitch forward, roll left: the per-axis tilts of
+the heading frame of ψ(t)) follow the body set-points U = (U_f, U_l) by the loop above, per body
+axis; the horizontal acceleration is the world-frame rotation by ψ of the per-axis thrust and
+drag, with the drag on the body velocity v_b = R₂(−ψ) v (rotor drag acts along the body axes)::
+
+    φ̇_i = sat_ω(−C (φ_i + b_i − r_i)),   r_i = φ_r(U_i, v_b,i)  (or ṙ_i = (φ_r − r_i)/T_l with a lag)
+    v̇ = R₂(ψ) (g tan φ − d₁ v_b − d₂ v_b|v_b|) + f_gust + f_wind,   ṗ = v
+
+b is a tilt bias (the attitude the loop holds and the log shows is φ + b: an IMU misalignment),
+T_l an optional first-order lag of the set-point (``attitude_lag``: the loop then responds in
+second order, like PX4's attitude-over-rate loops). At a constant ψ, with b = 0 and no lag,
+each heading axis R₂(−ψ)·(p, v) obeys exactly the per-axis model above with the gust R₂(−ψ) f
+(and at ψ = 0 the arithmetic is the per-axis one, operation for operation). ψ changes within a
+step: RK4's stages use ψ at t, t + Δt/2 and t + Δt.
 
 The linearisation about hover (tan φ ≈ φ, the quadratic drag vanishes at
 v = 0) is the paper's (1): A_c = [[0, 1, 0], [0, −d₁, g], [0, 0, −C]],
@@ -46,6 +62,7 @@ class AxisParams:
     d1: float  #: linear drag [1/s]
     d2: float  #: quadratic drag [1/m]
     k_h: float  #: auto-hover braking gain [rad per m/s]
+    lag: float = 0.0  #: T_l: first-order lag of the tilt set-point [s] (0: none)
 
     @classmethod
     def from_config(cls, sim: SimulateConfig) -> "AxisParams":
@@ -57,6 +74,7 @@ class AxisParams:
             d1=sim.drag_linear,
             d2=sim.drag_quadratic,
             k_h=sim.hover_gain,
+            lag=sim.attitude_lag,
         )
 
 
@@ -92,6 +110,51 @@ def rk4_step(
     )
 
 
+#: the state of :func:`world_rk4_step`: world x, y, v_x, v_y, body tilts φ_f, φ_l, lagged set-points r_f, r_l
+WorldState = tuple[float, float, float, float, float, float, float, float]
+
+
+def world_derivative(
+    p: AxisParams, bf: float, bl: float, c: float, s: float, st: WorldState, uf: float, ul: float, hover: bool,
+    fx: float, fy: float,
+) -> WorldState:
+    """Time derivative of the world-frame state ``st`` at cos ψ = c, sin ψ = s (module docstring)."""
+    _, _, vx, vy, tf, tl, rf, rl = st
+    vf = c * vx + s * vy
+    vl = c * vy - s * vx
+    if p.lag > 0:
+        drf = (tilt_reference(p, uf, hover, vf) - rf) / p.lag
+        drl = (tilt_reference(p, ul, hover, vl) - rl) / p.lag
+        ref_f, ref_l = rf, rl
+    else:
+        drf = drl = 0.0
+        ref_f, ref_l = tilt_reference(p, uf, hover, vf), tilt_reference(p, ul, hover, vl)
+    wf = -p.C * ((tf + bf) - ref_f)
+    wf = max(-p.omega_max, min(p.omega_max, wf))
+    wl = -p.C * ((tl + bl) - ref_l)
+    wl = max(-p.omega_max, min(p.omega_max, wl))
+    af = p.g * math.tan(tf) - p.d1 * vf - p.d2 * vf * abs(vf)
+    al = p.g * math.tan(tl) - p.d1 * vl - p.d2 * vl * abs(vl)
+    return vx, vy, c * af - s * al + fx, s * af + c * al + fy, wf, wl, drf, drl
+
+
+def world_rk4_step(
+    p: AxisParams, bias: tuple[float, float], cs: tuple[tuple[float, float], tuple[float, float], tuple[float, float]],
+    st: WorldState, uf: float, ul: float, hover: bool, fx: float, fy: float, dt: float,
+) -> WorldState:
+    """One classical RK4 step of the world-frame model; ``cs`` = (cos ψ, sin ψ) at t, t + Δt/2, t + Δt,
+    U, the hover mode and the disturbance (fx, fy) held."""
+    bf, bl = bias
+    (c0, s0), (ch, sh), (c1, s1) = cs
+    h = 0.5 * dt
+    k1 = world_derivative(p, bf, bl, c0, s0, st, uf, ul, hover, fx, fy)
+    k2 = world_derivative(p, bf, bl, ch, sh, tuple(a + h * b for a, b in zip(st, k1)), uf, ul, hover, fx, fy)  # type: ignore[arg-type]
+    k3 = world_derivative(p, bf, bl, ch, sh, tuple(a + h * b for a, b in zip(st, k2)), uf, ul, hover, fx, fy)  # type: ignore[arg-type]
+    k4 = world_derivative(p, bf, bl, c1, s1, tuple(a + dt * b for a, b in zip(st, k3)), uf, ul, hover, fx, fy)  # type: ignore[arg-type]
+    w = dt / 6.0
+    return tuple(a + w * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(st, k1, k2, k3, k4))  # type: ignore[return-value]
+
+
 def steady_tilt(p: AxisParams, u: float) -> float:
     """Steady-state tilt for a constant U (no hover): G·clip(U, −1, 1)."""
     return tilt_reference(p, u, False, 0.0)
@@ -108,7 +171,11 @@ def terminal_velocity(p: AxisParams, phi: float, f: float = 0.0) -> float:
 
 
 def continuous_linearization(p: AxisParams) -> tuple[np.ndarray, np.ndarray]:
-    """A_c (3×3), B_c (3×1) of the paper's (1) about hover (v = 0, φ = 0)."""
+    """A_c (3×3), B_c (3×1) of the paper's (1) about hover (v = 0, φ = 0); with a set-point lag
+    T_l > 0 the lagged set-point r is a fourth state (ṙ = (G U − r)/T_l, φ̇ = −C (φ − r))."""
+    if p.lag > 0:
+        Ac = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, -p.d1, p.g, 0.0], [0.0, 0.0, -p.C, p.C], [0.0, 0.0, 0.0, -1.0 / p.lag]])
+        return Ac, np.array([[0.0], [0.0], [0.0], [p.G / p.lag]])
     Ac = np.array([[0.0, 1.0, 0.0], [0.0, -p.d1, p.g], [0.0, 0.0, -p.C]])
     Bc = np.array([[0.0], [0.0], [p.C * p.G]])
     return Ac, Bc

@@ -14,7 +14,8 @@ from tbmpc_cli.sim.policy import Policy
 
 
 def flight_summary(record: FlightRecord, constraints: Optional[Any] = None) -> dict[str, Any]:
-    """Figures of a simulated flight from its truth (heading frame) and streams."""
+    """Figures of a simulated flight from its truth (control frame) and streams; the yaw range and the
+    phase times (ROS time) when the record has them (a :class:`~tbmpc_cli.sim.flight.SimulatedFlight`)."""
     T = record.truth.data
     cmd = record.cmd.data
     frames = len(record.truth.stamp)
@@ -25,7 +26,16 @@ def flight_summary(record: FlightRecord, constraints: Optional[Any] = None) -> d
         "command_messages": int(len(cmd)),
         "hover_commands": int(np.count_nonzero(np.all(cmd == 0.0, axis=1))),
         "yaw": float(record.yaw),
+        "control_yaw": float(record.metadata.get("control_yaw", "0.0")),
     }
+    world = getattr(record, "world", None)
+    if world is not None:
+        psi = world.data[:, 6]
+        summary["yaw_range"] = [float(psi.min()), float(psi.max())]
+    for key in ("takeoff_time", "landing_time"):
+        if key in record.metadata:
+            summary[key] = float(record.metadata[key])
+            summary["start_time"] = float(record.truth.stamp[0])
     for i, axis in enumerate(("x", "y")):
         summary[f"position_{axis}"] = [float(T[:, 3 * i].min()), float(T[:, 3 * i].max())]
     summary["max_speed"] = float(np.abs(T[:, [1, 4]]).max())
@@ -40,7 +50,8 @@ def flight_summary(record: FlightRecord, constraints: Optional[Any] = None) -> d
 def flight_settings(cfg: Config) -> FlightSettings:
     """What a simulated flight takes from the config (:class:`tbmpc_cli.sim.flight.FlightSettings`)."""
     return FlightSettings(sim=cfg.simulate, tau=cfg.tau, K=tuple(cfg.controller.K), config=cfg.path or "<config>",
-                          config_sha256=cfg.section_digest("tau", "controller", "simulate"))
+                          config_sha256=cfg.section_digest("tau", "controller", "simulate"),
+                          control_yaw=float(getattr(cfg.log, "control_yaw", 0.0)))
 
 
 def tube_policy(controller: str | Path) -> Policy:
