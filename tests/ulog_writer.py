@@ -22,6 +22,11 @@ What is written, in the order the format prescribes:
 
 Every message is ``u16 msg_size, u8 msg_type, payload``. The file appears atomically
 (written beside it, then renamed).
+
+For crafted (hostile) files: ``version`` sets the header's version byte; ``formats`` adds ``F``
+messages of any text after the topics' own (``"t0:t1 a;t1 b;"``), and ``logged`` adds an ``A``
+message for each of those format names (msg_ids after the topics', no data); :func:`messages`
+lists the framing of a file's bytes (offset, payload size, type) so a test can damage one field.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ from __future__ import annotations
 import os
 import struct
 from pathlib import Path
-from typing import Mapping, Optional, Union
+from typing import Mapping, Optional, Sequence, Union
 
 import numpy as np
 
@@ -44,7 +49,8 @@ _TYPES = {
 Value = Union[str, int, float]
 
 
-def _msg(kind: str, payload: bytes) -> bytes:
+def message(kind: str, payload: bytes) -> bytes:
+    """One ULog message: ``u16 size, u8 type, payload``."""
     if len(payload) > 0xFFFF:
         raise ValueError(f"ULog message '{kind}' of {len(payload)} bytes is longer than 65535")
     return struct.pack("<HB", len(payload), ord(kind)) + payload
@@ -60,7 +66,7 @@ def _info(key: str, value: Value) -> bytes:
         typed, raw = f"int32_t {key}".encode(), struct.pack("<i", int(value))
     else:
         typed, raw = f"double {key}".encode(), struct.pack("<d", float(value))
-    return _msg("I", bytes([len(typed)]) + typed + raw)
+    return message("I", bytes([len(typed)]) + typed + raw)
 
 
 def _columns(name: str, fields: Mapping[str, np.ndarray]) -> tuple[list[tuple[str, str, int]], np.ndarray, int]:
@@ -86,36 +92,56 @@ def _columns(name: str, fields: Mapping[str, np.ndarray]) -> tuple[list[tuple[st
 
 
 def ulog_bytes(topics: Mapping[str, Mapping[str, np.ndarray]], *, start_us: Optional[int] = None,
-               info: Optional[Mapping[str, Value]] = None) -> bytes:
+               info: Optional[Mapping[str, Value]] = None, version: int = 1, formats: Sequence[str] = (),
+               logged: Sequence[str] = ()) -> bytes:
     """The ULog file holding ``topics`` (see the module docstring), as bytes."""
     packed = {name: _columns(name, fields) for name, fields in topics.items()}
     first = [int(np.asarray(t["timestamp"])[0]) for t in topics.values() if len(np.asarray(t["timestamp"]))]
     start = int(start_us if start_us is not None else (min(first) if first else 0))
-    out = bytearray(MAGIC + b"\x01" + struct.pack("<Q", start))
-    out += _msg("B", bytes(8) + bytes(8) + struct.pack("<QQQ", 0, 0, 0))
+    out = bytearray(MAGIC + bytes([version]) + struct.pack("<Q", start))
+    out += message("B", bytes(8) + bytes(8) + struct.pack("<QQQ", 0, 0, 0))
     for k, v in {"sys_name": "tbmpc test ULog writer", **dict(info or {})}.items():
         out += _info(k, v)
     for name, (entries, _, _) in packed.items():
         fmt = "".join(f"{ty}{f'[{k}]' if k else ''} {f};" for ty, f, k in entries)
-        out += _msg("F", f"{name}:{fmt}".encode())
+        out += message("F", f"{name}:{fmt}".encode())
+    for text in formats:
+        out += message("F", text.encode())
     msgs: list[tuple[int, int, int, bytes]] = []
     for msg_id, (name, (_, rows, n)) in enumerate(packed.items()):
-        out += _msg("A", struct.pack("<BH", 0, msg_id) + name.encode())
+        out += message("A", struct.pack("<BH", 0, msg_id) + name.encode())
         ts = np.asarray(topics[name]["timestamp"]).astype(np.uint64)
         head = struct.pack("<H", msg_id)
         msgs.extend((int(ts[i]), msg_id, i, head + rows[i].tobytes()) for i in range(n))
+    for i, name in enumerate(logged):
+        out += message("A", struct.pack("<BH", 0, len(packed) + i) + name.encode())
     msgs.sort(key=lambda m: (m[0], m[1], m[2]))
-    out += b"".join(_msg("D", m[3]) for m in msgs)
+    out += b"".join(message("D", m[3]) for m in msgs)
     return bytes(out)
 
 
+def messages(data: bytes) -> list[tuple[int, int, str]]:
+    """The framing of a ULog file's bytes: (offset, payload size, type letter) of each message after the
+    16-byte header, up to the first message that runs past the end."""
+    out, pos = [], 16
+    while pos + 3 <= len(data):
+        size, kind = struct.unpack_from("<HB", data, pos)
+        if pos + 3 + size > len(data):
+            break
+        out.append((pos, size, chr(kind)))
+        pos += 3 + size
+    return out
+
+
 def write_ulog(path: Union[str, Path], topics: Mapping[str, Mapping[str, np.ndarray]], *,
-               start_us: Optional[int] = None, info: Optional[Mapping[str, Value]] = None) -> Path:
+               start_us: Optional[int] = None, info: Optional[Mapping[str, Value]] = None, version: int = 1,
+               formats: Sequence[str] = (), logged: Sequence[str] = ()) -> Path:
     """Write ``topics`` as a ULog file at ``path`` (atomically); returns the path."""
     p = Path(path)
     tmp = p.with_name(f".{p.name}.tmp{os.getpid()}")
     try:
-        tmp.write_bytes(ulog_bytes(topics, start_us=start_us, info=info))
+        tmp.write_bytes(ulog_bytes(topics, start_us=start_us, info=info, version=version, formats=formats,
+                                   logged=logged))
         tmp.replace(p)
     finally:
         tmp.unlink(missing_ok=True)

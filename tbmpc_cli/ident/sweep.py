@@ -50,7 +50,7 @@ from __future__ import annotations
 import math
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
@@ -325,6 +325,51 @@ def widening_remedy(cell: SweepCell, A: np.ndarray, B: np.ndarray, cloud: np.nda
     assert cell.violation is not None
     return SweepRemedy(alpha=cell.alpha, beta=cell.beta, violation=cell.violation, failing=failing,
                        widenings=tuple(widenings), constraints=cons, verified=now.feasible and cons != orig, after=now)
+
+
+def constraints_with_room(cell: SweepCell, A: np.ndarray, B: np.ndarray, cloud: np.ndarray, tube: TubeSettings,
+                          hull: HullOptions, room: Sequence[float],
+                          caps: Mapping[str, float] | None = None) -> tuple[ConstraintsConfig, SweepCell]:
+    """Constraints that hold the tube of ``cell`` and leave its nominal state room to fly: every row i of
+    condition (8) (order :data:`ROW_KEYS`) gets h_i ≥ h_Z(H_i) + margin + room_i, rounded outward to three
+    significant digits of its range, and never below ``tube.constraints``; ``room`` is where the nominal
+    state must be able to go (e.g. a flight's envelope: its highest position for row 0, minus its lowest for
+    row 3, a percentile of |v|, |φ|, |U| for the others), so X̄ = X ⊖ Z holds that envelope. Z moves
+    slightly with X (ε scales with X's half-ranges), so the cell is evaluated again under the new
+    constraints and widened again while a row falls short, at most :data:`REMEDY_ROUNDS` evaluations.
+    ``caps`` bounds velocity, angle or input (a small-angle model, a fraction of a tilt limit): a need
+    above a cap is capped and the returned cell then says whether it holds. Returns (constraints, the cell
+    evaluated under them)."""
+    room_v = np.asarray(room, dtype=float)
+    caps = dict(caps or {})
+    cons, now = tube.constraints, cell
+    steps = np.array([_round_step(r) for r in row_ranges(cons)])
+    margin = tube.sets.margin
+    for _ in range(REMEDY_ROUNDS):
+        sup = now.support
+        if sup is None:
+            break
+        need = [_ceil_to(z + margin + r, float(st)) for z, r, st in zip(sup, room_v, steps)]
+        lo, hi = cons.position
+        vals = {k: getattr(cons, k) for k in ("velocity", "angle", "input")}
+        hi, lo = max(hi, need[0]), min(lo, -need[3])
+        for i, key in ((1, "velocity"), (2, "angle"), (4, "velocity"), (5, "angle"), (6, "input"), (7, "input")):
+            vals[key] = min(max(vals[key], need[i]), caps.get(key, math.inf))
+        new = replace(cons, position=(float(lo), float(hi)), **vals)
+        if new == cons and now is not cell:
+            break
+        cons = new
+        now = evaluate_cell(cell.alpha, cell.beta, A, B, cloud, replace(tube, constraints=cons), hull)
+        if now.support is not None and all(
+                z + margin + r <= b + 1e-12 for z, r, b in zip(now.support, room_v, _bounds(cons))):
+            break
+    return cons, now
+
+
+def _bounds(c: ConstraintsConfig) -> list[float]:
+    """The right-hand sides h_i of condition (8)'s rows, order :data:`ROW_KEYS`."""
+    X, U, _, _ = constraint_sets(c)
+    return [float(v) for v in np.r_[X.h, U.h]]
 
 
 @dataclass

@@ -211,7 +211,9 @@ def score_frame(raw: RawGrid, c: Candidate) -> FrameScore:
     g = on_grid(raw, c)
     tilt = np.arccos(g.cos_tilt)
     rest = (g.speed < REST_SPEED) & (np.abs(g.vz) < REST_SPEED)
-    corr = tuple(_corr(GRAVITY * np.tan(g.tilt[:, i]), g.acc[:, i]) for i in range(2))
+    # the correlation over the samples that move: a vehicle on the ground sits tilted with no acceleration
+    mv = ~rest if (~rest).sum() >= 20 else np.ones(len(rest), dtype=bool)
+    corr = tuple(_corr(GRAVITY * np.tan(g.tilt[mv, i]), g.acc[mv, i]) for i in range(2))
     fs = FrameScore(c, corr, float(np.median(tilt)), float(np.median(tilt[rest])) if rest.sum() >= 5 else None,
                     int(rest.sum()), float(np.sqrt(np.nanmean(g.vz ** 2))), float(np.sqrt(np.nanmean(g.speed ** 2))),
                     grid=g)
@@ -256,13 +258,19 @@ def lagged_corr(u: np.ndarray, tilt: np.ndarray, dt: float = GRID_DT) -> tuple[f
 
 def command_correlations(grid: Grid, fields: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]]) -> dict[str, list[FieldCorr]]:
     """Per axis ("x", "y") every candidate field's best lagged correlation with that axis' tilt,
-    strongest first. ``fields``: (topic, path) -> (times, values) of numeric command candidates."""
+    strongest first. ``fields``: (topic, path) -> (times, values) of numeric command candidates.
+    Samples at rest (horizontal and vertical speed below :data:`REST_SPEED`: on the ground, where a
+    vehicle sits tilted whatever it is commanded, or in a still hover) are left out, unless fewer than
+    20 samples move."""
     out: dict[str, list[FieldCorr]] = {"x": [], "y": []}
+    moving = (grid.speed >= REST_SPEED) | (np.abs(grid.vz) >= REST_SPEED)
+    if moving.sum() < 20:
+        moving = np.ones(len(grid.t), dtype=bool)
     for (topic, path), (t, v) in fields.items():
         if len(t) < 10 or not np.all(np.isfinite(v)) or np.ptp(v) == 0:
             continue
         j = hold_index(t, grid.t)
-        ok = j >= 0
+        ok = (j >= 0) & moving
         if ok.sum() < 20:
             continue
         u = np.where(ok, v[np.maximum(j, 0)], np.nan)

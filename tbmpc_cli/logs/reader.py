@@ -18,6 +18,11 @@ dataset (rosbags yields 0 messages for some files).
 
 Only regular files (and directories of regular files) are read: a FIFO, a device or a
 socket given as a log is refused before a byte is read (it could block forever or never end).
+
+The log's metadata (MCAP metadata records, ULog info messages) is kept for the dataset's
+provenance within bounds (:func:`bounded_metadata`): each key and value cut to
+:data:`MAX_METADATA_VALUE` characters, at most :data:`MAX_METADATA_ENTRIES` entries and
+:data:`MAX_METADATA_TOTAL` characters in all; what is cut is counted under ``metadata.omitted``.
 """
 
 from __future__ import annotations
@@ -39,7 +44,14 @@ from tbmpc_cli.logs.messages import embedded_typestore
 from tbmpc_cli.logs.ulog import MAGIC as ULOG_MAGIC, read_ulog
 
 BAG1_MAGIC = b"#ROSBAG V2.0\n"
+ULOG_FORMAT = "PX4 ULog"
 MAX_METADATA_BYTES = 4 << 20
+#: a metadata key or value longer than this (characters) is cut (:func:`bounded_metadata`)
+MAX_METADATA_VALUE = 256
+#: metadata entries kept per log
+MAX_METADATA_ENTRIES = 200
+#: characters of metadata (keys and values) kept per log
+MAX_METADATA_TOTAL = 32 << 10
 Progress = Optional[Callable[[int, int], None]]
 
 
@@ -96,7 +108,42 @@ def read_log(path: str | Path, wanted: set[str], *, recover: bool = False, progr
             raise LogError(f"{p}: not a flight log (neither MCAP, ULog nor ROS 1 bag magic bytes); "
                            "pass a .mcap, .ulg or .bag file or a ROS 2 bag directory")
     _check_counts(log, recover)
+    log.metadata = bounded_metadata(log.metadata)
     return log
+
+
+def bounded_metadata(meta: dict[str, str]) -> dict[str, str]:
+    """The metadata kept for a dataset: in order, each key and value cut to :data:`MAX_METADATA_VALUE`
+    characters (a cut value ends with ``… (N characters)``, N its full length), entries kept while there are
+    at most :data:`MAX_METADATA_ENTRIES` and :data:`MAX_METADATA_TOTAL` characters; the entries left out and
+    the characters cut are counted in ``metadata.omitted``."""
+    out: dict[str, str] = {}
+    total = dropped = cut = 0
+    for k, v in meta.items():
+        k, v = str(k), str(v)
+        if len(k) > MAX_METADATA_VALUE:
+            dropped, cut = dropped + 1, cut + len(k) + len(v)
+            continue
+        if len(v) > MAX_METADATA_VALUE:
+            keep = v[:MAX_METADATA_VALUE]
+            cut += len(v) - len(keep)
+            v = f"{keep}… ({len(v)} characters)"
+        if len(out) >= MAX_METADATA_ENTRIES or total + len(k) + len(v) > MAX_METADATA_TOTAL:
+            dropped, cut = dropped + 1, cut + len(k) + len(v)
+            continue
+        out[k] = v
+        total += len(k) + len(v)
+    if dropped or cut:
+        out["metadata.omitted"] = f"{dropped} entries left out, {cut} characters not kept"
+    return out
+
+
+def refuse_time_mode(raw: RawLog, time_mode: str) -> None:
+    """Refuse ``log.time: log`` for a PX4 ULog (LogError naming the key): a ULog has one clock, the
+    ``timestamp`` field of every message (µs since boot), and no receive times to choose instead."""
+    if raw.format == ULOG_FORMAT and time_mode == "log":
+        raise LogError(f"{raw.path}: log.time: log does not apply to a PX4 ULog: it has one clock (each message's "
+                       "timestamp field, µs since boot) and no receive times; remove log.time from the config")
 
 
 def require_regular(p: Path) -> None:
@@ -118,7 +165,7 @@ def _read_ulog(p: Path, wanted: set[str], recover: bool) -> RawLog:
     topics, data, info, warnings = read_ulog(p, wanted, recover)
     messages = {name: TopicMessages(name, topics[name], ns, [], _no_decoder, None, "ulog", cols)
                 for name, (ns, cols) in data.items()}
-    return RawLog(p, "PX4 ULog", topics, messages, "none", info, warnings)
+    return RawLog(p, ULOG_FORMAT, topics, messages, "none", info, warnings)
 
 
 def _no_decoder(raw: bytes) -> object:  # pragma: no cover - ULog topics carry columns, not payloads

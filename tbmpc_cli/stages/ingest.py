@@ -30,7 +30,7 @@ from tbmpc_cli.logs import delay as D
 from tbmpc_cli.logs.dataset import AXES, Dataset
 from tbmpc_cli.logs.errors import LogError
 from tbmpc_cli.logs.extract import extract_command, extract_fields, extract_flag, extract_pose, extract_velocity
-from tbmpc_cli.logs.reader import RawLog, read_log, require_regular
+from tbmpc_cli.logs.reader import RawLog, read_log, refuse_time_mode, require_regular
 from tbmpc_cli.logs.resample import Extracted, IngestSettings, clock_offsets, concatenate, resample
 from tbmpc_cli.logs.states import wxyz_to_xyzw
 
@@ -152,6 +152,7 @@ def _extract_one(path: Path, raw: RawLog, sha: str, cfg: Config, warn: Callable[
     roles = _roles(cfg)
     for w in raw.warnings:
         warn(w)
+    refuse_time_mode(raw, lc.time)
     for role, (topic, key) in roles.items():
         where = key if key.endswith("_topic") else f"{key}.topic"
         if topic not in raw.topics:

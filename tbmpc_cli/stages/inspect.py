@@ -59,14 +59,18 @@ import numpy as np
 import yaml
 
 from tbmpc_cli.core import paper
-from tbmpc_cli.core.config import Config
+from tbmpc_cli.core.config import Config, ConstraintsConfig
+from tbmpc_cli.ident.identify import Regression
+from tbmpc_cli.ident.sweep import TubeSettings, constraints_with_room, evaluate_cell, sweep_alpha_beta
+from tbmpc_cli.stages.inputs import hull_options
 from tbmpc_cli.core.artifacts import atomic_path, guard_outputs, out_file
 from tbmpc_cli.core.errors import ConfigError, TbmpcError
 from tbmpc_cli.logs.errors import LogError
 from tbmpc_cli.logs.extract import POSE_FIELDS
 from tbmpc_cli.logs.dataset import Dataset
 from tbmpc_cli.logs.fastdecode import decode_fixed
-from tbmpc_cli.logs.inspect_motion import (ENVELOPE_FACTOR, ENVELOPE_PERCENTILE, MIN_COMMAND_CORR, MIN_SUPPORT,
+from tbmpc_cli.logs.inspect_motion import (ENVELOPE_FACTOR, ENVELOPE_PERCENTILE, MAX_INPUT_BOUND, MAX_TILT_BOUND,
+                                           MIN_COMMAND_CORR, MIN_SUPPORT,
                                            POSITION_MARGIN_FIXED, POSITION_MARGIN_FRACTION, Envelope, FieldCorr,
                                            FrameScore, FreeFit, Motion, airborne, assign_axes, choose_frame,
                                            command_correlations, flight_envelope, free_fit, grid_around,
@@ -596,7 +600,53 @@ def fit_starter(ds: Optional[Dataset], cfg: Config, unit: str) -> Starter:
             if not lo <= bounds[key] <= hi:
                 values_grid = [lo + step * i for i in range(n)]
                 bounds[key] = round(next((v for v in values_grid if v >= value), hi), 6)
+    sized = size_for_tube(ds, axes, cfg, values, env, sweep, bounds, unit)
+    if sized is not None:
+        values, why = sized
+        for q in why:
+            origin[q] = "tube"
+        if why:
+            notes.append("no cell of the grid holds its tube in the flight's bounds: "
+                         + ", ".join(f"{q} widened to {why[q]}" for q in why))
     return Starter(values, source, unit, env, fit, sweep, kept, bounds, notes, origin)
+
+
+def size_for_tube(ds: Dataset, axes: list[str], cfg: Config, values: dict[str, Any], env: Envelope,
+                  sweep: dict[str, tuple[float, float, int]], bounds: dict[str, float],
+                  unit: str) -> Optional[tuple[dict[str, Any], dict[str, str]]]:
+    """The starter's constraints, widened where the tube needs it: the sweep of the starter's grid runs
+    under ``values``; when no cell is feasible, the closest cell (the smallest violation of condition (8))
+    gets constraints that hold its tube Z and leave the nominal state the flight's envelope
+    (:func:`tbmpc_cli.ident.sweep.constraints_with_room`: h_i ≥ h_Z(H_i) + margin + the flight's extent or
+    99th percentile), so that ``tbmpc run`` finds a controller. Returns (values, constraint -> what it
+    became) or None when the design cannot be tried (too few pairs, no excitation)."""
+    ic = cfg.identification
+    cons = ConstraintsConfig(position=tuple(values["position"]), velocity=values["velocity"], angle=values["angle"],
+                             input=values["input"])
+    tube = TubeSettings(K=tuple(cfg.controller.K), constraints=cons, sets=cfg.sets)
+    try:
+        hull = hull_options(cfg).with_folds(ds, axes)
+        grid = {k: [lo + (hi - lo) * i / (n - 1) if n > 1 else lo for i in range(n)] for k, (lo, hi, n) in sweep.items()}
+        result = sweep_alpha_beta(ds, tube, axes=axes, alphas=grid["alpha"], betas=grid["beta"], hull=hull,
+                                  trim=ic.hover_trim, velocity_input=ic.velocity_input)
+        if result.best is not None:
+            return values, {}
+        closest = result.closest
+        if closest is None:
+            return None
+        reg = Regression.from_dataset(ds, axes, trim=ic.hover_trim, velocity_input=ic.velocity_input)
+        A, B, W, _ = reg.fit_with_trim(closest.alpha, closest.beta)
+        cell = evaluate_cell(closest.alpha, closest.beta, A, B, W, tube, hull)
+    except TbmpcError:
+        return None
+    room = [env.position[1], env.percentile("velocity"), env.percentile("angle"), -env.position[0],
+            env.percentile("velocity"), env.percentile("angle"), env.percentile("input"), env.percentile("input")]
+    caps = {"angle": MAX_TILT_BOUND, **({"input": MAX_INPUT_BOUND} if UNITS[unit][1] else {})}
+    new, _ = constraints_with_room(cell, A, B, W, tube, hull, room, caps)
+    out = dict(values, position=tuple(new.position), velocity=new.velocity, angle=new.angle, input=new.input)
+    why = {q: (f"[{out[q][0]:g}, {out[q][1]:g}]" if q == "position" else f"{out[q]:g}")
+           for q in ("position", "velocity", "angle", "input") if out[q] != values[q]}
+    return out, why
 
 
 def _line(text: str, note: str = "") -> str:
@@ -631,7 +681,9 @@ def render_constraints_yaml(st: Starter, control_yaw: float) -> str:
     notes = []
     for q in ("position", "velocity", "angle", "input"):
         origin = st.origin.get(q, "log")
-        notes.append(f"[{units[q]}] " + {"log": derived[q], "paper": f"the paper's; {seen[q]}",
+        tube = (f"what the tube Z of the grid's closest cell needs plus the flight's room ({derived[q]} is too "
+                "tight for every cell)")
+        notes.append(f"[{units[q]}] " + {"log": derived[q], "paper": f"the paper's; {seen[q]}", "tube": tube,
                                          "widened": f"the paper's widened to {derived[q]}"}[origin])
     return "\n".join([_line("constraints:", head), how] + [_line(t, n) for t, n in zip(text, notes)]) + "\n"
 
