@@ -55,13 +55,16 @@ sets:
   epsilon: 1.0e-4         # mRPI outer approximation accuracy (inf-norm, scaled states)
 
 # simulate: (optional) the flight simulator of `tbmpc simulate`; every key has a
-# physically argued default (tbmpc_cli/config.py: SimulateConfig), e.g.
+# physically argued default (tbmpc_cli/core/config.py: SimulateConfig), e.g.
 #   euler_angle_max: 0.52   # G: tilt per unit U [rad] (firmware maximum)
 #   tilt_bandwidth: 2.0     # C: attitude loop [1/s]
 #   drag_linear: 0.6        # d1 [1/s];  drag_quadratic: 0.1  # d2 [1/m]
 #   gust_sigma: 0.03        # clipped Ornstein-Uhlenbeck gusts [m/s^2] (gust_max: 0.09, gust_time: 1.5)
 #   delay: [0.02, 0.08]     # WiFi command delay [s]
 #   mocap_rate: 120.0       # mocap_noise: 0.0001 m, mocap_angle_noise: 0.0007 rad, mocap_drop: 0.01
-#   yaw: 0.0                # constant heading [rad] (tbmpc simulate --yaw)
+#   yaw: 0.0                # initial heading [rad] (tbmpc simulate --yaw)
+#   real-flight traps, all off by default (README: simulate:): yaw_rate / yaw_period / yaw_turns (yaw
+#   while moving), ground: {enabled, before, after, tilt} (tilted on the ground, takeoff, landing),
+#   height_drift (EKF), altitude_steps (mid-flight climbs), tilt_bias (hover trim), wind, attitude_lag
 #   waypoints: [[0, 0], [0.3, 0.1], ...]   # identification schedule (waypoint_hold: 5 s)
 #   excitation: 0.02        # random binary excitation on U

@@ -200,7 +200,8 @@ class LogConfig:
     max_yaw_rate: float = 1.5
     #: half-width (s) of the local quadratic fit of the yaw that gives each sample's heading and yaw rate
     heading_smoothing: float = 0.5
-    #: "header": header stamps where a message has one, else log time; "log": log time always
+    #: "header": header stamps where a message has one, else log time; "log": log time always (a PX4 ULog
+    #: has one clock, each message's timestamp: "log" is refused for it)
     time: Literal["header", "log"] = "header"
     #: a gap in any required stream longer than this (s) starts a new segment
     gap: float = 0.25
@@ -263,12 +264,19 @@ class ControllerConfig:
     qp_margin: float = 1.0e-5
 
     def _check(self, where: str) -> None:
+        # the one statement of these bounds, also applied to every sets.json and controller.json loaded
+        from tbmpc_cli.core.limits import OFFSET_WEIGHT, SOLVER_BOUNDS, SOLVER_CONFIG_KEYS, WEIGHT
+
         _require(self.N >= 1, f"{where}.N", "the horizon must be >= 1")
         _require(all(q > 0 for q in self.Q), f"{where}.Q", "diagonal weights must be > 0")
         _require(self.R > 0, f"{where}.R", "must be > 0")
         _require(self.T > 0, f"{where}.T", "the offset weight must be > 0")
-        for key, ok, msg in QP_SETTINGS.values():
-            _require(ok(getattr(self, key)), f"{where}.{key}", msg)
+        for key, values, bound in (("Q", self.Q, WEIGHT), ("R", (self.R,), WEIGHT), ("T", (self.T,), OFFSET_WEIGHT)):
+            bad = [p for p in map(bound.problem, values) if p]
+            _require(not bad, f"{where}.{key}", bad[0] if bad else "")
+        for name, key in SOLVER_CONFIG_KEYS.items():
+            bad = SOLVER_BOUNDS[name].problem(getattr(self, key))
+            _require(bad is None, f"{where}.{key}", str(bad))
 
 
 @dataclass(frozen=True)
@@ -352,12 +360,16 @@ class SetsConfig:
     lambda_t: float = 0.99
 
     def _check(self, where: str) -> None:
-        _require(0 < self.epsilon < 1, f"{where}.epsilon", "must be in (0, 1)")
+        # the one statement of these bounds, also applied to every sets.json and controller.json loaded
+        from tbmpc_cli.core.limits import EPSILON, LAMBDA_T
+
+        _require(EPSILON.holds(self.epsilon), f"{where}.epsilon", f"must be {EPSILON.text()}")
         _require(self.directions >= 0, f"{where}.directions", "must be >= 0")
         _require(self.margin >= 0, f"{where}.margin", "must be >= 0")
         _require(self.max_s >= 1, f"{where}.max_s", "must be >= 1")
         _require(self.moas_max_iter >= 1, f"{where}.moas_max_iter", "must be >= 1")
-        _require(0 < self.lambda_t < 1, f"{where}.lambda_t", "must be in (0, 1) (Ω_t is finitely determined only then)")
+        _require(LAMBDA_T.holds(self.lambda_t), f"{where}.lambda_t",
+                 f"must be {LAMBDA_T.text()} (Ω_t is finitely determined only then)")
 
 
 @dataclass(frozen=True)
@@ -739,25 +751,28 @@ def check_name(name: str) -> None:
 
 
 def check_limits(cfg: Config) -> None:
-    """The bounds above on the values that size a computation; each message names its bound."""
+    """The bounds of :mod:`tbmpc_cli.core.limits` on the values that size a computation (the loaders of
+    sets.json and controller.json apply the same ones); each message names its bound."""
+    from tbmpc_cli.core import limits as lim  # the one statement of the bounds
+
     check_name(cfg.name)
-    _require(cfg.tau >= MIN_TAU, "tau", f"{cfg.tau:g} s is below the smallest sampling period {MIN_TAU:g} s "
+    _require(cfg.tau >= lim.MIN_TAU, "tau", f"{cfg.tau:g} s is below the smallest sampling period {lim.MIN_TAU:g} s "
              "(MIN_TAU); the model and controller run at the mocap rate or slower")
-    _require(cfg.controller.N <= MAX_HORIZON, "controller.N", f"{cfg.controller.N} is above the longest horizon "
-             f"{MAX_HORIZON} (MAX_HORIZON); the paper uses 30")
+    _require(cfg.controller.N <= lim.MAX_HORIZON, "controller.N", f"{cfg.controller.N} is above the longest horizon "
+             f"{lim.MAX_HORIZON} (MAX_HORIZON); the paper uses 30")
     sweep = cfg.identification.sweep
     for key in ("alpha", "beta"):
         n = getattr(sweep, key)[2]
-        _require(n <= MAX_SWEEP_COUNT, f"identification.sweep.{key}", f"a count of {n} is above "
-                 f"{MAX_SWEEP_COUNT} values per axis (MAX_SWEEP_COUNT)")
+        _require(n <= lim.MAX_SWEEP_COUNT, f"identification.sweep.{key}", f"a count of {n} is above "
+                 f"{lim.MAX_SWEEP_COUNT} values per axis (MAX_SWEEP_COUNT)")
     cells = sweep.alpha[2] * sweep.beta[2]
-    _require(cells <= MAX_SWEEP_CELLS, "identification.sweep", f"{cells} cells are above {MAX_SWEEP_CELLS} "
+    _require(cells <= lim.MAX_SWEEP_CELLS, "identification.sweep", f"{cells} cells are above {lim.MAX_SWEEP_CELLS} "
              "(MAX_SWEEP_CELLS)")
-    _require(cfg.sets.directions <= MAX_DIRECTIONS, "sets.directions", f"{cfg.sets.directions} is above "
-             f"{MAX_DIRECTIONS} (MAX_DIRECTIONS)")
-    _require(cfg.sets.max_s <= MAX_MRPI_S, "sets.max_s", f"{cfg.sets.max_s} is above {MAX_MRPI_S} (MAX_MRPI_S)")
-    _require(cfg.sets.moas_max_iter <= MAX_MOAS_ITER, "sets.moas_max_iter",
-             f"{cfg.sets.moas_max_iter} is above {MAX_MOAS_ITER} (MAX_MOAS_ITER)")
+    _require(cfg.sets.directions <= lim.MAX_DIRECTIONS, "sets.directions", f"{cfg.sets.directions} is above "
+             f"{lim.MAX_DIRECTIONS} (MAX_DIRECTIONS)")
+    _require(cfg.sets.max_s <= lim.MAX_MRPI_S, "sets.max_s", f"{cfg.sets.max_s} is above {lim.MAX_MRPI_S} (MAX_MRPI_S)")
+    _require(cfg.sets.moas_max_iter <= lim.MAX_MOAS_ITER, "sets.moas_max_iter",
+             f"{cfg.sets.moas_max_iter} is above {lim.MAX_MOAS_ITER} (MAX_MOAS_ITER)")
 
 
 def check_grid_length(span: float, tau: float, where: str) -> None:

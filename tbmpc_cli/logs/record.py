@@ -2,11 +2,11 @@
 
 This is the data type where ``tbmpc_cli.sim`` (physics) and ``tbmpc_cli.logs``
 (file formats) meet. Times are float seconds on one clock (ROS time, e.g.
-starting near 1.7e9). Frames: world is z-up (REP-103: x forward, y left); the
-heading frame is the world rotated by the constant yaw ψ:
-``x_h = cos ψ x + sin ψ y``, ``y_h = −sin ψ x + cos ψ y``. Per axis the tilt state
-is signed so that a positive tilt accelerates along the positive heading axis
-(x uses pitch, y uses minus roll, docs/design.md §5).
+starting near 1.7e9). Frames: world is z-up (REP-103); the control frame is the
+world rotated by the fixed control yaw ψ_c (tbmpc_cli.core.frames):
+``x_c = cos ψ_c x + sin ψ_c y``, ``y_c = −sin ψ_c x + cos ψ_c y``. Per axis the tilt state
+is that of the thrust axis in the control frame, signed so that a positive tilt accelerates
+along the positive control axis (docs/design.md §3).
 """
 
 from __future__ import annotations
@@ -44,14 +44,15 @@ class FlightRecord:
       quaternion x, y, z, w — written as geometry_msgs/PoseStamped;
     * ``cmd``: commands, data (m, 6) = linear x, y, z, angular x, y, z —
       geometry_msgs/Twist (no header: only ``log_time`` is written);
-    * ``truth``: the simulator's true state in the heading frame, data (p, 6) =
+    * ``truth``: the simulator's true state in the control frame, data (p, 6) =
       [x, v_x, tilt_x, y, v_y, tilt_y] — std_msgs/Float64MultiArray, for tests;
     * ``reference`` (optional): the waypoint, data (q, 3) — geometry_msgs/PointStamped in
-      ``reference_frame``: ``"heading"`` (x, y per heading axis, exactly what the controller
-      tracked; the default of tbmpc's flights) or the world frame (``frame_id``);
+      ``reference_frame``: ``"control"`` (x, y per control axis, exactly what the controller
+      tracked; tbmpc's flights), ``"heading"`` (earlier releases' constant-yaw flights) or the
+      world frame (``frame_id``);
     * ``nominal`` (optional): data (r, 8) = X̄ of x (3), X̄ of y (3), Ū of x, Ū of y —
       std_msgs/Float64MultiArray (docs/design.md §2);
-    * ``yaw``: the constant heading ψ (rad) the flight was flown at.
+    * ``yaw``: the initial heading ψ₀ (rad) of the flight.
     """
 
     pose: TimedArray
@@ -61,8 +62,8 @@ class FlightRecord:
     nominal: Optional[TimedArray] = None
     yaw: float = 0.0
     frame_id: str = "world"
-    #: header.frame_id of /tbmpc/reference: "heading", or frame_id for world coordinates
-    reference_frame: str = "heading"
+    #: header.frame_id of /tbmpc/reference: "control", "heading" (earlier releases), or frame_id for world coordinates
+    reference_frame: str = "control"
     topics: dict[str, str] = field(
         default_factory=lambda: {
             "pose": "/vrpn_client_node/ardrone/pose",
