@@ -6,7 +6,9 @@ process into a temporary folder; tests copy what they need from it before they
 damage anything. The other helpers invoke the CLI in-process and check the
 contract of docs/design.md §2 for a failed command: the exit code, exactly one
 ``error:`` line on stderr naming the file/key, no traceback, the artifact at
-``--out`` byte-identical, no ``.NAME.*.tmp`` left behind.
+``--out`` byte-identical, no ``.NAME.*.tmp`` left behind. :func:`resign` edits a JSON
+artifact and recomputes its checksum, as anyone can (docs/design.md §2): what the
+loaders' re-verification must then catch.
 """
 
 from __future__ import annotations
@@ -14,10 +16,11 @@ from __future__ import annotations
 import atexit
 import functools
 import hashlib
+import json
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import yaml
 from typer.testing import CliRunner, Result
@@ -102,3 +105,21 @@ def assert_untouched(out: Path, before: bytes) -> None:
     """``out`` still holds exactly ``before`` and no temporary file is left beside it."""
     assert out.read_bytes() == before, f"{out} was changed by a failed command"
     assert not temp_leftovers(out.parent), temp_leftovers(out.parent)
+
+
+def canonical_checksum(doc: dict[str, Any]) -> str:
+    """The checksum rule of docs/design.md §2, derived independently: sha256 of the sorted, compact JSON
+    of the document without its ``checksum``."""
+    body = {k: v for k, v in doc.items() if k != "checksum"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()).hexdigest()
+
+
+def resign(src: Path, edit: Callable[[dict[str, Any]], Any], out: Path | None = None) -> Path:
+    """The JSON artifact ``src`` with ``edit`` applied to its document (in place) and its checksum
+    recomputed, written to ``out`` (default: over ``src``); returns the path written."""
+    doc = json.loads(Path(src).read_text())
+    edit(doc)
+    doc["checksum"] = canonical_checksum(doc)
+    target = Path(out) if out is not None else Path(src)
+    target.write_text(json.dumps(doc, indent=1))
+    return target

@@ -12,7 +12,6 @@ temporary file beside it.
 
 from __future__ import annotations
 
-import hashlib
 import re
 import json
 import shutil
@@ -28,6 +27,7 @@ from robustness_helpers import (
     LOGS,
     assert_untouched,
     assert_user_error,
+    canonical_checksum,
     digest_tree,
     invoke,
     pristine_build,
@@ -116,11 +116,7 @@ def stage(tmp: Path, consumer: Consumer) -> Path:
 # --------------------------------------------------------------------------- tampering (JSON)
 
 
-def _canonical_checksum(doc: dict[str, Any]) -> str:
-    """The checksum rule of docs/design.md §2, derived independently: sha256 of the sorted, compact JSON
-    of the document without its ``checksum``."""
-    body = {k: v for k, v in doc.items() if k != "checksum"}
-    return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()).hexdigest()
+_canonical_checksum = canonical_checksum
 
 
 def _set(doc: Any, path: tuple, new: Any) -> None:

@@ -27,35 +27,12 @@ from typing import Any, Callable, Literal, Optional, Union
 import yaml
 
 from tbmpc_cli.core.errors import ConfigError
+# the limits on the values that size a computation live in one place, which the loaders of sets.json and
+# controller.json apply too (re-exported here for the modules that name them)
+from tbmpc_cli.core.limits import (MAX_DIRECTIONS, MAX_GRID_SAMPLES, MAX_HORIZON, MAX_MOAS_ITER,  # noqa: F401
+                                   MAX_MRPI_S, MAX_SWEEP_CELLS, MAX_SWEEP_COUNT, MIN_TAU)
 
 MAX_CONFIG_BYTES = 1 << 20
-
-# Limits on the values that size a computation (checked by :func:`check_limits` when a config is
-# loaded, so that a typo fails at once with the bound named instead of exhausting memory later).
-#: smallest sampling period [s]: 1 kHz, beyond any motion-capture rate the pipeline reads
-MIN_TAU = 1.0e-3
-#: longest horizon controller.N [steps]: the condensed QP holds N² entries per axis
-MAX_HORIZON = 500
-#: most values per axis of the α/β sweep grid, and most cells of the whole grid
-MAX_SWEEP_COUNT = 200
-MAX_SWEEP_CELLS = 10_000
-#: most directions of Z's outer polytope (sets.directions)
-MAX_DIRECTIONS = 5_000
-#: caps on sets.max_s (Algorithm 1) and sets.moas_max_iter
-MAX_MRPI_S = 100_000
-MAX_MOAS_ITER = 10_000
-#: most grid samples of one log: its duration / tau (2e6 is 27 h at tau = 0.05 s, ~200 MB of arrays)
-MAX_GRID_SAMPLES = 2_000_000
-#: the online QP's settings the config gives (controller.qp_*), by their name in controller.json's
-#: ``solver`` (:class:`tbmpc_cli.core.design.SolverSettings`): config key, rule, message. The one
-#: statement of these bounds, checked on the config and on every controller.json loaded.
-QP_SETTINGS: dict[str, tuple[str, Callable[[float], bool], str]] = {
-    "eps": ("qp_eps", lambda v: 0 < v < 1e-2, "must be in (0, 0.01)"),
-    "max_iter": ("qp_max_iter", lambda v: v >= 1, "must be >= 1"),
-    "time_limit": ("qp_time_limit", lambda v: v >= 0, "must be >= 0 (0 disables it)"),
-    "margin": ("qp_margin", lambda v: 0 <= v < 1e-2, "must be in [0, 0.01)"),
-}
-
 
 # --------------------------------------------------------------------------- sections
 

@@ -110,12 +110,20 @@ def design_for_config(design: TubeDesign, cfg: Config, where: str = "sets.json")
                 f"{where}: was designed with {key} = {np.asarray(found).ravel().tolist()} but {cfg_name} "
                 f"key 'controller.{key}' is {np.asarray(want, dtype=float).ravel().tolist()}; rerun tbmpc sets with this config"
             )
+    require_config_constraints(design, cfg, where)
+    return controller_design(design, c, tuple(cfg.axes), where)
+
+
+def require_config_constraints(design: TubeDesign, cfg: Config, where: str) -> None:
+    """Refuse (``ControllerError``, exit 2) a design whose X, U are not the config's ``constraints``, by
+    support values of the config's box rows (a consistent, re-signed file for other constraints is what
+    no re-verification of the file alone can catch)."""
     X_cfg, U_cfg, _, _ = constraint_sets(cfg.constraints)
     if not (_same(design.X.support(X_cfg.H), X_cfg.h) and _same(design.U.support(U_cfg.H), U_cfg.h)):
         raise ControllerError(
-            f"{where}: its constraint sets X, U differ from {cfg_name} key 'constraints'; rerun tbmpc sets with this config"
+            f"{where}: keys 'X', 'U' (its constraint sets) differ from {cfg.path or 'config'} key 'constraints'; "
+            "rerun tbmpc sets and tbmpc export with this config, or replay with the config it was made with"
         )
-    return controller_design(design, c, tuple(cfg.axes), where)
 
 
 @dataclass

@@ -40,7 +40,7 @@ import numpy as np
 from tbmpc_cli.core.artifacts import Artifact, load_json_artifact, write_json_artifact
 from tbmpc_cli.core.config import Config
 from tbmpc_cli.core.design import TubeDesign
-from tbmpc_cli.stages.export import load_controller
+from tbmpc_cli.stages.export import load_controller, require_config_constraints
 from tbmpc_cli.stages.hull import stated_coverage
 from tbmpc_cli.logs import flags as F
 from tbmpc_cli.logs.dataset import Dataset
@@ -253,6 +253,7 @@ def run_replay(
     art = load_controller(controller)
     if abs(art.tau - cfg.tau) > 1e-12:
         raise ReplayError(f"{controller}: tau {art.tau:g} s differs from the config's tau {cfg.tau:g} s")
+    require_config_constraints(art, cfg, str(controller))
     # one read of the log for the dataset and for the logged nominal trajectory and waypoints
     done = (lambda read, total: progress(read / total if total else 1.0)) if progress is not None else None
     raw, sha = read_hashed(log, configured_topics(cfg) | {NOMINAL_TOPIC, REFERENCE_TOPIC}, progress=done)

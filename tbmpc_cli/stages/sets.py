@@ -28,7 +28,7 @@ OLD_SCHEMAS = {"tbmpc.sets/1": "before the tracking law's terminal set Ω_t"}
 
 def save_sets(path: str | Path, d: TubeDesign, inputs: Sequence[str | Path] = ()) -> dict[str, Any]:
     """Write ``sets.json`` atomically; return the document written."""
-    return write_json_artifact(path, SCHEMA, design_payload(d, with_law=False), inputs)
+    return write_json_artifact(path, SCHEMA, design_payload(d, with_law=False, where=str(path)), inputs)
 
 
 def load_sets(path: str | Path) -> TubeDesign:
