@@ -1,11 +1,12 @@
-# tbmpc — make demo | test | bench | clean | install | data
+# tbmpc — make demo | test | test-fast | bench | clean | install | data
 #
 #   make demo   the whole pipeline on the sample logs of data/ through `tbmpc run` into build/demo
 #               (only the stages whose inputs changed run again), then prints where the report is
 #   make test   the test suite (the command CI runs)
+#   make test-fast  the tests not marked slow (@pytest.mark.slow: the wheel in a fresh venv, whole runs)
 #   make bench  every benchmark of benchmarks/ (prints figures and the machine)
 #   make clean  remove build outputs
-# `demo`, `test` and `bench` create .venv (make install) when it is missing.
+# `demo`, `test`, `test-fast` and `bench` create .venv (make install) when it is missing.
 
 PYTHON ?= python3
 VENV   := .venv
@@ -16,7 +17,7 @@ TBMPC  := $(BIN)/tbmpc
 CONFIG ?= pipelines/ardrone2.yaml
 BUILD  ?= build/demo
 
-.PHONY: install demo test bench clean data
+.PHONY: install demo test test-fast bench clean data
 
 install: $(STAMP)
 
@@ -29,6 +30,9 @@ $(STAMP): pyproject.toml
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile tests
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile -m "not slow" tests
 
 bench: $(STAMP)
 	@for b in benchmarks/*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done

@@ -1,3 +1,6 @@
+"""``python -m tbmpc_cli``: the same command line as ``tbmpc`` (and named so in its help)."""
+
 from tbmpc_cli.cli import main
 
-main()
+if __name__ == "__main__":
+    main(prog_name="tbmpc")

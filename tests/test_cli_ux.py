@@ -1,5 +1,7 @@
-"""The command line's UX: an example in every --help, --json summaries, --quiet,
---verbose, --version, and the time of each stage in `tbmpc run`.
+"""The command line's UX: help that reads well (commands in pipeline order, a quick start, units in
+brackets kept, paragraphs wrapped to the terminal, examples on real files, one meaning per short flag),
+--json summaries, --quiet and --verbose before or after the command, --version, and the time of each
+stage in `tbmpc run`.
 
 The commands run in-process on the artifacts of the real stages
 (:func:`robustness_helpers.pristine_build`), each writing into a fresh folder.
@@ -26,11 +28,22 @@ from robustness_helpers import (
     pristine_build,
     write_config,
 )
+from typer.main import get_command
+from typer.testing import CliRunner
+
 from tbmpc_cli import __version__
 from tbmpc_cli.core.artifacts import load_json_artifact
-from tbmpc_cli.cli import app
+from tbmpc_cli.cli import PIPELINE, app
+from tbmpc_cli.cli.app import GLOBAL_FLAGS, hoist_global_options
 
 COMMANDS = sorted(c.name or c.callback.__name__ for c in app.registered_commands)
+ROOT = Path(__file__).resolve().parents[1]
+#: docs/design.md §1 in the order a user's logs go through the stages; run does them all
+PIPELINE_ORDER = ["inspect", "ingest", "identify", "sweep-alpha-beta", "hull", "sets", "export", "simulate",
+                  "replay", "report", "run"]
+#: options that name what a command writes (their values need not exist)
+OUTPUT_OPTIONS = {"-o", "--out", "--build", "--model-out", "--plot", "--figures", "--c-code", "--write-config", "-w",
+                  "--html"}
 
 
 def test_the_commands_of_design_md_are_all_there() -> None:
@@ -54,6 +67,98 @@ def test_top_level_help_lists_every_command() -> None:
     assert r.exit_code == 0
     for command in COMMANDS:
         assert command in r.stdout
+
+
+def _help(*argv: str, columns: int = 80) -> str:
+    r = CliRunner(env={"COLUMNS": str(columns)}).invoke(app, [*argv, "--help"])
+    assert r.exit_code == 0, r.output
+    return r.stdout
+
+
+def test_help_lists_the_commands_in_pipeline_order_each_on_one_uncut_line() -> None:
+    text = _help()
+    listed = text[text.index("\nCommands:\n") + 1:].splitlines()[1:]
+    assert [ln.split()[0] for ln in listed if ln.strip()] == PIPELINE_ORDER == list(PIPELINE)
+    assert not [ln for ln in listed if ln.rstrip().endswith("...")], listed  # no summary cut short
+    assert text.index("Quick start") < text.index("Commands:")  # the quick start comes first
+
+
+def _commands() -> list[tuple[str, Any]]:
+    group = get_command(app)
+    return [(name, group.commands[name]) for name in PIPELINE_ORDER]
+
+
+def test_units_in_brackets_survive_in_every_help() -> None:
+    """Help is plain text: "[s]", "[rad]", "[lower, upper]" are not eaten as markup."""
+    assert "Flight time after the lead-in [s]." in " ".join(_help("simulate").split())
+    assert "Initial heading [rad]" in " ".join(_help("simulate").split())
+    for name, cmd in _commands():
+        text = " ".join(_help(name).split())
+        for param in cmd.params:
+            for unit in re.findall(r"\[[^\]]+\]", param.help or ""):
+                assert " ".join(unit.split()) in text, (name, param.name, unit)
+
+
+def _prose(text: str) -> list[list[str]]:
+    """The paragraphs of a help's description (after the usage line, before Arguments/Options/Commands),
+    without the examples and the quick start (blocks kept as written)."""
+    body = re.split(r"\n(?:Arguments|Options|Commands):\n", text)[0].split("\n\n")[1:]
+    return [p.splitlines() for p in body if p.strip() and not re.match(r"\s*(Example|Quick start)", p)]
+
+
+@pytest.mark.parametrize("argv", [[], *[[c] for c in PIPELINE_ORDER]], ids=["tbmpc", *PIPELINE_ORDER])
+def test_help_paragraphs_are_filled_to_the_terminal_not_hard_wrapped(argv: list[str]) -> None:
+    """A line of a paragraph ends only where the next word would not fit: no docstring line break
+    left in mid-sentence."""
+    width = 78  # click: min(COLUMNS, 80) - 2
+    for para in _prose(_help(*argv, columns=120)):
+        for line, nxt in zip(para, para[1:]):
+            assert len(line) + 1 + len(nxt.split()[0]) > width, (argv, line, nxt)
+
+
+def _example_lines(text: str) -> list[str]:
+    return [ln.strip() for ln in text.splitlines() if ln.strip().startswith("tbmpc ")]
+
+
+def test_examples_read_files_that_exist() -> None:
+    """Every data/ or pipelines/ file an example reads exists in the repository (globs match)."""
+    seen = 0
+    for argv in [[], *[[c] for c in PIPELINE_ORDER]]:
+        for line in _example_lines(_help(*argv, columns=200)):
+            words = line.split("#")[0].split()
+            for before, word in zip(words, words[1:]):
+                if before in OUTPUT_OPTIONS or not word.startswith(("data/", "pipelines/")):
+                    continue
+                seen += 1
+                assert sorted(ROOT.glob(word)), (argv, line, word)
+    assert seen >= 10
+
+
+def test_a_short_flag_means_one_thing_on_every_command() -> None:
+    longs: dict[str, list[set[str]]] = {}
+    for name, cmd in _commands():
+        for param in cmd.params:
+            opts = set(param.opts) | set(param.secondary_opts)
+            if "--config" in opts:
+                assert "-c" in opts, name
+            if "--out" in opts:
+                assert "-o" in opts, name
+            assert not opts & GLOBAL_FLAGS, (name, opts)  # the global flags may follow any command
+            for short in (o for o in opts if re.fullmatch(r"-\w", o)):
+                longs.setdefault(short, []).append({o for o in opts if o.startswith("--")})
+    for short, names in longs.items():
+        assert set.intersection(*names), (short, names)
+    assert {"-c", "-o"} <= set(longs)
+    run_out = next(p for p in get_command(app).commands["run"].params if "--out" in p.opts)
+    assert {"--out", "-o", "--build"} <= set(run_out.opts)  # --build stays an alias
+
+
+def test_global_options_are_moved_before_the_command() -> None:
+    cmds = set(PIPELINE_ORDER)
+    assert hoist_global_options(["run", "c.yaml", "-q"], cmds) == ["-q", "run", "c.yaml"]
+    assert hoist_global_options(["-v", "sets", "-o", "z.json", "--debug"], cmds) == ["-v", "--debug", "sets", "-o", "z.json"]
+    assert hoist_global_options(["run", "c.yaml", "--", "-q"], cmds) == ["run", "c.yaml", "--", "-q"]
+    assert hoist_global_options(["--version"], cmds) == ["--version"]
 
 
 def test_version() -> None:
@@ -162,11 +267,21 @@ def test_quiet_still_prints_the_error(tmp_path: Path) -> None:
     assert r.exit_code == 2 and r.stdout == "" and r.stderr.startswith("error: ")
 
 
+def test_quiet_after_the_command(tmp_path: Path) -> None:
+    r = invoke(*_sets_argv(tmp_path), "-q")
+    assert r.exit_code == 0, r.stderr
+    assert r.stdout == "" and r.stderr == ""
+
+
 def test_verbose_prints_the_time_taken(tmp_path: Path) -> None:
     r = invoke("--verbose", *_sets_argv(tmp_path))
     assert r.exit_code == 0, r.stderr
-    m = re.search(r"took (\d+\.\d+) s", r.stderr)
+    m = re.search(r"^tbmpc sets took (\d+\.\d+) s$", r.stderr, re.M)  # the command's name, not its function's
     assert m and 0 < float(m.group(1)) < 60, r.stderr
+    assert "_cmd" not in r.stderr
+    (tmp_path / "after").mkdir()
+    after = invoke(*_sets_argv(tmp_path / "after"), "-v")
+    assert after.exit_code == 0 and re.search(r"^tbmpc sets took \d+\.\d+ s$", after.stderr, re.M), after.stderr
     (tmp_path / "plain").mkdir()
     plain = invoke(*_sets_argv(tmp_path / "plain"))
     assert plain.exit_code == 0 and "took" not in plain.stderr
@@ -187,7 +302,7 @@ def test_run_prints_each_stage_and_its_time(tmp_path: Path, fresh_build: Path) -
         assert any(re.fullmatch(rf"{stage}\s+skipped \(inputs unchanged\)", ln) for ln in lines), (stage, r.stderr)
     for stage in ("replay", "report"):
         assert any(re.match(rf"{stage}\s+done in \d+\.\d s: ", ln) for ln in lines), (stage, r.stderr)
-    r = invoke("run", cfg, "--build", b, "--json")
+    r = invoke("run", cfg, "-o", b, "--json")  # --out is --build
     assert r.exit_code == 0, r.stderr
     s = json.loads(r.stdout)
     assert [st["name"] for st in s["stages"]] == ["ingest", "sweep", "hull", "sets", "export", "simulate", "replay", "report"]

@@ -114,11 +114,11 @@ def test_a_failed_validation_gates_every_run(built, tmp_path):
     gusty = tmp_path / "gusty.yaml"
     gusty.write_text(built["cfg_text"] + "simulate:\n  gust_sigma: 0.3\n  gust_max: 0.9\n")
     cfg = load_config(gusty)
-    with pytest.raises(CheckFailed, match="disturbance"):
+    with pytest.raises(CheckFailed, match="more residuals outside W than its coverage allows"):
         _run(cfg, b)
     replay = json.loads((b / "replay.json").read_text())
     assert replay["disturbance"]["events"] and (b / "report.md").stat().st_mtime_ns >= (b / "replay.json").stat().st_mtime_ns
-    with pytest.raises(CheckFailed, match="disturbance"):
+    with pytest.raises(CheckFailed, match="more residuals outside W than its coverage allows"):
         _, status, _ = _run(cfg, b)
 
 

@@ -9,7 +9,6 @@ import xml.etree.ElementTree as ET
 import matplotlib.image as mpimg
 import numpy as np
 import pytest
-from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 from scipy.spatial import ConvexHull
 
 import report_helpers as rh
@@ -20,6 +19,7 @@ from tbmpc_cli.replay.figures import (
     fig_time,
     fig_trajectory,
     fig_tube,
+    state_scales,
     waypoints,
 )
 from tbmpc_cli.stages.figures import draw_figures
@@ -36,75 +36,89 @@ def by_gid(ax, gid):
     return found[0]
 
 
-def offsets3d(coll) -> np.ndarray:
-    xs, ys, zs = coll._offsets3d
-    return np.c_[np.asarray(xs, float), np.asarray(ys, float), np.asarray(zs, float)]
+def offsets(coll) -> np.ndarray:
+    return np.asarray(coll.get_offsets(), dtype=float)
 
 
-def hull_of(fig) -> Poly3DCollection:
-    (coll,) = [c for c in fig.axes[0].collections if isinstance(c, Poly3DCollection)]
-    return coll
+def polygon(ax, gid) -> np.ndarray:
+    (patch,) = [p for p in ax.patches if p.get_gid() == gid]
+    xy = np.asarray(patch.get_xy(), dtype=float)
+    return xy[:-1] if np.allclose(xy[0], xy[-1]) else xy
 
 
-def triangles(coll: Poly3DCollection) -> np.ndarray:
-    """The (m, 3, 3) faces given to the collection (matplotlib >= 3.10 keeps them in ``_faces``,
-    older versions in the homogeneous ``_vec`` with ``_segslices``)."""
-    if hasattr(coll, "_faces"):
-        return np.asarray(coll._faces, dtype=float)
-    return np.array([coll._vec[:3, sl].T for sl in coll._segslices])
+def _projection_of(V: np.ndarray, dims) -> np.ndarray:
+    P = V[:, list(dims)]
+    return P[ConvexHull(P).vertices]
 
 
-def test_fig1_draws_W_hull_and_each_axis_realisations(flight):
+def test_fig1_projects_W_and_each_axis_realisations_in_milli_units(flight):
     art, traces = flight
     fig = fig_disturbance(art.W, traces)
-    ax = fig.axes[0]
-    for axis, tr in traces.items():
-        np.testing.assert_array_equal(offsets3d(by_gid(ax, f"W_meas_{axis}")), tr.W_meas)
-    # the translucent hull: exactly Qhull's triangles of W's vertices
     V = art.W.vertices
-    n_tri = len(ConvexHull(V).simplices)
-    coll = hull_of(fig)
-    assert coll.get_alpha() < 0.5
-    tri = triangles(coll)
-    assert tri.shape[0] == n_tri
-    # every triangle corner is a vertex of W, and every vertex of W is a corner
-    corners = tri.reshape(-1, 3)
-    d = np.abs(corners[:, None, :] - V[None, :, :]).max(axis=2)
-    assert d.min(axis=1).max() < 1e-12
-    assert d.min(axis=0).max() < 1e-12
-    assert ax.get_xlabel() == "w position [m]" and ax.get_ylabel() == "w velocity [m/s]" and ax.get_zlabel() == "w angle [rad]"
-    labels = [t.get_text() for t in ax.get_legend().get_texts()]
-    assert any("axis x" in s for s in labels) and any("axis y" in s for s in labels)
-    # the axes show the whole set and the whole cloud
-    pts = np.vstack([V, *[tr.W_meas for tr in traces.values()]])
-    for lim, j in ((ax.get_xlim(), 0), (ax.get_ylim(), 1), (ax.get_zlim(), 2)):
-        assert lim[0] <= pts[:, j].min() and lim[1] >= pts[:, j].max()
+    assert np.abs(V).max() < 0.05  # W of residuals: every state in milli-units
+    assert state_scales(V) == [(1e3, "mm"), (1e3, "mm/s"), (1e3, "mrad")]
+    axes = fig.axes[:2]
+    fig.canvas.draw()
+    for ax, dims in zip(axes, ((0, 1), (1, 2))):
+        tag = f"{dims[0]}{dims[1]}"
+        for axis, tr in traces.items():
+            np.testing.assert_allclose(offsets(by_gid(ax, f"W_meas_{axis}_{tag}")), 1e3 * tr.W_meas[:, list(dims)],
+                                       rtol=1e-12)
+        # the projection of W is the hull of its projected vertices, nothing else
+        got = polygon(ax, f"set_{tag}")
+        want = 1e3 * _projection_of(V, dims)
+        assert len(got) == len(want)
+        assert np.abs(got[:, None, :] - want[None, :, :]).max(axis=2).min(axis=1).max() < 1e-9
+        assert 0.0 < by_gid(ax, f"set_{tag}").get_alpha() < 0.5
+        for a in (ax.xaxis, ax.yaxis):  # plain tick labels: no "1e−4" multiplier, no offset
+            assert a.get_offset_text().get_text() == ""
+            assert all("e" not in t.get_text() for t in a.get_ticklabels())
+    assert [a.get_xlabel() for a in axes] == ["position [mm]", "velocity [mm/s]"]
+    assert [a.get_ylabel() for a in axes] == ["velocity [mm/s]", "angle [mrad]"]
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert any("axis x" in t for t in labels) and any("axis y" in t for t in labels) and "W (projection)" in labels
+    assert all(ax.get_legend() is None for ax in axes)  # one legend, below the panels
 
 
-def test_fig2_draws_Z_outer_hull_and_the_error_trajectory(flight):
+def test_fig2_projects_Z_outer_polytope_and_the_error_trajectory(flight):
     art, traces = flight
     partial = dict(traces)
     ctl = traces["y"].controlled.copy()
     ctl[:15] = False  # the controller started late on y: no error there
     partial["y"] = dataclasses.replace(traces["y"], controlled=ctl)
     fig = fig_tube(art.Z, partial)
-    ax = fig.axes[0]
-    for axis, tr in partial.items():
-        e = tr.X - tr.Xbar
-        e = e[tr.controlled]
-        np.testing.assert_array_equal(offsets3d(by_gid(ax, f"error_{axis}")), e)
-    assert len(offsets3d(by_gid(ax, "error_y"))) == len(traces["y"].t) - 15
-    tri = triangles(hull_of(fig)).reshape(-1, 3)
-    # corners are vertices of the outer polytope: inside it and on at least 3 of its faces
-    slack = art.Z.H @ tri.T - art.Z.h[:, None]
-    assert slack.max() < 1e-9
-    assert np.all(np.sum(np.abs(slack) < 1e-7, axis=0) >= 3)
-    # and they span Z: its support in ±e_j is reached
-    for j in range(3):
-        e = np.eye(3)[j]
-        assert tri[:, j].max() == pytest.approx(art.Z.support(e), abs=1e-9)
-        assert tri[:, j].min() == pytest.approx(-art.Z.support(-e), abs=1e-9)
-    assert ax.get_xlabel() == "error position [m]" and ax.get_zlabel() == "error angle [rad]"
+    V = art.Z.vertex_enumeration()
+    assert state_scales(V) == [(1.0, "m"), (1.0, "m/s"), (1.0, "rad")]  # Z is not small
+    for ax, dims in zip(fig.axes[:2], ((0, 1), (1, 2))):
+        tag = f"{dims[0]}{dims[1]}"
+        for axis, tr in partial.items():
+            e = (tr.X - tr.Xbar)[tr.controlled]
+            np.testing.assert_array_equal(offsets(by_gid(ax, f"error_{axis}_{tag}")), e[:, list(dims)])
+        assert len(offsets(by_gid(ax, f"error_y_{tag}"))) == len(traces["y"].t) - 15
+        got = polygon(ax, f"set_{tag}")
+        # the shadow of Z spans its support in ±e_j of the two coordinates
+        for c, j in enumerate(dims):
+            e = np.eye(3)[j]
+            assert got[:, c].max() == pytest.approx(art.Z.support(e), abs=1e-9)
+            assert got[:, c].min() == pytest.approx(-art.Z.support(-e), abs=1e-9)
+    assert fig.axes[0].get_xlabel() == "position [m]" and fig.axes[1].get_ylabel() == "angle [rad]"
+
+
+def _bbox(artist, fig):
+    return artist.get_window_extent(fig.canvas.get_renderer())
+
+
+def test_legends_of_figs_3_and_4_cover_no_axes(flight):
+    """The legends sit beside the panels: their boxes overlap no axes (so no constraint line or data)."""
+    art, traces = flight
+    for fig in (fig_trajectory(traces, art.X, art.Xbar), fig_time(traces["x"], art, "x")):
+        fig.canvas.draw()
+        legends = [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
+        assert legends
+        for leg in legends:
+            box = _bbox(leg, fig)
+            assert all(box.x0 >= _bbox(ax.patch, fig).x1 - 1e-6 or not box.overlaps(_bbox(ax.patch, fig))
+                       for ax in fig.axes)
 
 
 def test_fig3_trajectory_waypoints_and_flight_zone(flight):
@@ -199,7 +213,7 @@ def test_draw_figures_svg_one_axis_and_refusals(flight, tmp_path):
     for p in paths.values():
         root = ET.parse(p).getroot()
         assert root.tag.endswith("svg")
-        assert "position [m]" in p.read_text()
+        assert ("position [mm]" if p.stem == "fig1_disturbance" else "position [m]") in p.read_text()
     good = (tmp_path / "fig4_y.svg").read_bytes()
     with pytest.raises(FigureError, match="format 'jpg'"):
         draw_figures(traces, art, tmp_path, fmt="jpg")
@@ -223,18 +237,20 @@ def test_figures_cross_the_realisations_outside_W_and_the_errors_outside_Z(fligh
     kicks = (100, 150)
     kicked = {"x": rh.closed_loop(art, "x", seed=11, kick={k: np.array([0.0, 0.7, 0.0]) for k in kicks}), "y": traces["y"]}
     fig = fig_disturbance(art.W, kicked)
-    crossed = offsets3d(by_gid(fig.axes[0], "outside_W"))
-    np.testing.assert_array_equal(crossed, kicked["x"].W_meas[list(kicks)])  # exactly the kicked steps
+    scale = np.array([f for f, _ in state_scales(art.W.vertices)])
+    for ax, dims in zip(fig.axes[:2], ((0, 1), (1, 2))):  # the replay's 3-D test, drawn in both projections
+        crossed = offsets(by_gid(ax, f"outside_W_{dims[0]}{dims[1]}"))
+        np.testing.assert_allclose(crossed, (kicked["x"].W_meas[list(kicks)] * scale)[:, list(dims)], rtol=1e-12)
     Z = art.mrpi
     fig = fig_tube(art.Z, kicked, Z)
-    crossed = offsets3d(by_gid(fig.axes[0], "outside_Z"))
     e = kicked["x"].tube_error
     outside = ~Z.contains(e, tol=1e-7)
     assert outside.sum() >= 2 and not outside[: kicks[0] + 1].any()  # the error leaves Z after the first kick
-    np.testing.assert_array_equal(crossed, e[outside])
+    for ax, dims in zip(fig.axes[:2], ((0, 1), (1, 2))):
+        np.testing.assert_array_equal(offsets(by_gid(ax, f"outside_Z_{dims[0]}{dims[1]}")), e[outside][:, list(dims)])
     # a flight inside W and Z has no crosses
-    assert not [c for c in fig_disturbance(art.W, traces).axes[0].collections if c.get_gid() == "outside_W"]
-    assert not [c for c in fig_tube(art.Z, traces, Z).axes[0].collections if c.get_gid() == "outside_Z"]
+    for fig in (fig_disturbance(art.W, traces), fig_tube(art.Z, traces, Z)):
+        assert not [c for ax in fig.axes for c in ax.collections if str(c.get_gid()).startswith("outside_")]
 
 
 def test_fig3_labels_revisited_waypoints_once_with_their_order(flight):

@@ -81,7 +81,8 @@ def test_the_rebuilt_nominal_equals_the_logged_one(env, tmp_path):
 def test_a_kick_outside_W_is_found_at_exactly_its_steps_and_exits_1(env):
     res = _cli(env, "kicked.mcap", "kicked.json")
     assert res.exit_code == 1, res.output
-    assert len(res.stderr.strip().splitlines()) == 1 and "disturbance" in res.stderr and "Traceback" not in res.output
+    assert len(res.stderr.strip().splitlines()) == 1 and "Traceback" not in res.output
+    assert "the guarantee fails in tube" in res.stderr and "more residuals outside W than its coverage allows" in res.stderr
     doc = json.loads((env["tmp"] / "kicked.json").read_text())
     events = doc["disturbance"]["events"]
     assert sorted((e["axis"], e["k"]) for e in events) == sorted((a, k) for a in ("x", "y") for k in KICK_STEPS)

@@ -72,7 +72,8 @@ def test_report_shows_the_builds_numbers_beside_the_papers(build):
     for key, title in (("disturbance", "disturbance W_k^m ∈ W"), ("tube", "tube X_k − X̄_k ∈ Z")):
         s = build["sections"][key]
         assert rows[title][:2] == [f"{s['inside']}/{s['total']}", "100.00 %"]
-        assert rows[title][3:] == ["0", "all inside"]
+        role = "W's coverage: tested below" if key == "disturbance" else "guarantee: any sample outside fails"
+        assert rows[title][3:] == ["0", role, "all inside"]
     assert build["sections"]["disturbance"]["total"] == sum(len(t.W_meas) for t in build["traces"].values())
     assert "PASS" in md and "FAIL" not in md
     assert "None: every artifact was found" in md
@@ -222,7 +223,8 @@ def test_failed_flight_lists_the_kick_steps_and_stale_inputs_are_flagged(tmp_pat
     save_sets(tmp_path / "sets.json", d, inputs=[])  # a newer sets.json than the one controller.json was made from
     write_report(tmp_path)
     md = (tmp_path / "report.md").read_text()
-    assert "FAIL: at least one check is violated" in md
+    # the kicks leave W and then Z: the guarantee fails (tube, and W states no coverage here)
+    assert "FAIL: the guarantee fails in tube" in md and "Validation: FAIL" in md
     dist = info["sections"]["disturbance"]
     assert [e["k"] for e in dist["events"]] == list(kick_steps)
     rows = tables(md)
@@ -288,3 +290,50 @@ def test_svg_figures_are_linked_and_embedded(build, tmp_path):
     assert srcs[1].startswith("data:image/png;base64,")  # the terminal sets
     assert all(s.startswith("data:image/svg+xml;base64,") for s in srcs[2:]) and len(srcs) == 7
     assert base64.b64decode(srcs[2].split(",", 1)[1]) == (root / "figures" / "fig1_disturbance.svg").read_bytes()
+
+
+def test_the_papers_columns_only_for_the_papers_configuration(build, tmp_path):
+    """docs/design.md §1 report: the paper's values are shown beside a build of the paper's τ, K, Q, R,
+    constraints with U a fraction; a build whose command is a PX4 attitude set-point (U in radians)
+    is set against its own logs instead, and its first screen says the validation log was recorded."""
+    md = (build["root"] / "report.md").read_text()
+    assert "Compared with the paper (AR.Drone 2.0, values of §4–5)" in md
+    assert "U's unit is not recorded" in md  # this build names no command type: taken as the paper's
+    root = tmp_path / "px4"
+    shutil.copytree(build["root"], root)
+    doc = json.loads((root / "replay.json").read_text())
+    body = {k: v for k, v in doc.items() if k not in ("schema", "created_by", "inputs", "checksum")}
+    body["flight"] = {"format": "ULog", "simulated": False, "evidence": None, "metadata": {},
+                      "command": {"topic": "vehicle_attitude_setpoint", "type": "px4_msgs/msg/VehicleAttitudeSetpoint"}}
+    write_json_artifact(root / "replay.json", "tbmpc.replay/1", body, inputs=[root / "controller.json"])
+    write_report(root)
+    md = (root / "report.md").read_text()
+    rows = tables(md)
+    assert rows["A"] == ["[1 0.049 0.0524; 0 0.97 0.4294; 0 0 0.9389]"]  # this build only: no paper, no difference
+    assert rows["N"] == ["30"] and rows["chosen (α, β)"] == ["(0.97, 0.97)"]
+    assert "| quantity | this build |" in md and "paper |" not in md.split("## Identified model")[1].split("##")[0]
+    first = [line for line in md.splitlines() if line.strip()][:4]
+    assert first[2].startswith("Validation flight: a recorded log (ULog, command topic vehicle_attitude_setpoint")
+    assert first[3].startswith("Compared with your own logs, not with the paper")
+    assert "U is in 'rad' (px4_msgs/msg/VehicleAttitudeSetpoint)" in first[3]
+    assert rows["α/β sweep"] == ["8 of 9 cells feasible", "condition (8) over the grid"]
+    assert rows["validation flight"][0] == "recorded log (ULog, px4_msgs/msg/VehicleAttitudeSetpoint)"
+    # the containment table keeps its numbers, not the paper's "all inside"
+    s = build["sections"]["tube"]
+    assert rows["tube X_k − X̄_k ∈ Z"] == [f"{s['inside']}/{s['total']}", "100.00 %", "0", "0",
+                                           "guarantee: any sample outside fails"]
+
+
+def test_paper_configuration_names_what_differs():
+    import dataclasses
+
+    from tbmpc_cli.report.compose import Build, input_unit, paper_configuration
+
+    assert [input_unit(t) for t in ("geometry_msgs/msg/Twist", "geometry_msgs/TwistStamped",
+                                    "px4_msgs/msg/VehicleAttitudeSetpoint", "std_msgs/msg/Float64MultiArray")] == [
+        "fraction", "fraction", "rad", "field"]
+    d = ch.paper_design()
+    assert paper_configuration(Build(title="t", sets=d, replay=None, command_types=["geometry_msgs/msg/Twist"])) == (True, [])
+    other = dataclasses.replace(d, K=np.array([[-0.6, -0.4, -1.0]]), tau=0.02)
+    same, why = paper_configuration(Build(title="t", sets=other, replay=None, command_types=["geometry_msgs/Twist"]))
+    assert not same and why == ["τ = 0.02 s (paper 0.05)", "K = [-0.6 -0.4 -1] (paper [-0.5 -0.4 -1])"]

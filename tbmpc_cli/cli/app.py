@@ -27,18 +27,63 @@ import time
 import traceback
 import warnings
 from dataclasses import dataclass
-from typing import Any, Callable, Iterator
+from typing import Any, Callable, Iterable, Iterator
 
 import typer
+from typer.core import TyperGroup
 
 from tbmpc_cli import __version__
 from tbmpc_cli.core.artifacts import describe_os_error, is_disk_error
 from tbmpc_cli.core.errors import Interrupted, TbmpcError
 from tbmpc_cli.stages.remedies import describe
 
+#: the options of :func:`_global`, accepted before or after the command (``tbmpc run CONFIG -q``)
+GLOBAL_FLAGS = frozenset({"-q", "--quiet", "-v", "--verbose", "--debug"})
+
+
+def hoist_global_options(args: list[str], commands: Iterable[str]) -> list[str]:
+    """``args`` with the global flags that follow the command moved before it, so that click parses them
+    as the group's (the commands take no option of those names); nothing after ``--`` is moved."""
+    names = set(commands)
+    at = next((i for i, a in enumerate(args) if a in names), None)
+    if at is None:
+        return list(args)
+    tail = list(args[at + 1:])
+    end = tail.index("--") if "--" in tail else len(tail)
+    moved = [a for a in tail[:end] if a in GLOBAL_FLAGS]
+    rest = [a for a in tail[:end] if a not in GLOBAL_FLAGS] + tail[end:]
+    return [*args[:at], *moved, args[at], *rest]
+
+
+class _Group(TyperGroup):
+    """The command group: global options may follow the command too (:func:`hoist_global_options`)."""
+
+    def parse_args(self, ctx: Any, args: list[str]) -> list[str]:
+        return super().parse_args(ctx, hoist_global_options(args, self.commands))
+
+
+HELP = """Quadrotor flight logs to a deployable Tube-Based MPC, and its validation.
+
+\b
+Quick start, from the repository root (the sample logs of data/):
+  tbmpc inspect data/*.mcap --write-config my.yaml    # a starter config for these logs
+  tbmpc run my.yaml -o build/my                       # every stage; report: build/my/report.html
+  tbmpc run pipelines/ardrone2.yaml                   # the paper's AR.Drone setup, into build/ardrone2
+
+The commands below are in pipeline order. Each reads the pipeline config with -c/--config (run takes it
+as its argument), writes with -o/--out, prints a JSON summary with --json, and shows its options and an
+example with tbmpc COMMAND -h. The global options -q, -v and --debug go before or after the command.
+Exit codes: 0 success, 1 a check or the design failed, 2 bad input or usage, 3 a bug in tbmpc.
+README.md has every command, key and artifact; docs/design.md the method.
+"""
+
+# rich_markup_mode=None: help is plain text, so brackets stay ("[s]", "[rad]") and click rewraps each
+# paragraph to the terminal (a paragraph opened by \b keeps its lines: the examples)
 app = typer.Typer(
     name="tbmpc",
-    help="Quadrotor flight logs to a deployable Tube-Based MPC, and its validation (see README.md).",
+    help=HELP,
+    cls=_Group,
+    rich_markup_mode=None,
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -95,8 +140,8 @@ def _version(value: bool) -> None:
 @app.callback()
 def _global(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only errors and warnings."),
-    verbose: bool = typer.Option(False, "--verbose", "-v", help="Print more detail."),
-    debug: bool = typer.Option(False, "--debug", help="Show tracebacks on errors."),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Print more detail and the time the command took."),
+    debug: bool = typer.Option(False, "--debug", help="Show tracebacks on errors (and every Python warning)."),
     version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version."),
 ) -> None:
     out.quiet, out.verbose, out.debug = quiet, verbose, debug
@@ -197,9 +242,17 @@ def command(fn: Callable[..., Any]) -> Callable[..., Any]:
             )
             raise typer.Exit(INTERNAL_ERROR_EXIT) from None
         finally:
-            out.detail(f"{fn.__name__} took {time.perf_counter() - start:.2f} s")
+            out.detail(f"tbmpc {command_name(wrapper)} took {time.perf_counter() - start:.2f} s")
 
     return wrapper
+
+
+def command_name(callback: Callable[..., Any]) -> str:
+    """The name a command was registered under (``sweep-alpha-beta``), never its Python function's."""
+    for c in app.registered_commands:
+        if c.callback is callback:
+            return c.name or c.callback.__name__.removesuffix("_cmd").replace("_", "-")
+    return getattr(callback, "__name__", "command").removesuffix("_cmd").replace("_", "-")
 
 
 def _json_mode(value: bool) -> bool:

@@ -16,18 +16,20 @@ from tbmpc_cli.core.config import load_config
 @command
 def export_cmd(
     sets: Path = typer.Option(..., "--sets", help="sets.json (from tbmpc sets)."),
-    config: Path = typer.Option(..., "--config", help="Pipeline config (controller.N, K, Q, R and the qp_* settings)."),
-    out_path: Path = typer.Option(Path("controller.json"), "--out", help="Where to write controller.json."),
+    config: Path = typer.Option(..., "--config", "-c", help="Pipeline config (controller.N, K, Q, R and the qp_* settings)."),
+    out_path: Path = typer.Option(Path("controller.json"), "--out", "-o", help="Where to write controller.json."),
     c_code: Optional[Path] = typer.Option(None, "--c-code", help="Also write the embedded C controller to this folder."),
     json_out: bool = JSON_OPTION,
 ) -> None:
-    """Write controller.json: everything the online Tube-Based MPC law needs, with provenance.
+    """Write the deployable controller (controller.json, C code).
 
-    Load it with `from tbmpc_cli import TubeMPC, load_controller; TubeMPC(load_controller("controller.json"), axis="x")`.
+    controller.json holds everything the online Tube-Based MPC law needs, with provenance; load it with
+    TubeMPC(load_controller("controller.json"), axis="x") (from tbmpc_cli import TubeMPC, load_controller).
     With --c-code DIR, also the embedded C controller (the same law on DAQP's C library) and a Makefile.
 
-    Example: tbmpc export --sets build/sets.json --config pipelines/ardrone2.yaml --out build/controller.json
-    --c-code build/controller_c
+    \b
+    Example:
+      tbmpc export --sets build/my/sets.json -c pipelines/ardrone2.yaml -o build/my/controller.json --c-code build/my/c
     """
     from tbmpc_cli.stages.export import export_controller
 

@@ -20,9 +20,9 @@ from tbmpc_cli.stages.hull import run_hull
 def hull_cmd(
     inputs: List[Path] = typer.Argument(..., help="Dataset .npz file(s) (logs too when --config is given)."),
     model: Path = typer.Option(..., "--model", help="model.json (from tbmpc identify or sweep-alpha-beta)."),
-    out_path: Path = typer.Option(Path("disturbance.json"), "--out", help="Where to write disturbance.json."),
+    out_path: Path = typer.Option(Path("disturbance.json"), "--out", "-o", help="Where to write disturbance.json."),
     config: Optional[Path] = typer.Option(
-        None, "--config", help="Pipeline config: axes, identification.trim_quantile/inflate/coverage."
+        None, "--config", "-c", help="Pipeline config: axes, identification.trim_quantile/inflate/coverage."
     ),
     axis: Optional[str] = typer.Option(None, "--axis", help="Use one axis only (x or y); default: all."),
     trim_quantile: Optional[float] = typer.Option(
@@ -90,7 +90,10 @@ def coverage_lines(c: dict[str, Any]) -> list[str]:
                      f"plain hull {_pct(b, 'plain_outside')}")
     h = c.get("holdout")
     if h:
-        lines.append(f"coverage, holdout (never used for W): outside W {_pct(h, 'outside')}, plain hull {_pct(h, 'plain_outside')}")
+        axes = h.get("axes")
+        on = f" on axis {', '.join(map(str, axes))}" if isinstance(axes, list) and axes else ""
+        lines.append(f"coverage, holdout (never used for W){on}: outside W {_pct(h, 'outside')}, "
+                     f"plain hull {_pct(h, 'plain_outside')}")
     inf = c.get("inflation")
     if c.get("target") is not None and inf:
         lines.append(f"calibrated to coverage {c['target']:g}: scaled box θ = {inf['theta']:.4g} × σ = "

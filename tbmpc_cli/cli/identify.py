@@ -55,20 +55,24 @@ def describe(r: Identification) -> list[str]:
 @app.command("identify")
 @command
 def identify_cmd(
-    inputs: List[Path] = typer.Argument(..., help="Flight logs (ingested on the fly) and/or dataset .npz files."),
-    config: Path = typer.Option(..., "--config", help="Pipeline config (tau, log topics, identification.alpha/beta)."),
-    out_path: Path = typer.Option(Path("model.json"), "--out", help="Where to write model.json."),
+    inputs: List[Path] = typer.Argument(..., metavar="INPUT", help="Flight logs (ingested on the fly) and/or dataset .npz files."),
+    config: Path = typer.Option(..., "--config", "-c", help="Pipeline config (tau, log topics, identification.alpha/beta)."),
+    out_path: Path = typer.Option(Path("model.json"), "--out", "-o", help="Where to write model.json."),
     alpha: Optional[float] = typer.Option(None, "--alpha", help="Upper bound on a_v (default: identification.alpha)."),
     beta: Optional[float] = typer.Option(None, "--beta", help="Upper bound on a_φ (default: identification.beta)."),
     axis: Optional[str] = typer.Option(None, "--axis", help="Use one axis only (x or y); default: both pooled."),
     json_out: bool = JSON_OPTION,
 ) -> None:
-    """Identify A, B of X⁺ = A X + B U + W with the paper's structure and bounds (problem (12)).
+    """Identify A, B for given α, β (problem (12)).
 
-    Prints A, B, the residual RMS per state and the held-out one-step and 20-step
-    prediction errors (split by segment: every 5th segment held out; see README).
+    Fits X⁺ = A X + B U + W with the paper's structure and bounds (a_v ≤ α, a_φ ≤ β, every coefficient ≥ 0)
+    on logs (ingested on the fly) or datasets. Prints A, B, the residual RMS per state and the held-out
+    one-step and 20-step prediction errors (split by segment: every 5th segment held out; README.md).
 
-    Example: tbmpc identify data/ident.mcap --config pipelines/ardrone2.yaml --out build/model.json
+    \b
+    Example:
+      tbmpc identify data/ident-seed1.mcap data/ident-seed2.mcap -c pipelines/ardrone2.yaml -o build/my/model.json
+      tbmpc identify build/my/dataset.npz -c pipelines/ardrone2.yaml --alpha 0.95 --beta 0.95 --axis x -o build/my/m.json
     """
     guard_outputs([out_file(out_path, "--out", ".json", "model.json")], [*inputs, config])
     r = run_identify(inputs, load_config(config), out_path, alpha=alpha, beta=beta, axis=axis, warn=out.warn)

@@ -17,7 +17,7 @@ from tbmpc_cli.stages.ingest import json_path, run_ingest
 @app.command("ingest")
 @command
 def ingest_cmd(
-    logs: List[Path] = typer.Argument(..., help="Flight logs: .mcap, PX4 .ulg, ROS 1 .bag, or ROS 2 bag directories."),
+    logs: List[Path] = typer.Argument(..., metavar="LOG", help="Flight logs: .mcap, PX4 .ulg, ROS 1 .bag, or ROS 2 bag directories."),
     config: Path = typer.Option(..., "--config", "-c", help="Pipeline config (YAML), e.g. pipelines/ardrone2.yaml."),
     out_path: Path = typer.Option(Path("dataset.npz"), "--out", "-o", help="Dataset to write (.npz; .json beside it)."),
     recover: bool = typer.Option(False, "--recover", help="Salvage truncated/corrupt MCAP and ULog logs (with a warning)."),
@@ -25,10 +25,15 @@ def ingest_cmd(
                                         help="Estimate the input delay (best fit of the tilt row, 0-0.3 s) and apply it."),
     json_out: bool = JSON_OPTION,
 ) -> None:
-    """Resample flight logs onto the uniform τ grid (states per axis, commands, flags).
+    """Resample flight logs onto the τ grid (dataset.npz).
 
-    Example: tbmpc ingest data/ident-seed1.mcap data/ident-seed2.mcap --config pipelines/ardrone2.yaml
-    --out build/dataset.npz
+    Reads the config's topics of each log and writes per axis the state X = [position, velocity, tilt]
+    in the control frame and the command U on the uniform τ grid, with the segments and the flags of
+    samples not to identify from (dataset.json beside it says what was read and flagged).
+
+    \b
+    Example:
+      tbmpc ingest data/ident-seed1.mcap data/ident-seed2.mcap -c pipelines/ardrone2.yaml -o build/my/dataset.npz
     """
     guard_outputs([out_file(out_path, "--out", ".npz", "the dataset"),
                    out_file(json_path(out_path), "--out", ".json", "the dataset's description")], [config, *logs])

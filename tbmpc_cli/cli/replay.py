@@ -12,6 +12,7 @@ from tbmpc_cli.cli.app import JSON_OPTION, app, command, out
 from tbmpc_cli.stages.progress import progress_bar
 from tbmpc_cli.core.config import load_config
 from tbmpc_cli.core.errors import CheckFailed
+from tbmpc_cli.replay.checks import flight_sentence
 from tbmpc_cli.replay.data import SECTIONS
 from tbmpc_cli.stages.replay import ReplayResult, figure_names, run_replay
 
@@ -38,35 +39,41 @@ def _human(r: ReplayResult, path: Path) -> str:
             lines.append(f"    axis {e['axis']} k = {e['k']} t = {e['t']:.2f} s excess {e['excess']:.3g}")
         if len(s.events) > 5:
             lines.append(f"    ... {len(s.events) - 5} more in {path}")
-    cov = r.coverage or {}
-    if cov.get("n"):
-        pred = cov.get("predicted_outside")
-        lines.append(f"residuals outside W: observed {cov['outside']} of {cov['n']} ({100 * cov['observed_outside']:.3f} %), "
-                     + (f"predicted {100 * pred:.3f} % ({cov.get('predicted_by') or 'tbmpc hull'})" if pred is not None
-                        else "predicted: not stated (no coverage in the design's disturbance.json)"))
+    flown = flight_sentence(r.flight)
+    if flown:
+        lines.append(f"validation flight: {flown}")
+    v = r.verdict
+    lines.append(f"guarantee (X, U, tube Z): {v.guarantee_sentence()}")
+    lines.append(f"coverage of W: {v.coverage.sentence()}")
     for name, p in r.figures.items():
         lines.append(f"figure {name}: {p}")
-    lines.append("all checks hold" if r.ok else "CHECK FAILED")
+    lines.append("verdict: PASS" if v.ok else "verdict: FAIL — " + "; ".join(v.reasons()))
     return "\n".join(lines)
 
 
 @app.command("replay")
 @command
 def replay_cmd(
-    log: Path = typer.Argument(..., help="Validation flight log (.mcap, .bag or ROS 2 bag directory)."),
+    log: Path = typer.Argument(..., metavar="LOG", help="Validation flight log (.mcap, .bag or ROS 2 bag directory)."),
     controller: Path = typer.Option(..., "--controller", help="controller.json (from tbmpc export)."),
-    config: Path = typer.Option(Path("pipelines/ardrone2.yaml"), "--config", help="Pipeline config (log topics, τ)."),
-    out_path: Path = typer.Option(Path("replay.json"), "--out", help="Where to write replay.json."),
+    config: Path = typer.Option(..., "--config", "-c", help="Pipeline config (log topics, τ, constraints)."),
+    out_path: Path = typer.Option(Path("replay.json"), "--out", "-o", help="Where to write replay.json."),
     figures: Optional[Path] = typer.Option(None, "--figures", help="Folder for the paper's figures 1–4."),
     svg: bool = typer.Option(False, "--svg", help="Write the figures as SVG instead of PNG."),
     json_out: bool = JSON_OPTION,
 ) -> None:
-    """Check a validation flight: W_k^m ∈ W, X_k − X̄_k ∈ Z, X_k ∈ X, U_k ∈ U.
+    """Check a validation flight against the guarantees.
 
-    Exit 0 when everything holds, 1 when any check fails (gate a release on it), 2 for bad input.
+    Four checks on the controlled, valid samples of the log: W_k^m ∈ W, X_k − X̄_k ∈ Z, X_k ∈ X and
+    U_k ∈ U, the nominal trajectory taken from /tbmpc/nominal or rebuilt from /tbmpc/reference.
 
-    Example: tbmpc replay build/validation.mcap --controller build/controller.json
-    --config pipelines/ardrone2.yaml --out build/replay.json --figures build/figures
+    Exit 0 when the guarantee holds (X, U and the tube on every step) and the residuals outside W are
+    consistent with W's stated coverage (one-sided binomial test at 0.01); 1 when either fails (gate a
+    release on it); 2 for bad input.
+
+    \b
+    Example:
+      tbmpc replay build/my/validation.mcap --controller build/my/controller.json -c pipelines/ardrone2.yaml -o build/my/replay.json --figures build/my/figures
     """
     fmt = "svg" if svg else "png"
     guard_outputs([out_file(out_path, "--out", ".json", "replay.json"),
@@ -76,5 +83,4 @@ def replay_cmd(
                             fmt=fmt, on_warning=out.warn, progress=progress)
     out.result({"out": str(out_path), **result.summary()}, _human(result, out_path))
     if not result.ok:
-        failed = [n for n in SECTIONS if not result.sections[n].ok]
-        raise CheckFailed(f"{log}: the flight leaves the guarantees in: {', '.join(failed)} (see {out_path})")
+        raise CheckFailed(f"{log}: {'; '.join(result.verdict.reasons())} (see {out_path})")

@@ -15,17 +15,24 @@ from tbmpc_cli.stages.pipeline import STAGE_NAMES, run_pipeline
 @app.command("run")
 @command
 def run_cmd(
-    config: Path = typer.Argument(..., help="Pipeline config, e.g. pipelines/ardrone2.yaml."),
-    build: Optional[Path] = typer.Option(None, "--build", help="Build folder (default build/NAME)."),
+    config: Path = typer.Argument(..., metavar="CONFIG", help="Pipeline config, e.g. pipelines/ardrone2.yaml."),
+    build: Optional[Path] = typer.Option(None, "--out", "-o", "--build",
+                                         help="Build folder (default build/NAME of the config); --build is the same."),
     start: Optional[str] = typer.Option(None, "--from", help=f"Re-run from this stage on: {', '.join(STAGE_NAMES)}."),
     json_out: bool = JSON_OPTION,
 ) -> None:
-    """Run every stage (ingest, sweep, hull, sets, export, simulate, replay, report) in order.
+    """Run the whole pipeline into one build folder.
 
-    A stage whose inputs and config sections are unchanged is skipped. Exit 1 when the
-    validation replay finds a violation (after writing the report).
+    The stages ingest, sweep, hull, sets, export, simulate, replay and report run in order, with the
+    logs, the validation flight and the C code of the config's run: section; a stage whose input files
+    and config sections are unchanged is skipped. Exit 1 when the validation replay finds a violation
+    (after writing the report).
 
-    Example: tbmpc run pipelines/ardrone2.yaml --build build/ardrone2
+    \b
+    Example:
+      tbmpc run pipelines/ardrone2.yaml                 # into build/ardrone2
+      tbmpc run pipelines/ardrone2.yaml -o build/my -q
+      tbmpc run pipelines/ardrone2.yaml -o build/my --from sets
     """
     result = run_pipeline(load_config(config), build, start=start, say=out.info, warn=out.warn, progress=out.progress)
     summary = {"build": str(result.build), "report": str(result.report),

@@ -44,16 +44,19 @@ def _human(d: TubeDesign, path: Path) -> str:
 def sets_cmd(
     model: Path = typer.Option(..., "--model", help="model.json (from tbmpc identify, or hand-written: see README)."),
     disturbance: Path = typer.Option(..., "--disturbance", help="disturbance.json with W (from tbmpc hull)."),
-    config: Path = typer.Option(..., "--config", help="Pipeline config (K, N, Q, R, constraints, sets.epsilon)."),
-    out_path: Path = typer.Option(Path("sets.json"), "--out", help="Where to write sets.json."),
+    config: Path = typer.Option(..., "--config", "-c", help="Pipeline config (K, N, Q, R, constraints, sets.epsilon)."),
+    out_path: Path = typer.Option(Path("sets.json"), "--out", "-o", help="Where to write sets.json."),
     json_out: bool = JSON_OPTION,
 ) -> None:
-    """Compute the tube Z (ε-outer mRPI), the tightened constraints X̄, Ū, P and the terminal set.
+    """The tube Z, X̄ = X ⊖ Z, Ū = U ⊖ KZ, P and the terminal sets.
 
-    Exit 1 when condition (8) fails (the message names the constraint and by how much).
+    Z is the ε-outer mRPI approximation (Raković et al. 2005), P the Lyapunov weight, X̄f(0) the paper
+    law's terminal set and Ω_t the tracking law's. Exit 1 when condition (8) fails (the message names
+    each failing constraint and by how much).
 
-    Example: tbmpc sets --model build/model.json --disturbance build/disturbance.json
-    --config pipelines/ardrone2.yaml --out build/sets.json
+    \b
+    Example:
+      tbmpc sets --model build/my/model.json --disturbance build/my/disturbance.json -c pipelines/ardrone2.yaml -o build/my/sets.json
     """
     guard_outputs([out_file(out_path, "--out", ".json", "sets.json")], [model, disturbance, config])
     design = run_sets(model, disturbance, load_config(config), out_path)

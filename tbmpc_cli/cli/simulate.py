@@ -25,7 +25,7 @@ def simulate_cmd(
     seed: int = typer.Option(0, "--seed", min=0, help="Random seed (same seed: same flight, byte-identical MCAP)."),
     duration: float = typer.Option(60.0, "--duration", "-t", help="Flight time after the lead-in [s]."),
     out_path: Path = typer.Option(..., "--out", "-o", help="Log to write (.mcap, .bag, or a ROS 2 bag directory)."),
-    fmt: str = typer.Option("mcap", "--format", "-f", help=f"Log format: {', '.join(FORMATS)}."),
+    fmt: str = typer.Option("mcap", "--format", help=f"Log format: {', '.join(FORMATS)}."),
     storage: str = typer.Option("sqlite3", "--storage", help="ROS 2 bag storage (with --format rosbag2): sqlite3 or mcap."),
     yaw: Optional[float] = typer.Option(None, "--yaw", help="Initial heading [rad] (default: simulate.yaw of the config; constant unless simulate.yaw_rate or yaw_turns)."),
     controller: Optional[Path] = typer.Option(
@@ -33,10 +33,16 @@ def simulate_cmd(
     ),
     json_out: bool = JSON_OPTION,
 ) -> None:
-    """Simulate an identification (or validation) flight and write it as a log.
+    """Simulate a flight and write it as a log (MCAP, bag).
 
-    Example: tbmpc simulate --config pipelines/ardrone2.yaml --seed 1 --duration 120 --out build/ident.mcap
-    (a validation flight with the controller: --scenario validation --controller build/controller.json)
+    The identification scenario flies the paper's linear law over simulate.waypoints with a small
+    random excitation; the validation scenario flies the exported Tube-Based MPC (--controller) over
+    simulate.validation_waypoints and also logs /tbmpc/reference and /tbmpc/nominal.
+
+    \b
+    Example:
+      tbmpc simulate -c pipelines/ardrone2.yaml --seed 4 --duration 30 -o build/my/ident-seed4.mcap
+      tbmpc simulate -c pipelines/ardrone2.yaml --scenario validation --controller build/my/controller.json -o build/my/validation.mcap
     """
     if scenario not in SCENARIOS:
         raise SimError(f"--scenario: unknown scenario '{scenario}'; use one of {', '.join(SCENARIOS)}")

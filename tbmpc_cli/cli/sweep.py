@@ -38,9 +38,10 @@ def _human(run: SweepRun, out_path: Path, plot: Optional[Path]) -> str:
 @app.command("sweep-alpha-beta")
 @command
 def sweep_cmd(
-    inputs: List[Path] = typer.Argument(..., help="Flight logs (ingested on the fly) and/or dataset .npz files."),
-    config: Path = typer.Option(..., "--config", help="Pipeline config (identification.sweep grid, K, constraints, sets.epsilon)."),
-    out_path: Path = typer.Option(Path("sweep.json"), "--out", help="Where to write sweep.json."),
+    inputs: List[Path] = typer.Argument(..., metavar="INPUT", help="Flight logs (ingested on the fly) and/or dataset .npz files."),
+    config: Path = typer.Option(..., "--config", "-c",
+                                help="Pipeline config (identification.sweep grid, K, constraints, sets.epsilon)."),
+    out_path: Path = typer.Option(Path("sweep.json"), "--out", "-o", help="Where to write sweep.json."),
     model_out: Optional[Path] = typer.Option(None, "--model-out", help="The chosen model.json (default: beside --out)."),
     jobs: int = typer.Option(1, "--jobs", "-j", help="Worker processes (0: one per CPU)."),
     plot: Optional[Path] = typer.Option(None, "--plot", help="Write a heat-map PNG of the width over the grid."),
@@ -51,17 +52,20 @@ def sweep_cmd(
     inflate: Optional[str] = typer.Option(None, "--inflate", help="As for tbmpc hull (default: the config's)."),
     json_out: bool = JSON_OPTION,
 ) -> None:
-    """Choose α, β of (12): the feasible grid cell whose tube Z is narrowest in position.
+    """Choose α, β: the feasible cell with the narrowest tube.
 
-    For every (α, β) of the grid: identify, W, the mRPI outer approximation Z and
-    condition (8); keep the feasible cell with the smallest h_Z(e1) + h_Z(−e1) (the paper's rule).
+    For every (α, β) of the grid: identify (problem (12)), W, the mRPI outer approximation Z and
+    condition (8); the choice is the feasible cell with the smallest position width h_Z(e1) + h_Z(−e1)
+    of Z (the paper's rule), written as model.json beside --out.
 
     Exit 1 when no cell is feasible: sweep.json (every cell) and the heat-map are still written, no
     model.json, and the message (with --json: a JSON object on stdout) names the closest cell, the
     rows of condition (8) it fails and the constraints to widen, checked on that cell.
 
-    Example: tbmpc sweep-alpha-beta data/ident.mcap --config pipelines/ardrone2.yaml
-    --out build/sweep.json --jobs 2 --plot build/sweep.png
+    \b
+    Example:
+      tbmpc sweep-alpha-beta data/ident-seed1.mcap data/ident-seed2.mcap -c pipelines/ardrone2.yaml -o build/my/sweep.json -j 2 --plot build/my/heatmap.png
+      tbmpc sweep-alpha-beta build/my/dataset.npz -c pipelines/ardrone2.yaml --beta-grid 0.80,0.99,20 -o build/my/sweep.json
     """
     if jobs < 0:
         raise typer.BadParameter("must be >= 0", param_hint="--jobs")

@@ -18,6 +18,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import re
 import types
 import typing
 from dataclasses import dataclass, field
@@ -292,6 +293,12 @@ class SweepConfig:
         return [lo + (hi - lo) * i / (n - 1) for i in range(n)]
 
 
+#: the coverage W is calibrated to when the config gives neither ``identification.coverage`` nor ``inflate``
+#: (docs/design.md §2: a default config's validation flight stays inside W; the plain hull of a finite
+#: sample misses about 1 % of the next flight's residuals)
+DEFAULT_COVERAGE = 0.999
+
+
 @dataclass(frozen=True)
 class IdentificationConfig:
     alpha: float = 0.97
@@ -299,11 +306,21 @@ class IdentificationConfig:
     sweep: SweepConfig = field(default_factory=SweepConfig)
     #: W from residuals (tbmpc hull, sweep): drop this fraction of most extreme residuals first (0: off)
     trim_quantile: float = 0.0
-    #: W from residuals: add this margin per state [position, velocity, tilt] (W ⊕ box; 0: off)
-    inflate: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    #: W from residuals: an explicit margin per state [position, velocity, tilt] (W ⊕ box); given, it
+    #: overrides the default coverage ([0, 0, 0]: the plain hull). None: not given, and (0, 0, 0) once
+    #: constructed (:meth:`__post_init__`)
+    inflate: Optional[tuple[float, float, float]] = None
     #: W from residuals: the smallest scaled-box margin whose cross-validated coverage (leave one
-    #: log / segment out) reaches this fraction (tbmpc_cli.ident.coverage); None: off
+    #: log / segment out) reaches this fraction (tbmpc_cli.ident.coverage). None: :data:`DEFAULT_COVERAGE`
+    #: unless ``inflate`` is given, then off
     coverage: Optional[float] = None
+
+    def __post_init__(self) -> None:
+        """Resolve the defaults: coverage 0.999 unless an explicit ``inflate`` is given."""
+        if self.inflate is None:
+            object.__setattr__(self, "inflate", (0.0, 0.0, 0.0))
+            if self.coverage is None:
+                object.__setattr__(self, "coverage", DEFAULT_COVERAGE)
     #: an affine trim term per axis and row (hover tilt bias, steady wind) fitted beside A and B, kept in W
     #: (tbmpc_cli.ident.identify); false: no intercept
     hover_trim: bool = True
@@ -314,11 +331,12 @@ class IdentificationConfig:
         for key in ("alpha", "beta"):
             _require(0 <= getattr(self, key) <= 1, f"{where}.{key}", "must be in [0, 1]")
         _require(0 <= self.trim_quantile < 0.5, f"{where}.trim_quantile", "must be in [0, 0.5) (a fraction dropped)")
-        _require(all(m >= 0 for m in self.inflate), f"{where}.inflate", "margins must be >= 0")
+        _require(all(m >= 0 for m in self.inflate or ()), f"{where}.inflate", "margins must be >= 0")
         if self.coverage is not None:
             _require(0 < self.coverage <= 1, f"{where}.coverage", "must be in (0, 1] (the fraction of held-out residuals in W)")
-            _require(not any(m > 0 for m in self.inflate), f"{where}.coverage",
-                     "set either coverage (a calibrated margin) or inflate (an explicit one), not both")
+            _require(not any(m > 0 for m in self.inflate or ()), f"{where}.coverage",
+                     "set either coverage (a calibrated margin) or inflate (an explicit one), not both; "
+                     "inflate alone switches the calibration off")
 
 
 @dataclass(frozen=True)
@@ -570,7 +588,9 @@ class ValidationRun:
 class RunConfig:
     """What ``tbmpc run`` feeds the pipeline; paths are relative to the current directory."""
 
-    #: identification logs (files, ROS 2 bag directories or glob patterns)
+    #: identification logs: an entry that exists (a file, a ROS 2 bag directory) is that path, literally;
+    #: any other entry with ``*``, ``?`` or ``[`` is a glob pattern (``glob.escape`` of a name with such
+    #: characters matches that name only); each log once (``stages.pipeline.resolve_logs``)
     logs: tuple[str, ...] = ("data/*.mcap",)
     validation: ValidationRun = field(default_factory=ValidationRun)
     #: worker processes of the α/β sweep
@@ -661,6 +681,10 @@ class _ConfigLoader(_SafeBase):  # type: ignore[misc,valid-type]
 
 
 _ConfigLoader.add_constructor("tag:yaml.org,2002:int", _ConfigLoader.construct_yaml_int)
+# YAML 1.2 floats that PyYAML's YAML 1.1 leaves as strings: 1e-4, 5E3 (an exponent without a dot); so a
+# quoted "1e-4" stays the string it is (refused where a number is meant, as every quoted number)
+_ConfigLoader.add_implicit_resolver("tag:yaml.org,2002:float", re.compile(r"^[-+]?[0-9]+[eE][-+]?[0-9]+$"),
+                                    list("-+0123456789"))
 
 
 def _refuse_duplicate_keys(root: yaml.Node) -> None:
@@ -694,11 +718,15 @@ def parse_config(text: str, source: str = "<config>") -> Config:
         data = yaml.load(text, Loader=_ConfigLoader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
-        where = f" at line {mark.line + 1}" if mark is not None else ""
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
         problem = getattr(err, "problem", None) or str(err)
         if "nesting depth" in problem:  # libyaml's cap
             raise ConfigError(f"{source}: nested too deeply{where} (more than 1000 levels); a pipeline config is a "
                               "few levels of keys") from None
+        tab = _tab_near(text, mark.line if mark is not None else None)
+        if tab is not None:
+            raise ConfigError(f"{source}: line {tab[0]}, column {tab[1]}: a tab character; YAML indents with spaces "
+                              "only: replace the tab with spaces") from None
         raise ConfigError(f"{source}: invalid YAML{where}: {problem}") from err
     except _YamlRefusal as err:
         raise ConfigError(f"{source}: {err}") from None
@@ -718,6 +746,29 @@ def parse_config(text: str, source: str = "<config>") -> Config:
         raise ConfigError(f"{source}: nested too deeply (hundreds of levels); a pipeline config is a few "
                           "levels of keys") from None
     return dataclasses.replace(cfg, path=source, raw=data)
+
+
+def _tab_near(text: str, line: int | None) -> tuple[int, int] | None:
+    """(line, column), 1-based, of a tab on the line a YAML error points at (0-based ``line``) or the
+    line before it (a parser often notices the bad indentation at the next token); None without one."""
+    if line is None:
+        return None
+    lines = text.splitlines()
+    for i in (line, line - 1):
+        if 0 <= i < len(lines) and "\t" in lines[i]:
+            return i + 1, lines[i].index("\t") + 1
+    return None
+
+
+def unknown_key_message(key: str, name: str, allowed: typing.Iterable[str]) -> str:
+    """The refusal of an unknown key (``key`` dotted, ``name`` its last part), at any level: the closest
+    allowed key when one is near (a typo such as 'contoller'), then every key allowed there."""
+    import difflib
+
+    names = sorted(allowed)
+    close = difflib.get_close_matches(name, names, n=1, cutoff=0.6)
+    hint = f"did you mean '{close[0]}'? " if close else ""
+    return f"unknown key '{key}' ({hint}allowed here: {', '.join(names)})"
 
 
 def check_name(name: str) -> None:
@@ -789,7 +840,7 @@ def _build(cls: type, data: Any, where: str) -> Any:
     if unknown:
         key = f"{where}.{unknown[0]}" if where else unknown[0]
         key = key if key.isprintable() else repr(key)[1:-1]  # one line, whatever the key holds
-        raise ConfigError(f"unknown key '{key}' (allowed here: {', '.join(sorted(fields))})")
+        raise ConfigError(unknown_key_message(key, unknown[0], fields))
     kwargs = {}
     for name, f in fields.items():
         key = f"{where}.{name}" if where else name
@@ -805,6 +856,10 @@ def _build(cls: type, data: Any, where: str) -> Any:
 
 
 def _coerce(tp: Any, value: Any, key: str) -> Any:
+    """``value`` as the field type ``tp``, strictly: YAML's own types only, never a conversion of a string
+    (a quoted ``"0.999"`` is a string, refused where a number is meant, as ``"true"`` where a boolean
+    is), a bool is no number, an int field takes no float (``30.0``), a float field takes an int.
+    (The loader reads YAML 1.2's ``1e-4`` as the float it is: :data:`_ConfigLoader`'s resolver.)"""
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
     if origin in (Union, getattr(types, "UnionType", Union)):
@@ -826,20 +881,27 @@ def _coerce(tp: Any, value: Any, key: str) -> Any:
         if len(value) != len(args):
             raise ConfigError(f"key '{key}': expected a list of {len(args)} values, got {len(value)}")
         return tuple(_coerce(a, v, f"{key}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+    def numeric(v: Any) -> bool:  # a number in quotes
+        try:
+            return isinstance(v, str) and math.isfinite(float(v))
+        except ValueError:
+            return False
+
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"key '{key}': expected true or false, got {_describe(value)}")
+            hint = "; write true or false without quotes" if isinstance(value, str) and value.lower() in (
+                "true", "false", "yes", "no", "on", "off") else ""
+            raise ConfigError(f"key '{key}': expected true or false, got {_describe(value)}{hint}")
         return value
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"key '{key}': expected an integer, got {_describe(value)}")
+            hint = "; write the number without quotes" if numeric(value) else ""
+            raise ConfigError(f"key '{key}': expected an integer, got {_describe(value)}{hint}")
         return value
     if tp is float:
-        if isinstance(value, str):  # PyYAML reads 1e-4 (no dot) as a string
-            try:
-                value = float(value)
-            except ValueError:
-                pass
+        if isinstance(value, str):
+            hint = "; write the number without quotes" if numeric(value) else ""
+            raise ConfigError(f"key '{key}': expected a finite number, got the string {_describe(value)}{hint}")
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not _finite(value):
             raise ConfigError(f"key '{key}': expected a finite number, got {_describe(value)}")
         return float(value)

@@ -21,7 +21,9 @@ expected to miss (``disturbance.json`` key ``coverage``) by three estimates:
   block is tested against W made the same way (trimming, margin) from the
   other blocks. ``predicted_outside`` is its fraction outside the W written.
 * **holdout** ``holdout``: residuals of other datasets or logs under the same
-  model (held-out flights of ``tbmpc hull``), never used to build or calibrate W.
+  model (held-out flights of ``tbmpc hull``), never used to build or calibrate W;
+  counted on the axes W is made from that the holdout has (``holdout.axes``; an
+  axis left out either way is stated in the notes).
 
 Each figure is also given for the plain hull (no margin), ``plain_outside``.
 
@@ -329,5 +331,16 @@ def disturbance_set(
         if not holdout.pair_mask().any():
             raise IdentError(f"{hwhere}: the holdout data have no usable one-step pairs (every sample flagged?)")
         held = residuals(holdout, h_axes, model.A, model.B)
-    return disturbance_with_coverage(Wk, labels, by, trim_quantile=trim_quantile, inflate=inflate,
+    dist = disturbance_with_coverage(Wk, labels, by, trim_quantile=trim_quantile, inflate=inflate,
                                      coverage=coverage, holdout=held)
+    if holdout is not None and dist.coverage is not None:
+        dist.coverage["holdout"]["axes"] = h_axes
+        missing = [a for a in axes if a not in h_axes]
+        unused = [a for a in holdout.axes if a not in axes]
+        if missing:
+            dist.notes.append(f"holdout: {hwhere} has no data for axis {', '.join(missing)}; its residuals are "
+                              f"counted on axis {', '.join(h_axes)} only")
+        if unused:
+            dist.notes.append(f"holdout: axis {', '.join(unused)} of {hwhere} not counted: W is made from axis "
+                              f"{', '.join(axes)} only")
+    return dist

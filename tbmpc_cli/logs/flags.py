@@ -26,7 +26,7 @@ FLAG_NAMES = {AUTO_HOVER: "auto_hover", MOCAP_GLITCH: "mocap_glitch", MOCAP_FROZ
               GROUND: "ground", TAKEOFF_LANDING: "takeoff_landing", YAW_RATE: "yaw_rate", ONE_SIDED: "one_sided"}
 #: what to do when a flag removed most samples (ingest's refusal of a dataset without a usable pair)
 FLAG_HINTS = {
-    "auto_hover": "the commands are all-zero Twists (AR.Drone auto-hover); set log.exclude_auto_hover: false if not",
+    "auto_hover": "the commands are all-zero Twists (read as the vehicle's own hover mode); set log.exclude_auto_hover: false if they are commands to fly",
     "mocap_glitch": "raise log.pose.max_speed or log.pose.glitch_window (log.position.* for split topics)",
     "mocap_frozen": "raise log.pose.frozen_samples, or check the mocap stream",
     "near_gap": "the streams have gaps longer than log.gap; raise log.gap or check the recording",

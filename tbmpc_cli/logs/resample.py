@@ -347,8 +347,10 @@ def resample(ex: Extracted, opts: IngestSettings, delay: float, warn: Callable[[
         flags[hover[j]] |= F.AUTO_HOVER
     n_hover = int(hover[j][keep].sum())
     if n_hover:
-        warn(f"{path}: topic '{cmd_s.topic}': {n_hover} grid sample(s) hold an all-zero Twist (AR.Drone auto-hover)"
-             + ("; flagged, excluded from identification" if lc.exclude_auto_hover else ""))
+        warn(f"{path}: topic '{cmd_s.topic}' ({ex.raw.topics.get(cmd_s.topic, 'command')}): {n_hover} grid sample(s) "
+             "hold an all-zero Twist (every field 0: a firmware with its own hover mode may fly that instead of the "
+             "command)" + ("; flagged auto_hover, so not used as data (log.exclude_auto_hover: false keeps them)"
+                           if lc.exclude_auto_hover else "; used as data (log.exclude_auto_hover is false)"))
     n_turn = int((fast_turn & keep).sum())
     if n_turn:
         warn(f"{path}: {n_turn} grid sample(s) turn faster than log.max_yaw_rate = {lc.max_yaw_rate} rad/s "

@@ -1,10 +1,11 @@
 """The paper's four figures of a validation flight (paper §5.2, Figs. 1–4).
 
-* Fig. 1 (:func:`fig_disturbance`): the disturbance set W as a translucent 3-D hull
-  with the flight's realisations W_k^m = X_{k+1} − A X_k − B U_k of each axis (those outside W,
-  by the replay's ∞-norm test, crossed in red);
+* Fig. 1 (:func:`fig_disturbance`): the disturbance set W projected on (position,
+  velocity) and (velocity, angle), with the flight's realisations W_k^m = X_{k+1} − A X_k − B U_k
+  of each axis (those outside W, by the replay's ∞-norm test in 3-D, crossed in red), in
+  milli-units where W is small (:func:`state_scales`), tick labels without offset or exponent;
 * Fig. 2 (:func:`fig_tube`): the tube Z (its outer polytope, each face an exact
-  support value) with the error trajectory X_k − X̄_k of each axis;
+  support value) on the same two projections with the error trajectory X_k − X̄_k of each axis;
 * Fig. 3 (:func:`fig_trajectory`): the horizontal (x, y) trajectory with the
   waypoints and the flight zone (X's position bounds);
 * Fig. 4 (:func:`fig_time`): position, speed, angle and input over time for one
@@ -15,22 +16,21 @@ Every series drawn is the :class:`~tbmpc_cli.replay.data.AxisTrace` data itself
 (no resampling, no smoothing), so a test can read the artists back and compare.
 The figures are built on :class:`matplotlib.figure.Figure` with the Agg canvas,
 never through pyplot: headless whatever the process's backend, and no global
-figure registry to leak. Hulls are drawn from Qhull (:class:`scipy.spatial.ConvexHull`)
-triangles of the set's vertices (for Z: half-space intersection by
-:meth:`Polytope.vertex_enumeration`).
+figure registry to leak. A set's projection is the Qhull (:class:`scipy.spatial.ConvexHull`)
+hull of its projected vertices (for Z: vertices by half-space intersection,
+:meth:`Polytope.vertex_enumeration`). Legends sit outside the axes, so that they cover
+no constraint line or data.
 """
 
 from __future__ import annotations
 
-from typing import Callable, Mapping, Sequence
+from typing import Callable, Mapping
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
-from matplotlib.ticker import MaxNLocator
-from mpl_toolkits.mplot3d import Axes3D  # also registers the "3d" projection
-from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+from matplotlib.ticker import MaxNLocator, ScalarFormatter
 from scipy.spatial import ConvexHull, QhullError
 
 from tbmpc_cli.core.design import TubeDesign
@@ -74,95 +74,103 @@ def hull_triangles(points: np.ndarray) -> np.ndarray | None:
     return pts[hull.simplices]
 
 
-def _set_3d(fig: Figure, vertices: np.ndarray, name: str, color: str) -> Axes3D:
-    """A 3-D axes with conv(vertices) as a translucent hull (its vertices alone when it is flat)."""
-    ax = fig.add_subplot(projection="3d")
-    tri = hull_triangles(vertices)
-    if tri is not None:
-        coll = Poly3DCollection(tri, alpha=0.18, facecolor=color, edgecolor=color, linewidths=0.25, label=name)
-        coll.set_gid("set")
-        ax.add_collection3d(coll)
-    else:  # no interior: show the vertices instead of a hull
-        ax.scatter(*vertices.T, color=color, marker=".", s=8, label=f"{name} (vertices; flat set)", gid="set")
-    return ax
+#: the 2-D projections of Figs. 1–2: (position, velocity) and (velocity, angle)
+PROJECTIONS = ((0, 1), (1, 2))
+#: names and units of the three states, and their milli-units (a set whose extent is below 0.05 of the unit)
+STATE_NAMES = ("position", "velocity", "angle")
+UNITS = (("m", "mm"), ("m/s", "mm/s"), ("rad", "mrad"))
 
 
-def _limits_3d(ax, clouds: Sequence[np.ndarray]) -> None:
-    pts = np.vstack([c for c in clouds if c.size])
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    pad = 0.06 * np.maximum(hi - lo, 1e-12)
-    ax.set_xlim(lo[0] - pad[0], hi[0] + pad[0])
-    ax.set_ylim(lo[1] - pad[1], hi[1] + pad[1])
-    ax.set_zlim(lo[2] - pad[2], hi[2] + pad[2])
+def state_scales(points: np.ndarray) -> list[tuple[float, str]]:
+    """Per state, the factor the figures multiply by and its unit: milli-units (× 1000) when every |value|
+    of ``points`` (the set's vertices) is below 0.05 of the unit, so that tick labels read without an
+    exponent or offset (W's residuals are 1e-4 m); else the unit itself."""
+    pts = np.atleast_2d(np.asarray(points, dtype=float))
+    out = []
+    for j in range(3):
+        small = pts.size > 0 and float(np.max(np.abs(pts[:, j]))) < 0.05
+        out.append((1e3, UNITS[j][1]) if small else (1.0, UNITS[j][0]))
+    return out
 
 
-def _label_3d(ax, prefix: str) -> None:
-    for a in (ax.xaxis, ax.yaxis, ax.zaxis):
-        a.set_major_locator(MaxNLocator(4))
-        a.get_major_formatter().set_powerlimits((-4, 4))
-        a.set_tick_params(labelsize=7)
-    ax.set_xlabel(f"{prefix} position [m]", labelpad=8)
-    ax.set_ylabel(f"{prefix} velocity [m/s]", labelpad=8)
-    ax.set_zlabel(f"{prefix} angle [rad]", labelpad=12)
-    ax.set_box_aspect(None, zoom=0.88)
+def _plain_ticks(ax) -> None:
+    """Tick labels as plain numbers: no offset ("+1.8"), no multiplier ("1e−4") above the axis."""
+    for a in (ax.xaxis, ax.yaxis):
+        fmt = ScalarFormatter(useOffset=False)
+        fmt.set_scientific(False)
+        a.set_major_formatter(fmt)
+        a.set_major_locator(MaxNLocator(5))
 
 
-def _mark_outside(ax, pts: np.ndarray, name: str, gid: str) -> None:
-    """Red crosses on the points outside the set (the replay's events), when there are any."""
-    if len(pts):
-        ax.scatter(pts[:, 0], pts[:, 1], pts[:, 2], s=60, marker="x", color="red", linewidths=1.5,
-                   depthshade=False, label=f"outside {name} ({len(pts)})", gid=gid)
+def _projected_set(ax, vertices: np.ndarray, dims: tuple[int, int], scale: np.ndarray, name: str, color: str) -> None:
+    """The projection of conv(vertices) on ``dims`` as a translucent polygon (its hull in order)."""
+    P = _projection(vertices, dims) * scale[list(dims)]
+    ax.fill(P[:, 0], P[:, 1], facecolor=color, alpha=0.22, edgecolor=color, lw=1.0, label=f"{name} (projection)",
+            gid=f"set_{dims[0]}{dims[1]}")
 
 
-def fig_disturbance(W: Polytope, traces: Mapping[str, AxisTrace], tol: float = TOLERANCE) -> Figure:
-    """Fig. 1: W (translucent hull of its vertices) and each axis's realisations W_k^m (``W_meas``);
-    realisations farther than ``tol`` (∞-norm, the replay's test) from W are crossed in red."""
-    fig = _new_figure((6.8, 5.6))
-    V = W.vertex_enumeration()
-    ax = _set_3d(fig, V, "W", "tab:gray")
-    clouds = [V]
-    for i, (axis, tr) in enumerate(traces.items()):
-        w = np.asarray(tr.W_meas, dtype=float).reshape(-1, 3)
-        st = _style(axis, i)
-        ax.scatter(w[:, 0], w[:, 1], w[:, 2], s=7, depthshade=False, label=f"W_k^m, axis {axis} ({len(w)})",
-                   gid=f"W_meas_{axis}", **st)
-        clouds.append(w)
-    both = np.vstack(clouds[1:]) if len(clouds) > 1 else np.zeros((0, 3))
-    _mark_outside(ax, both[polytope_distance(W, both) > tol] if len(both) else both, "W", "outside_W")
-    _limits_3d(ax, clouds)
-    _label_3d(ax, "w")
-    ax.set_title("Fig. 1: disturbance set W and the flight's realisations")
-    ax.legend(loc="upper left", fontsize=8)
+def _set_figure(title: str, sym: str, vertices: np.ndarray, name: str, color: str,
+                clouds: Mapping[str, np.ndarray], outside: np.ndarray, prefix: str, lines: bool = False) -> Figure:
+    """Two panels, (position, velocity) and (velocity, angle): the set's projection, each axis's points
+    (``clouds``, drawn as lines too with ``lines``) and the points outside the set crossed in red (the
+    replay's test in 3-D: a point outside can project inside the shadow). The legend sits below the panels."""
+    fig = _new_figure((10.0, 4.8))
+    scales = state_scales(vertices)
+    scale = np.array([f for f, _ in scales])
+    for i, dims in enumerate(PROJECTIONS):
+        ax = fig.add_subplot(1, 2, i + 1)
+        _projected_set(ax, vertices, dims, scale, name, color)
+        for n, (axis, pts) in enumerate(clouds.items()):
+            st = _style(axis, n)
+            q = pts[:, list(dims)] * scale[list(dims)]
+            if lines:
+                ax.plot(q[:, 0], q[:, 1], color=st["color"], lw=0.5, alpha=0.5, gid=f"{sym}_line_{axis}_{dims[0]}{dims[1]}")
+            ax.scatter(q[:, 0], q[:, 1], s=6, label=f"{prefix}, axis {axis} ({len(pts)})", gid=f"{sym}_{axis}_{dims[0]}{dims[1]}",
+                       **st)
+        if len(outside):
+            q = outside[:, list(dims)] * scale[list(dims)]
+            ax.scatter(q[:, 0], q[:, 1], s=60, marker="x", color="red", linewidths=1.5,
+                       label=f"outside {name} ({len(outside)})", gid=f"outside_{name}_{dims[0]}{dims[1]}")
+        ax.set_xlabel(f"{STATE_NAMES[dims[0]]} [{scales[dims[0]][1]}]")
+        ax.set_ylabel(f"{STATE_NAMES[dims[1]]} [{scales[dims[1]][1]}]")
+        _plain_ticks(ax)
+        ax.grid(alpha=0.3)
+    handles, labels = fig.axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 4), fontsize=8, frameon=False)
+    fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
     return fig
 
 
+def fig_disturbance(W: Polytope, traces: Mapping[str, AxisTrace], tol: float = TOLERANCE) -> Figure:
+    """Fig. 1: W projected on (position, velocity) and (velocity, angle), with each axis's realisations
+    W_k^m (``W_meas``); realisations farther than ``tol`` (∞-norm, the replay's 3-D test) from W are
+    crossed in red. Coordinates in milli-units where W is small (:func:`state_scales`)."""
+    V = W.vertex_enumeration()
+    clouds = {axis: np.asarray(tr.W_meas, dtype=float).reshape(-1, 3) for axis, tr in traces.items()}
+    both = np.vstack(list(clouds.values())) if clouds else np.zeros((0, 3))
+    outside = both[polytope_distance(W, both) > tol] if len(both) else both
+    return _set_figure("Fig. 1: disturbance set W and the flight's realisations W_k^m (projections)", "W_meas", V, "W",
+                       "tab:gray", clouds, outside, "W_k^m")
+
+
 def fig_tube(Z: Polytope, traces: Mapping[str, AxisTrace], tube: MRPI | None = None, tol: float = TOLERANCE) -> Figure:
-    """Fig. 2: Z (outer polytope, vertices by half-space intersection) and the error X_k − X̄_k of each axis
-    (controlled samples only). With ``tube`` (the exact set, :meth:`TubeDesign.tube`), errors
-    farther than ``tol`` from it (exact ∞-norm distance, the replay's test) are crossed in red."""
-    fig = _new_figure((6.8, 5.6))
+    """Fig. 2: Z (outer polytope, vertices by half-space intersection) projected on (position, velocity) and
+    (velocity, angle), with the error X_k − X̄_k of each axis (controlled samples only). With ``tube`` (the
+    exact set, :meth:`TubeDesign.tube`), errors farther than ``tol`` from it (exact ∞-norm distance, the
+    replay's test) are crossed in red."""
     try:
         V = Z.vertex_enumeration()
     except TbmpcError as err:
         raise FigureError(f"Fig. 2: cannot enumerate the vertices of Z ({err})") from err
-    ax = _set_3d(fig, V, "Z", "tab:green")
-    clouds = [V]
-    for i, (axis, tr) in enumerate(traces.items()):
+    clouds = {}
+    for axis, tr in traces.items():
         e = tr.tube_error
-        e = e[np.all(np.isfinite(e), axis=1)]
-        st = _style(axis, i)
-        ax.plot(e[:, 0], e[:, 1], e[:, 2], color=st["color"], lw=0.6, alpha=0.6, gid=f"error_line_{axis}")
-        ax.scatter(e[:, 0], e[:, 1], e[:, 2], s=5, depthshade=False, label=f"X − X̄, axis {axis}",
-                   gid=f"error_{axis}", **st)
-        clouds.append(e)
-    if tube is not None and len(clouds) > 1:
-        errs = np.vstack(clouds[1:])
-        _mark_outside(ax, errs[np.atleast_1d(tube.distance(errs)) > tol] if len(errs) else errs, "Z", "outside_Z")
-    _limits_3d(ax, clouds)
-    _label_3d(ax, "error")
-    ax.set_title("Fig. 2: tube Z and the error trajectory X − X̄")
-    ax.legend(loc="upper left", fontsize=8)
-    return fig
+        clouds[axis] = e[np.all(np.isfinite(e), axis=1)]
+    errs = np.vstack(list(clouds.values())) if clouds else np.zeros((0, 3))
+    outside = errs[np.atleast_1d(tube.distance(errs)) > tol] if tube is not None and len(errs) else np.zeros((0, 3))
+    return _set_figure("Fig. 2: tube Z and the error trajectory X − X̄ (projections)", "error", V, "Z", "tab:green",
+                       clouds, outside, "X − X̄", lines=True)
 
 
 def waypoints(rx: np.ndarray, ry: np.ndarray) -> np.ndarray:
@@ -190,7 +198,7 @@ def fig_trajectory(traces: Mapping[str, AxisTrace], X: Polytope | None = None, X
     tx, ty = traces["x"], traces["y"]
     if len(tx.t) != len(ty.t) or not np.allclose(tx.t, ty.t):
         raise FigureError("Fig. 3: axes x and y are not on the same time grid")
-    fig = _new_figure((6.4, 6.0))
+    fig = _new_figure((8.2, 6.0))
     ax = fig.add_subplot()
     ax.plot(tx.X[:, 0], ty.X[:, 0], color="tab:blue", lw=1.0, label="trajectory", gid="trajectory")
     wp = waypoints(np.where(tx.controlled, tx.reference, np.nan), np.where(ty.controlled, ty.reference, np.nan))
@@ -212,8 +220,9 @@ def fig_trajectory(traces: Mapping[str, AxisTrace], X: Polytope | None = None, X
     ax.set_aspect("equal", adjustable="datalim")
     ax.autoscale_view()
     ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, borderaxespad=0.0)
     ax.set_title("Fig. 3: horizontal trajectory and waypoints")
+    fig.tight_layout()
     return fig
 
 
@@ -227,7 +236,7 @@ def fig_time(trace: AxisTrace, art: TubeDesign, axis: str = "x") -> Figure:
     """Fig. 4 for one axis: 4 stacked panels over t — position (with the reference), speed, angle,
     input; real X, U (solid) and nominal X̄, Ū (NaN where the controller was not running), the real
     constraints X, U and the tightened X̄, Ū (dashed)."""
-    fig = _new_figure((7.2, 8.4))
+    fig = _new_figure((9.0, 8.4))
     axs = fig.subplots(4, 1, sharex=True)
     t = np.asarray(trace.t, dtype=float)
     nominal = np.asarray(trace.Xbar, dtype=float).copy()
@@ -256,8 +265,8 @@ def fig_time(trace: AxisTrace, art: TubeDesign, axis: str = "x") -> Figure:
     ax.set_ylabel("input [-]")
     ax.set_xlabel("t [s]")
     ax.grid(alpha=0.3)
-    axs[0].legend(loc="upper right", fontsize=7, ncol=3)
-    axs[3].legend(loc="upper right", fontsize=7, ncol=4)
+    for ax in (axs[0], axs[3]):  # beside the panels, never over a constraint line
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, borderaxespad=0.0)
     axs[0].set_title(f"Fig. 4: axis {axis}, real and nominal states and inputs with the constraints")
     fig.align_ylabels(axs)
     fig.tight_layout()

@@ -1,7 +1,12 @@
 """The report's sections, in the paper's order, from a :class:`Build` of loaded artifacts.
 
-Each section shows the build's numbers beside the paper's (AR.Drone 2.0 paper, §4–5;
-docs/design.md §3, :mod:`tbmpc_cli.core.paper`) where the paper gives them. The support
+The first screen says what the checks rest on: the verdict (the guarantee, and W's coverage
+test, :func:`tbmpc_cli.replay.checks.judge`), whether the validation flight was simulated and
+with which plant, and what the build is compared with. Each section shows the build's numbers
+beside the paper's (AR.Drone 2.0 paper, §4–5; docs/design.md §3, :mod:`tbmpc_cli.core.paper`)
+only when the build is the paper's configuration (:func:`paper_configuration`: its τ, K, Q, R and
+constraints, U a fraction of the tilt limit); otherwise the paper's columns are left out and the
+build is set against its own logs (held-out errors, W's coverage, the sweep's feasible cells). The support
 values of Z implied by the paper's X̄ and Ū (h_Z = bound of X − bound of X̄) and the MOAS of
 the paper's X̄, Ū (Gilbert & Tan 1991; determination index 28, 68 rows, computed
 independently, docs/design.md §4) are shown as derived references and labelled so.
@@ -21,6 +26,7 @@ import numpy as np
 from tbmpc_cli.core import paper
 from tbmpc_cli.core.design import TubeDesign
 from tbmpc_cli.core.model import LinearModel
+from tbmpc_cli.replay.checks import COVERAGE_SIGNIFICANCE, GUARANTEE, Verdict, flight_sentence, judge
 from tbmpc_cli.replay.data import SECTIONS, ReplayRecord
 from tbmpc_cli.report.document import Block, Heading, Image, Para, Table, fbox, fmat, fnum
 
@@ -42,8 +48,8 @@ SECTION_TITLES = {
     "input_constraints": "input U_k ∈ U",
 }
 FIGURE_CAPTIONS = {
-    "fig1_disturbance": "Fig. 1. Disturbance set W used for the design and the disturbance realisations of the validation flight (x and y).",
-    "fig2_tube": "Fig. 2. Invariant set Z and the error trajectory X − X̄ of the validation flight (x and y).",
+    "fig1_disturbance": "Fig. 1. Disturbance set W used for the design and the disturbance realisations of the validation flight (x and y), projected on (position, velocity) and (velocity, angle); crosses: outside W in 3-D.",
+    "fig2_tube": "Fig. 2. Invariant set Z and the error trajectory X − X̄ of the validation flight (x and y), on the same projections; crosses: outside Z.",
     "fig3_trajectory": "Fig. 3. Horizontal (x, y) trajectory of the validation flight, the waypoints and the flight zone.",
     "fig4_x": "Fig. 4. Position, speed, angle and input over time, axis x: real and nominal, with the real and tightened constraints.",
     "fig4_y": "Fig. 4 (y). The same for axis y.",
@@ -88,6 +94,66 @@ class Build:
     images: dict[str, Path] = field(default_factory=dict)
     stale: list[str] = field(default_factory=list)
     wording: Wording = field(default_factory=Wording)
+    #: replay.json ``flight``: the validation log's format, command type, metadata, simulated or not
+    flight: Mapping[str, Any] | None = None
+    #: the message types of the command topics of the identification logs (dataset.json), then of the validation log
+    command_types: list[str] = field(default_factory=list)
+
+    @property
+    def verdict(self) -> Verdict | None:
+        """The replay's verdict (:func:`tbmpc_cli.replay.checks.judge` of replay.json), None without a replay."""
+        return None if self.replay is None else judge(self.replay.sections, self.replay.coverage)
+
+
+# --------------------------------------------------------------------------- what the report compares with
+
+
+def input_unit(msgtype: str) -> str:
+    """U's unit from the command's message type (docs/design.md §5, starter config): "fraction" (of the
+    tilt limit) for a Twist, "rad" for an attitude set-point, else "field" (the field's own unit)."""
+    name = msgtype.rsplit("/", 1)[-1]
+    if name in ("Twist", "TwistStamped"):
+        return "fraction"
+    if "AttitudeSetpoint" in name or "attitude_setpoint" in msgtype:
+        return "rad"
+    return "field"
+
+
+def paper_configuration(b: Build) -> tuple[bool, list[str]]:
+    """Whether the paper's columns mean something for this build: its τ, K, Q, R and constraints X, U
+    equal the paper's (§5.1) and U is a fraction of the tilt limit (a Twist command). Returns the answer
+    and what differs (or, when it holds, what could not be checked)."""
+    d, ctl = b.sets, b.controller
+    Q, R = (ctl.Q, ctl.R) if ctl is not None else (d.Q, d.R)
+    differs = []
+    if abs(d.tau - PAPER["tau"]) > 1e-12:
+        differs.append(f"τ = {fnum(d.tau)} s (paper {fnum(PAPER['tau'])})")
+    if not np.allclose(np.asarray(d.K, float).ravel(), PAPER["K"].ravel(), rtol=0, atol=1e-9):
+        differs.append(f"K = {fmat(d.K)} (paper {fmat(PAPER['K'])})")
+    if not np.allclose(np.asarray(Q, float), PAPER["Q"], rtol=0, atol=1e-9) or abs(float(np.asarray(R).ravel()[0]) - PAPER["R"]) > 1e-9:
+        differs.append("Q, R are not the paper's")
+    X_lo, X_hi = -d.X.h[3:], d.X.h[:3]
+    if (len(d.X.h) != 6 or not np.allclose(X_lo, PAPER["X_lo"], rtol=0, atol=1e-9)
+            or not np.allclose(X_hi, PAPER["X_hi"], rtol=0, atol=1e-9)
+            or not np.allclose(d.U.h, PAPER["U"], rtol=0, atol=1e-9)):
+        differs.append(f"constraints X = {fbox(X_lo, X_hi)}, |u| ≤ {fnum(float(d.U.h[0]))} (paper "
+                       f"{fbox(PAPER['X_lo'], PAPER['X_hi'])}, |u| ≤ {fnum(PAPER['U'])})")
+    units = sorted({input_unit(t) for t in b.command_types})
+    notes = []
+    if not units:
+        notes.append("U's unit is not recorded (no dataset.json or replay.json names the command type): taken as the paper's")
+    elif units != ["fraction"]:
+        differs.append(f"U is in '{', '.join(units)}' ({', '.join(sorted(set(b.command_types)))}), "
+                       "not a fraction of the tilt limit")
+    return (not differs, notes if not differs else differs)
+
+
+def _table(b: Build, header: list[str], rows: list[list[str]], paper_columns: tuple[int, ...] = (2,)) -> Table:
+    """A table with its paper columns (by index) only when the build is the paper's configuration."""
+    if paper_configuration(b)[0]:
+        return Table(header, rows)
+    keep = [i for i in range(len(header)) if i not in paper_columns]
+    return Table([header[i] for i in keep], [[r[i] for i in keep if i < len(r)] for r in rows])
 
 
 # --------------------------------------------------------------------------- the sections
@@ -113,11 +179,12 @@ def model_blocks(b: Build) -> list[Block]:
         rows.append(["samples used", fnum(model.n_samples), "—", ""])
         if model.residual_rms is not None:
             rows.append(["residual RMS (x, v, φ)", fmat(np.asarray(model.residual_rms)[None, :]), "—", ""])
+        rows += [[name, value, "—", ""] for name, value in held_out_rows(model)]
     eig = np.linalg.eigvals(b.sets.AK)
     rows.append(["spectral radius of A_K", fnum(float(np.max(np.abs(eig))), 5),
                  f"{fnum(DERIVED['rho_AK'], 3)} (A_K of the paper's A, B, K)", ""])
     out: list[Block] = [Heading(2, "Identified model (paper §4, problem (12))"),
-                        Table(["quantity", "this build", "paper", "|difference|"], rows)]
+                        _table(b, ["quantity", "this build", "paper", "|difference|"], rows, (2, 3))]
     note = f"A and B are read from {src}."
     if src != "model.json":
         note += f" model.json: {b.missing.get('model.json', 'not used')}."
@@ -158,6 +225,25 @@ def trim_blocks(model: LinearModel) -> list[Block]:
     return out
 
 
+def held_out_rows(model: LinearModel) -> list[tuple[str, str]]:
+    """The identification's errors on data it was not fitted on: model.json ``validation`` (one-step and
+    n-step RMS on the held-out segment) when loaded, else the held-out n-step RMS of ``velocity_input``."""
+    val = model.extra.get("validation")
+    if isinstance(val, Mapping) and val.get("multi_step_rms") is not None:
+        split = f" ({val['split']})" if isinstance(val.get("split"), str) else ""
+        out = []
+        if val.get("one_step_rms") is not None:
+            out.append((f"held-out one-step RMS (x, v, φ){split}", fmat(np.asarray(val["one_step_rms"])[None, :])))
+        out.append((f"held-out {val.get('horizon', '?')}-step RMS (x, v, φ){split}",
+                    fmat(np.asarray(val["multi_step_rms"])[None, :])))
+        return out
+    vi = model.extra.get("velocity_input")
+    if isinstance(vi, Mapping) and vi.get("multi_step_rms_b_v_free" if vi.get("b_v_free", True) else "multi_step_rms_b_v_zero") is not None:
+        key = "multi_step_rms_b_v_free" if vi.get("b_v_free", True) else "multi_step_rms_b_v_zero"
+        return [(f"held-out {vi.get('horizon', '?')}-step RMS (x, v, φ)", fmat(np.asarray(vi[key])[None, :]))]
+    return []
+
+
 def _num(v: Any) -> float | None:
     return float(v) if _isnum(v) else None
 
@@ -183,7 +269,7 @@ def sweep_blocks(b: Build) -> list[Block]:
             ["width of Z on position h_Z(e₁) + h_Z(−e₁) [m]", fnum(width),
              f"{2 * DERIVED['hZ'][0]:.1f} (implied by the paper's X̄)"],
         ]
-        out.append(Table(["quantity", "this build", "paper"], rows))
+        out.append(_table(b, ["quantity", "this build", "paper"], rows))
         out.append(Para("Criterion: the smallest projection of the mRPI outer approximation on position "
                         "among the cells where condition (8) holds (the paper compares the 100th outer approximations)."))
     if "heatmap" in b.images:
@@ -206,7 +292,8 @@ def disturbance_blocks(b: Build) -> list[Block]:
     if dist is not None:
         rows.insert(1, ["residuals W_k it was made from", fnum(dist.get("n_points")), "—"])
         rows += coverage_rows(dist.get("coverage"))
-    out: list[Block] = [Heading(2, "Disturbance set W = conv{W_k} (paper §4)"), Table(["quantity", "this build", "paper"], rows)]
+    out: list[Block] = [Heading(2, "Disturbance set W = conv{W_k} (paper §4)"),
+                        _table(b, ["quantity", "this build", "paper"], rows)]
     if W.note:
         out.append(Para(f"Note on W: {W.note}."))
     if dist is None:
@@ -268,7 +355,7 @@ def tube_blocks(b: Build) -> list[Block]:
     rows.append(["h_KZ", fnum(hkz), f"{fnum(DERIVED['hKZ'])} (implied by Ū)"])
     out: list[Block] = [
         Heading(2, "Tube Z: ε-outer mRPI approximation (Raković et al. 2005, Alg. 1)"),
-        Table(["quantity", "this build", "paper"], rows),
+        _table(b, ["quantity", "this build", "paper"], rows),
         Para("Z = (1 − α)⁻¹ ⊕_{i<s} A_K^i W with A_K = A + B K; support values are exact, the plotted Z is its "
              f"outer polytope over {len(d.Z.h)} directions."),
     ]
@@ -294,7 +381,7 @@ def tightening_blocks(b: Build) -> list[Block]:
         rows.append(["tightest row (slack)", f"{worst.get('name', '?')} ({fnum(worst['slack'])})", ""])
     rows.append(["MOAS X̄f(0): irredundant rows", fnum(len(d.Xf0.h)), f"{DERIVED['moas_rows']} (computed for the paper's X̄, Ū)"])
     rows.append(["MOAS determination index", fnum(d.moas_index), f"{DERIVED['moas_index']} (computed for the paper's X̄, Ū)"])
-    return [Heading(2, "Tightened constraints and terminal set (paper §5.1)"), Table(["set", "this build", "paper"], rows)]
+    return [Heading(2, "Tightened constraints and terminal set (paper §5.1)"), _table(b, ["set", "this build", "paper"], rows)]
 
 
 def controller_blocks(b: Build) -> list[Block]:
@@ -308,7 +395,7 @@ def controller_blocks(b: Build) -> list[Block]:
         ["N", fnum(N), fnum(PAPER["N"])],
         ["P (Lyapunov A_Kᵀ P A_K − P + Q + Kᵀ R K = 0)", fmat(d.P, 5), "— (not printed)"],
     ]
-    out: list[Block] = [Heading(2, "Online law (paper §5.1, QP (10))"), Table(["quantity", "this build", "paper"], rows)]
+    out: list[Block] = [Heading(2, "Online law (paper §5.1, QP (10))"), _table(b, ["quantity", "this build", "paper"], rows)]
     if ctl is None:
         out.append(Para(f"controller.json {b.missing.get('controller.json', '')}; N is read from sets.json."))
     return out
@@ -351,13 +438,18 @@ def replay_blocks(b: Build) -> list[Block]:
     if r is None:
         return [Heading(2, "Validation flight: containment (paper §5.2)"),
                 Para(f"No validation flight: replay.json is not in the build directory. {b.wording.fly}")]
+    v = b.verdict
+    assert v is not None
     rows = []
     for key in SECTIONS:
         s = r.sections[key]
         pct = 100.0 * s.inside / s.total if s.total else float("nan")
+        role = "guarantee: any sample outside fails" if key in GUARANTEE else "W's coverage: tested below"
         rows.append([SECTION_TITLES[key], f"{s.inside}/{s.total}", f"{pct:.2f} %" if s.total else "—",
-                     fnum(s.max_excess), fnum(len(s.events)), "all inside" if key != "input_constraints" else "satisfied"])
-    verdict = "PASS: every check holds." if r.ok else f"FAIL: at least one check is violated{b.wording.gate}."
+                     fnum(s.max_excess), fnum(len(s.events)), role,
+                     "all inside" if key != "input_constraints" else "satisfied"])
+    verdict = ("PASS: the guarantee holds and the residuals outside W are consistent with W's coverage." if v.ok
+               else f"FAIL: {'; '.join(v.reasons())}{b.wording.gate}.")
     tol = f"; membership tolerance {fnum(r.tolerance)}" if r.tolerance is not None else ""
     if r.nominal_source:
         tol += f"; nominal trajectory: {r.nominal_source}"
@@ -366,7 +458,9 @@ def replay_blocks(b: Build) -> list[Block]:
     out: list[Block] = [
         Heading(2, "Validation flight: containment (paper §5.2)"),
         Para(f"Log: {r.log or '(not recorded)'}; axes: {', '.join(r.axes) or '(not recorded)'}{tol}. {verdict}"),
-        Table(["check", "inside/total", "share", "max excess", "events", "paper"], rows),
+        _table(b, ["check", "inside/total", "share", "max excess", "events", "counts as", "paper"], rows, (6,)),
+        Para(f"Guarantee (X, U and the tube Z): {v.guarantee_sentence()}."),
+        Para(f"Coverage of W: {v.coverage.sentence()}. {COVERAGE_NOTE}"),
         Para(coverage_sentence(b)),
     ]
     for key in SECTIONS:
@@ -378,6 +472,13 @@ def replay_blocks(b: Build) -> list[Block]:
         out.append(Para(f"Events, {SECTION_TITLES[key]}{more}:"))
         out.append(Table(["axis", "k", "t [s]", "excess"], ev))
     return out
+
+
+#: how the coverage test reads (docs/design.md §2, replay.json ``verdict``)
+COVERAGE_NOTE = (f"W is the hull of finitely many residuals, stated to hold a fraction of them, so a residual outside "
+                 f"it is not a failure by itself; the test fails when the flight has more than that fraction allows "
+                 f"at significance {COVERAGE_SIGNIFICANCE:g} (H0: P(outside) ≤ 1 − coverage; a run of consecutive "
+                 f"residuals outside counts as one event, since residuals are correlated in time).")
 
 
 def coverage_sentence(b: Build) -> str:
@@ -416,19 +517,79 @@ def figure_blocks(b: Build) -> list[Block]:
     return out
 
 
-def compose(b: Build) -> list[Block]:
-    """The report as blocks, in the paper's order."""
+def verdict_line(b: Build) -> str:
+    """The report's first line: design only, or the verdict with the guarantee and the coverage test."""
+    v = b.verdict
+    if v is None:
+        return ("Design only: no validation flight (replay.json is not in the build directory); the model, W, "
+                "the tube and the tightened sets below are not checked against a flight.")
+    c = v.coverage
+    return (f"Validation: {'PASS' if v.ok else 'FAIL'} — guarantee (X, U, tube: any sample outside fails) "
+            + ("held: " if v.guarantee_ok else "FAILED: ")
+            + ", ".join(f"{k.replace('_', ' ')} {v.sections[k].inside}/{v.sections[k].total}" for k in GUARANTEE)
+            + f"; W's coverage {'consistent' if c.consistent else 'FAILED'}: {c.outside} of {c.n} residuals outside W "
+            f"({c.runs} run(s)), allowed fraction {c.allowed:.3g} ({c.basis}), one-sided binomial p = {c.p_value:.3g} "
+            f"{'≥' if c.consistent else '<'} {c.significance:g}.")
+
+
+def comparison_sentence(b: Build) -> str:
+    """What the build is compared with: the paper (its configuration) or the user's own logs."""
+    same, notes = paper_configuration(b)
+    if same:
+        return ("Compared with the paper (AR.Drone 2.0, values of §4–5): this build has the paper's τ, K, Q, R and "
+                "constraints, U a fraction of the tilt limit" + (f" ({'; '.join(notes)})" if notes else "") + ".")
+    return ("Compared with your own logs, not with the paper: the paper's columns are left out because this build is "
+            "not the paper's configuration (" + "; ".join(notes) + "), so its AR.Drone numbers would not mean "
+            "anything here. What the design rests on is below.")
+
+
+def basis_blocks(b: Build) -> list[Block]:
+    """The first screen's table: what each check rests on, from this build's own artifacts."""
+    rows: list[list[str]] = []
     if b.replay is None:
-        verdict = ("Design only: no validation flight (replay.json is not in the build directory); the model, W, "
-                   "the tube and the tightened sets below are not checked against a flight.")
+        rows.append(["validation flight", "none", "nothing is checked against a flight yet"])
     else:
-        verdict = (f"Validation: {'PASS' if b.replay.ok else 'FAIL'} — "
-                   + "; ".join(f"{k.replace('_', ' ')} {s.inside}/{s.total}" for k, s in b.replay.sections.items())
-                   + ".")
-    blocks: list[Block] = [
-        Heading(1, f"TBMPC build report: {b.title}"),
-        Para(verdict + " Paper: AR.Drone 2.0 horizontal dynamics, tube-based MPC (values from §4–5)."),
-    ]
+        fl = b.flight or {}
+        if fl.get("simulated"):
+            rows.append(["validation flight", f"SIMULATED ({fl.get('simulator', 'tbmpc')})",
+                         "the verdict holds for the simulated plant, not for a vehicle"])
+        elif fl:
+            cmd = fl.get("command") if isinstance(fl.get("command"), Mapping) else {}
+            rows.append(["validation flight", f"recorded log ({fl.get('format', '?')}, {cmd.get('type', '?')})",
+                         "the verdict is about this flight of the vehicle"])
+        else:
+            rows.append(["validation flight", "not recorded (replay.json from before the flight record)",
+                         "simulated or flown: unknown"])
+    model = b.model
+    if model is not None:
+        held = held_out_rows(model)
+        rows.append(["identification", f"{model.n_samples} samples; " + "; ".join(f"{n}: {v}" for n, v in held),
+                     "errors on data the fit did not see" if held else "no held-out error recorded"])
+    dist = b.disturbance
+    cov = dist.get("coverage") if dist is not None else None
+    if isinstance(cov, dict):
+        rows.append(["W's coverage", f"stated {fnum(cov.get('target'))}; predicted outside {_pct(cov.get('predicted_outside'))}",
+                     "the fraction of residuals W holds, estimated leaving logs or segments out"])
+    if b.sweep is not None:
+        cells = b.sweep.get("cells") if isinstance(b.sweep.get("cells"), list) else []
+        feas = sum(1 for c in cells if isinstance(c, dict) and c.get("feasible") is True)
+        rows.append(["α/β sweep", f"{feas} of {len(cells)} cells feasible", "condition (8) over the grid"])
+    worst = min((r for r in b.sets.condition8 if "slack" in r), key=lambda r: r["slack"], default=None)
+    rows.append(["condition (8)", ("holds" if b.sets.feasible else "FAILS")
+                 + (f"; tightest row {worst.get('name', '?')} (slack {fnum(worst['slack'])})" if worst else ""),
+                 "X̄ = X ⊖ Z and Ū = U ⊖ K Z are not empty"])
+    return [Heading(2, "What the checks rest on"), Table(["", "this build", "meaning"], rows)]
+
+
+def compose(b: Build) -> list[Block]:
+    """The report as blocks: the first screen (verdict, what the validation flight was, what the build is
+    compared with, what the checks rest on), then the sections in the paper's order."""
+    blocks: list[Block] = [Heading(1, f"TBMPC build report: {b.title}"), Para(verdict_line(b))]
+    flown = flight_sentence(b.flight) if b.replay is not None else None
+    if flown:
+        blocks.append(Para(f"Validation flight: {flown}."))
+    blocks.append(Para(comparison_sentence(b)))
+    blocks += basis_blocks(b)
     for part in (model_blocks, sweep_blocks, disturbance_blocks, tube_blocks, tightening_blocks, controller_blocks,
                  laws_blocks, replay_blocks, figure_blocks):
         blocks += part(b)

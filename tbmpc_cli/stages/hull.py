@@ -28,7 +28,8 @@ from tbmpc_cli.ident.hull import Disturbance
 from tbmpc_cli.ident.sweep import HullOptions
 from tbmpc_cli.stages.design_file import recorded_inputs
 from tbmpc_cli.stages.identify import load_model
-from tbmpc_cli.stages.inputs import hull_options, load_inputs, provenance, select_axes
+from tbmpc_cli.stages.inputs import (hull_options, load_inputs_with_sources, provenance, refuse_shared_sources,
+                                     select_axes)
 
 SCHEMA = "tbmpc.disturbance/1"
 #: a hull of residuals has at most a few hundred facets; far more is not a W of this tool
@@ -129,15 +130,19 @@ def run_hull(
 ) -> Disturbance:
     """``tbmpc hull``: W = conv of the model's residuals on the dataset (trimmed / inflated / calibrated
     to a coverage), with its coverage report (:mod:`tbmpc_cli.ident.coverage`; ``holdout``: datasets or logs counted
-    against W, never used for it), written to ``disturbance.json``."""
-    ds = load_inputs(inputs, cfg, warn)
+    against W, never used for it, refused when they share a log or dataset with ``inputs`` by sha256:
+    :func:`~tbmpc_cli.stages.inputs.refuse_shared_sources`), written to ``disturbance.json``."""
+    ds, train_sources = load_inputs_with_sources(inputs, cfg, warn)
     model = load_model(model_path)
     opts = hull_options(cfg, trim_quantile, inflate, coverage) if cfg is not None else HullOptions(
         trim_quantile=trim_quantile or 0.0, inflate=tuple(inflate) if inflate is not None else (0.0, 0.0, 0.0),  # type: ignore[arg-type]
         coverage=coverage,
     )
     axes = select_axes(ds, cfg, axis)
-    held = load_inputs(holdout, cfg, warn) if holdout else None
+    held = None
+    if holdout:
+        held, held_sources = load_inputs_with_sources(holdout, cfg, warn)
+        refuse_shared_sources(train_sources, held_sources)
     dist = disturbance_set(ds, model, axes, trim_quantile=opts.trim_quantile, inflate=opts.inflate,
                            coverage=opts.coverage, holdout=held)
     report = dist.summary()

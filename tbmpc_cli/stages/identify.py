@@ -82,6 +82,13 @@ def _identification_report(art: Any) -> dict[str, Any]:
         for k in ("multi_step_rms_b_v_free", "multi_step_rms_b_v_zero"):
             rep[k] = None if vi.get(k) is None else art.array("velocity_input", (3,), value=vi.get(k)).tolist()
         out["velocity_input"] = rep
+    if "validation" in art:
+        val = art.mapping("validation")
+        held = {"split": str(val.get("split", "")),
+                "horizon": int(art.array("validation", (), value=val.get("horizon", 20)))}
+        for k in ("one_step_rms", "multi_step_rms"):
+            held[k] = None if val.get(k) is None else art.array("validation", (3,), value=val.get(k)).tolist()
+        out["validation"] = held
     return out
 
 

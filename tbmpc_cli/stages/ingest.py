@@ -62,6 +62,7 @@ def ingest_logs(paths: Sequence[str | Path], cfg: Config, *, recover: bool = Fal
             on_warning(msg)
 
     logs = []
+    seen: dict[str, Path] = {}
     for i, path in enumerate(paths):
         done = None
         if progress is not None:  # fraction over the logs: log i counts from i/n to (i + 1)/n
@@ -69,6 +70,9 @@ def ingest_logs(paths: Sequence[str | Path], cfg: Config, *, recover: bool = Fal
                 progress((i + (read / total if total else 1.0)) / len(paths))
         raw, sha = read[i] if read is not None else read_hashed(Path(path), configured_topics(cfg),
                                                                  recover=recover, progress=done)
+        if sha in seen:  # one flight twice would count its pairs twice (and W's folds as independent)
+            raise LogError(f"{path}: the same log as {seen[sha]} (sha256 {sha[:12]}); give each flight once")
+        seen[sha] = Path(path)
         logs.append(_extract_one(Path(path), raw, sha, cfg, warn))
     if progress is not None:
         progress(1.0)

@@ -9,11 +9,14 @@ one-step pair ever straddles two files.
 
 from __future__ import annotations
 
+import hashlib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
 
+from tbmpc_cli.core.artifacts import sha256_file
 from tbmpc_cli.core.config import Config
 from tbmpc_cli.ident.errors import IdentError
 from tbmpc_cli.ident.sweep import HullOptions
@@ -25,17 +28,69 @@ def is_dataset(path: str | Path) -> bool:
     return Path(path).suffix.lower() == ".npz"
 
 
+@dataclass(frozen=True)
+class Source:
+    """One thing an input was made from, by content: ``input`` (the argument), ``name`` (the log, the
+    dataset file or its arrays) and ``sha256``."""
+
+    input: str
+    name: str
+    sha256: str
+
+
+def dataset_sources(ds: Dataset) -> list[Source]:
+    """What a loaded dataset was made from: each log that ``dataset.json`` records (``sources``: path
+    and sha256), the ``.npz`` file itself, and its arrays (sha256 of t, segment, valid, X and U per
+    axis: a copy of the data re-saved under another name)."""
+    where = str(ds.path or "dataset")
+    out = []
+    for src in ds.meta.get("sources") or [] if isinstance(ds.meta, dict) else []:
+        if isinstance(src, dict) and isinstance(src.get("sha256"), str):
+            out.append(Source(where, f"the log {src.get('path', '?')}", src["sha256"]))
+    if ds.path is not None and Path(ds.path).is_file():
+        out.append(Source(where, f"the dataset {ds.path}", sha256_file(ds.path)))
+    h = hashlib.sha256()
+    for arr in (ds.t, ds.segment, ds.valid, *(v for a in ds.axes for v in (ds.X[a], ds.U[a]))):
+        a = np.ascontiguousarray(arr)
+        h.update(f"{a.dtype.str}{a.shape}".encode())
+        h.update(a.tobytes())
+    out.append(Source(where, f"the arrays of {where}", h.hexdigest()))
+    return out
+
+
 def load_inputs(paths: Sequence[str | Path], cfg: Config | None, warn: Callable[[str], None] | None = None) -> Dataset:
     """Load datasets and ingest logs (needs ``cfg``; ingest warnings go to ``warn``); return them pooled."""
+    return load_inputs_with_sources(paths, cfg, warn)[0]
+
+
+def load_inputs_with_sources(paths: Sequence[str | Path], cfg: Config | None,
+                             warn: Callable[[str], None] | None = None) -> tuple[Dataset, list[Source]]:
+    """:func:`load_inputs`, and what the inputs were made from (:class:`Source`: the logs by the sha256
+    that ingest recorded, each dataset file and its arrays). A log (or dataset) that two inputs hold
+    is refused: pooled twice it would look like two flights that agree, and leaving one log out
+    would still leave it in."""
     if not paths:
         raise IdentError("no input given; pass one or more flight logs or dataset .npz files")
-    datasets = [load_dataset(p) for p in paths if is_dataset(p)]
-    logs = [Path(p) for p in paths if not is_dataset(p)]
-    if logs:
+    at = [i for i, p in enumerate(paths) if is_dataset(p)]
+    datasets = [load_dataset(paths[i]) for i in at]
+    sources = [(i, s) for i, d in zip(at, datasets) for s in dataset_sources(d)]
+    log_at = [i for i, p in enumerate(paths) if not is_dataset(p)]
+    if log_at:
         if cfg is None:
-            raise IdentError(f"{logs[0]}: not a dataset (.npz); this command reads datasets — run `tbmpc ingest` first")
+            raise IdentError(f"{paths[log_at[0]]}: not a dataset (.npz); this command reads datasets — run `tbmpc ingest` first")
         from tbmpc_cli.stages.ingest import ingest_logs
-        datasets.append(ingest_logs(logs, cfg, on_warning=warn))
+        ingested = ingest_logs([Path(paths[i]) for i in log_at], cfg, on_warning=warn)
+        datasets.append(ingested)
+        for i, src in zip(log_at, ingested.meta.get("sources") or []):
+            if isinstance(src, dict) and isinstance(src.get("sha256"), str):
+                sources.append((i, Source(str(paths[i]), f"the log {paths[i]}", src["sha256"])))
+    first: dict[str, tuple[int, Source]] = {}
+    for i, s in sources:
+        j, f = first.setdefault(s.sha256, (i, s))
+        if j != i:
+            same = "" if f.name == s.name else f" ({f.name})"
+            raise IdentError(f"{s.input}: holds {s.name}, which {f.input} holds already{same}, sha256 "
+                             f"{s.sha256[:12]}; give each flight once")
     ds = concat_datasets(datasets)
     if cfg is not None and abs(ds.tau - cfg.tau) > 1e-9 * max(1.0, cfg.tau):
         where = ds.path or paths[0]
@@ -43,7 +98,20 @@ def load_inputs(paths: Sequence[str | Path], cfg: Config | None, warn: Callable[
             f"{where}: the data are sampled at τ = {ds.tau:g} s but the config {cfg.path or ''} says tau = {cfg.tau:g} s; "
             "re-ingest the logs with this config"
         )
-    return ds
+    return ds, [s for _, s in sources]
+
+
+def refuse_shared_sources(train: Sequence[Source], held: Sequence[Source]) -> None:
+    """Refuse a holdout made (wholly or in part) of what W is made from, by content (sha256): its
+    residuals would be counted against a hull that holds them."""
+    known = {s.sha256: s for s in train}
+    for h in held:
+        t = known.get(h.sha256)
+        if t is not None:
+            same = h.name if h.name == t.name else f"{h.name} (= {t.name})"
+            raise IdentError(f"holdout {h.input}: holds {same} of the training input {t.input} (sha256 "
+                             f"{h.sha256[:12]}); a holdout must be a flight W is not made from: give another "
+                             "log or dataset")
 
 
 def concat_datasets(datasets: Sequence[Dataset]) -> Dataset:

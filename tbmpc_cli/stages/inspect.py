@@ -48,6 +48,7 @@ fit. When the check fails there is no dataset and the template's values stay, wi
 
 from __future__ import annotations
 
+import glob
 import json
 import math
 import re
@@ -59,7 +60,7 @@ import numpy as np
 import yaml
 
 from tbmpc_cli.core import paper
-from tbmpc_cli.core.config import Config, ConstraintsConfig
+from tbmpc_cli.core.config import MAX_CONFIG_BYTES, Config, ConstraintsConfig
 from tbmpc_cli.ident.identify import Regression
 from tbmpc_cli.ident.sweep import TubeSettings, constraints_with_room, evaluate_cell, sweep_alpha_beta
 from tbmpc_cli.stages.inputs import hull_options
@@ -98,9 +99,21 @@ FAST_COLUMNS = {
 #: at most this many messages per topic are decoded for the roles and the motion
 MAX_DECODE = 200_000
 _NOT_POSITION = re.compile(r"(linear|angular|twist|vel|acc|delta|magnet|gyro|force|torque|thrust|rate|wind)", re.I)
-DEFAULT_TEMPLATE = Path(__file__).resolve().parents[2] / "pipelines" / "ardrone2.yaml"
+
+
+def shipped_template(name: str) -> Path:
+    """A pipeline config shipped with tbmpc: ``tbmpc_cli/templates/NAME`` in an installed wheel (pyproject.toml
+    ships pipelines/ as the package ``tbmpc_cli.templates``), else ``pipelines/NAME`` of the clone (a checkout,
+    an editable install)."""
+    package = Path(__file__).resolve().parents[1]
+    packaged = package / "templates" / name
+    return packaged if packaged.is_file() else package.parent / "pipelines" / name
+
+
+#: the template of --write-config for a Twist command (U a fraction of euler_angle_max)
+DEFAULT_TEMPLATE = shipped_template("ardrone2.yaml")
 #: the template when U is a tilt set-point in radians (PX4)
-PX4_TEMPLATE = DEFAULT_TEMPLATE.with_name("px4.yaml")
+PX4_TEMPLATE = shipped_template("px4.yaml")
 #: the paper's constraints (AR.Drone 2.0, §5.1), kept by a starter config when the flight lies within them
 PAPER_CONSTRAINTS = {"position": (float(paper.X_LO[0]), float(paper.X_HI[0])), "velocity": float(paper.X_HI[1]),
                      "angle": float(paper.X_HI[2]), "input": float(paper.U_MAX)}
@@ -703,48 +716,129 @@ def _identification_lines(st: Starter) -> list[str]:
     return out
 
 
-def _span(lines: list[str], key: str, trim_comments: bool = False) -> Optional[tuple[int, int]]:
-    """[start, end) of the top-level section ``key`` (its header to the next top-level key), without
-    trailing blank lines (and, with ``trim_comments``, column-0 comments: they introduce what follows)."""
-    start = next((i for i, l in enumerate(lines) if re.match(rf"^{key}:(\s|$)", l)), None)
-    if start is None:
+@dataclass
+class _Key:
+    """One top-level key of a config's text: its name (quotes removed), the line of the key, and the
+    YAML nodes of key and value (their marks locate the text)."""
+
+    name: str
+    line: int
+    key: yaml.Node
+    value: yaml.Node
+
+
+#: the YAML composer of the template: libyaml's where available (nesting capped at 1000 levels)
+_Composer: type = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+def _top_level(lines: list[str], where: str) -> list[_Key]:
+    """The top-level keys of a config's lines, in order, located by the YAML parser (a quoted key is a
+    key, a ``#`` in a quoted value is not a comment). Refuses, naming ``where`` and the line, a text
+    that is not YAML, is not one block mapping, or has a top-level key that is not a plain name at
+    column 0 or is given twice: the editing below replaces whole lines of a top-level section."""
+    try:
+        root = yaml.compose("\n".join(lines), Loader=_Composer)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        at = f" at line {mark.line + 1}" if mark is not None else ""
+        raise InspectError(f"{where}: not valid YAML{at} ({getattr(err, 'problem', None) or err}); "
+                           "fix the template or pass another --template") from None
+    except RecursionError:
+        raise InspectError(f"{where}: nested too deeply; a pipeline config is a few levels of keys") from None
+    if root is None:
+        return []
+    if not isinstance(root, yaml.MappingNode):
+        raise InspectError(f"{where}: line {root.start_mark.line + 1}: not a mapping of keys, so there is no top-level "
+                           "'log:' section to replace; pass --template CONFIG (a pipeline config)")
+    if root.flow_style:
+        raise InspectError(f"{where}: line {root.start_mark.line + 1}: the template is not a block mapping of keys "
+                           "(name: ..., log: ...); write one key per line")
+    keys: list[_Key] = []
+    for k, v in root.value:
+        line = k.start_mark.line
+        if not isinstance(k, yaml.ScalarNode) or not isinstance(k.value, str) or not k.value:
+            raise InspectError(f"{where}: line {line + 1}: a top-level key that is not a name; write `key: value`")
+        if k.start_mark.column != 0:
+            raise InspectError(f"{where}: line {line + 1}: the top-level key '{k.value}' is indented; "
+                               "start top-level keys at column 0")
+        first = next((x for x in keys if x.name == k.value), None)
+        if first is not None:
+            raise InspectError(f"{where}: the key '{k.value}' is given twice (lines {first.line + 1} and {line + 1}); "
+                               "keep one of them")
+        keys.append(_Key(k.value, line, k, v))
+    return keys
+
+
+def _span(lines: list[str], key: str, trim_comments: bool = False, where: str = "the template") -> Optional[tuple[int, int]]:
+    """[start, end) of the top-level section ``key`` (its key's line to the next top-level key's line,
+    :func:`_top_level`), without trailing blank lines (and, with ``trim_comments``, column-0 comments:
+    they introduce what follows)."""
+    keys = _top_level(lines, where)
+    i = next((j for j, k in enumerate(keys) if k.name == key), None)
+    if i is None:
         return None
-    end = next((i for i in range(start + 1, len(lines)) if re.match(r"^[A-Za-z_]", lines[i])), len(lines))
+    start = keys[i].line
+    end = keys[i + 1].line if i + 1 < len(keys) else len(lines)
     while end > start + 1 and (not lines[end - 1].strip() or (trim_comments and lines[end - 1].startswith("#"))):
         end -= 1
     return start, end
 
 
-def _replace_section(lines: list[str], key: str, new: list[str]) -> list[str]:
-    span = _span(lines, key, trim_comments=True)
+def _replace_section(lines: list[str], key: str, new: list[str], where: str = "the template") -> list[str]:
+    span = _span(lines, key, trim_comments=True, where=where)
     if span is None:
         return lines + [""] + new
     return lines[:span[0]] + new + lines[span[1]:]
 
 
-def _edit_identification(lines: list[str], st: Starter) -> list[str]:
+def _set_name(lines: list[str], name: str, where: str) -> list[str]:
+    """``name:`` set to ``name`` (a one-line value is replaced in place, keeping the line's comment; a
+    longer one with its section; inserted before the first key when the template has none)."""
+    keys = _top_level(lines, where)
+    k = next((k for k in keys if k.name == "name"), None)
+    new = _scalar(name)
+    if k is None:
+        at = keys[0].line if keys else len(lines)
+        return lines[:at] + [f"name: {new}"] + lines[at:]
+    v = k.value
+    if isinstance(v, yaml.ScalarNode) and v.start_mark.line == v.end_mark.line == k.line and v.value:
+        text = lines[k.line]
+        return lines[:k.line] + [text[:v.start_mark.column] + new + text[v.end_mark.column:]] + lines[k.line + 1:]
+    return _replace_section(lines, "name", [f"name: {new}"], where)
+
+
+def _edit_identification(lines: list[str], st: Starter, where: str = "the template") -> list[str]:
     """The template's ``identification:`` section with ``alpha``, ``beta`` and ``sweep`` set to ``st``'s
-    (its other keys and comments kept; a flow-style section is rewritten key by key)."""
+    (its other keys and comments kept; a flow-style section is rewritten key by key). The keys are
+    found by the YAML parser (quoted or not); a key's lines run to the next line at its indentation."""
     new = _identification_lines(st)
-    span = _span(lines, "identification", trim_comments=True)
+    span = _span(lines, "identification", trim_comments=True, where=where)
     if span is None:
         return lines + ["", "identification:"] + new
     start, end = span
-    if not re.match(r"^identification:\s*(#.*)?$", lines[start]):  # flow style: keep the other keys as JSON
+    node = next(k for k in _top_level(lines, where) if k.name == "identification").value
+    if isinstance(node, yaml.ScalarNode) and node.tag.endswith(":null"):  # `identification:` alone
+        return lines[:start] + ["identification:"] + new + lines[start + 1:end] + lines[end:]
+    if not isinstance(node, yaml.MappingNode):
+        raise InspectError(f"{where}: line {start + 1}: 'identification' is not a mapping of keys (alpha, beta, "
+                           "sweep, ...); fix the template or pass another --template")
+    if node.flow_style or node.start_mark.line == start:  # flow style: keep the other keys as JSON
         doc = yaml.safe_load("\n".join(lines[start:end])) or {}
         rest = {k: v for k, v in (doc.get("identification") or {}).items() if k not in ("alpha", "beta", "sweep")}
         body = [f"  {k}: {json.dumps(v)}" for k, v in rest.items()]
         return lines[:start] + ["identification:"] + new + body + lines[end:]
-    body = lines[start + 1:end]
-    indents = [len(l) - len(l.lstrip()) for l in body if l.strip() and not l.lstrip().startswith("#")]
-    ind = min(indents) if indents else 2
-    kept, dropping = [], False
-    for l in body:
-        depth = len(l) - len(l.lstrip())
-        if l.strip() and depth <= ind:
-            dropping = depth == ind and re.match(r"^(alpha|beta|sweep)\s*:", l.lstrip()) is not None
-        if not dropping:
-            kept.append(l)
+    children = [(k.value if isinstance(k, yaml.ScalarNode) else None, k.start_mark.line, k.start_mark.column)
+                for k, _ in node.value]
+    drop: set[int] = set()
+    for j, (name, line, ind) in enumerate(children):
+        if name not in ("alpha", "beta", "sweep"):
+            continue
+        stop = children[j + 1][1] if j + 1 < len(children) else end
+        i = line + 1
+        while i < stop and not (lines[i].strip() and len(lines[i]) - len(lines[i].lstrip()) <= ind):
+            i += 1  # the value's lines and deeper comments; a comment at the key's indentation introduces the next
+        drop.update(range(line, i))
+    kept = [l for i, l in enumerate(lines[start + 1:end], start + 1) if i not in drop]
     return lines[:start + 1] + new + kept + lines[end:]
 
 
@@ -834,27 +928,30 @@ def starter_config(template: str | Path, section_yaml: str, logs: Sequence[str |
     of ``identification:``."""
     tp = Path(template)
     try:
+        if tp.is_file() and tp.stat().st_size > MAX_CONFIG_BYTES:
+            raise InspectError(f"{tp}: the template is larger than {MAX_CONFIG_BYTES} bytes; pass a pipeline config "
+                               "as --template")
         text = tp.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as err:
         raise InspectError(f"{tp}: cannot read the template config ({getattr(err, 'strerror', None) or err}); "
                            "pass --template CONFIG") from err
     lines = text.splitlines()
-    start = next((i for i, l in enumerate(lines) if re.match(r"^log:\s*(#.*)?$", l)), None)
-    if start is None:
+    keys = _top_level(lines, str(tp))
+    if "run" in {k.name for k in keys}:
+        line = next(k.line for k in keys if k.name == "run")
+        raise InspectError(f"{tp}: line {line + 1}: the template has a 'run:' section; tbmpc inspect writes run.logs "
+                           "itself: pass a template without it")
+    span = _span(lines, "log", trim_comments=True, where=str(tp))
+    if span is None:
         raise InspectError(f"{tp}: the template has no top-level 'log:' section to replace; pass --template CONFIG")
-    end = next((i for i in range(start + 1, len(lines)) if re.match(r"^[A-Za-z_]", lines[i])), len(lines))
-    while end > start + 1 and not lines[end - 1].strip():
-        end -= 1
-    out = lines[:start] + section_yaml.rstrip("\n").splitlines() + lines[end:]
+    out = lines[:span[0]] + section_yaml.rstrip("\n").splitlines() + lines[span[1]:]
     if starter is not None and starter.source != "template":
-        out = _replace_section(out, "constraints", render_constraints_yaml(starter, control_yaw).rstrip("\n").splitlines())
-        out = _edit_identification(out, starter)
-    out = [re.sub(r"^name:\s*\S+", f"name: {_scalar(name)}", l, count=1) if l.startswith("name:") else l for l in out]
-    if any(re.match(r"^run:", l) for l in out):
-        raise InspectError(f"{tp}: the template has a 'run:' section; tbmpc inspect writes run.logs itself: "
-                           "pass a template without it")
-    out += ["", "run:", "  logs:                   # the logs tbmpc inspect read (tbmpc run CONFIG ingests them)"]
-    out += [f"    - {_scalar(str(p))}" for p in logs]
+        out = _replace_section(out, "constraints", render_constraints_yaml(starter, control_yaw).rstrip("\n").splitlines(),
+                               str(tp))
+        out = _edit_identification(out, starter, str(tp))
+    out = _set_name(out, name, str(tp))
+    out += ["", "run:", "  logs:                   # the logs tbmpc inspect read, glob-escaped (tbmpc run CONFIG ingests them)"]
+    out += [f"    - {_scalar(glob.escape(str(p)))}" for p in logs]
     return "\n".join(out) + "\n"
 
 
@@ -881,10 +978,16 @@ def inspect_logs(paths: Sequence[str | Path], *, template: str | Path | None = N
     from tbmpc_cli.core.config import parse_config
     from tbmpc_cli.stages.ingest import ingest_logs
 
-    def parsed(text: str) -> Config:
+    def parsed(text: str, template_keys: bool = True) -> Config:
+        """The starter config loaded; an error in a key taken from the template as it is (the first
+        load: every key but log, name and run) blames the template."""
         try:
             return parse_config(text, source=str(out_path or "<starter config>"))
         except ConfigError as err:
+            key = re.search(r"key '([^'.\[]+)", str(err))
+            if template_keys and key is not None and key.group(1) not in ("log", "run", "name"):
+                raise InspectError(f"the starter config does not load ({err}); the key comes from the template {tp}: "
+                                   "fix it there or pass another --template") from err
             raise InspectError(f"the suggested config does not load ({err}); inspect's suggestion is wrong here: "
                                "write the log section by hand (README: Bringing your own logs)") from err
 
@@ -925,12 +1028,17 @@ def inspect_logs(paths: Sequence[str | Path], *, template: str | Path | None = N
     except TbmpcError as err:
         check = {"ok": False, "error": str(err)}
     if not check["ok"]:
-        notes.append("the suggested config does not ingest these logs: " + check.get("error", "no usable pair"))
+        why = check.get("error", "no usable one-step pair")
+        if out_path is not None:  # a starter config that does not ingest its own run.logs is not written
+            raise InspectError(f"--write-config {out_path}: not written: the suggested config does not ingest these logs "
+                               f"({why}); inspect logs of one vehicle and one format together, or write the log "
+                               "section by hand (README: Bringing your own logs)")
+        notes.append("the suggested config does not ingest these logs: " + why)
     starter = fit_starter(ds if check["ok"] else None, cfg, lead.unit)
     notes += starter.notes
     if starter.source != "template":
         config_text = starter_config(tp, yaml_text, logs, _name_of(logs), starter, cfg.log.control_yaw)
-        parsed(config_text)
+        parsed(config_text, template_keys=False)
     for n in notes:
         if on_warning is not None:
             on_warning(n)

@@ -32,6 +32,7 @@ import dataclasses
 import glob
 import hashlib
 import json
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,7 +43,6 @@ from tbmpc_cli.core.artifacts import Output, atomic_path, guard_outputs, out_dir
 from tbmpc_cli.core.config import Config, check_name
 from tbmpc_cli.core.errors import CheckFailed, ConfigError
 from tbmpc_cli.stages.progress import progress_bar
-from tbmpc_cli.replay.data import SECTIONS
 
 Say = Callable[[str], None]
 
@@ -187,7 +187,8 @@ def _replay(c: Context) -> str:
 
     r = run_replay(c.validation_log, c.p("controller.json"), c.cfg, c.p("replay.json"),
                    figures=c.p("figures"), on_warning=c.warn)
-    return ", ".join(f"{k} {s.inside}/{s.total}" for k, s in r.sections.items())
+    return (", ".join(f"{k} {s.inside}/{s.total}" for k, s in r.sections.items())
+            + f"; verdict {'PASS' if r.ok else 'FAIL'}")
 
 
 def _report(c: Context) -> str:
@@ -335,14 +336,55 @@ def _write_record(c: Context, stage: Stage, state: dict) -> None:
 # --------------------------------------------------------------------------- the run
 
 
-def resolve_logs(patterns: tuple[str, ...], where: str = "run.logs") -> list[Path]:
+def resolve_logs(patterns: Sequence[str], where: str = "run.logs") -> list[Path]:
+    """The logs of ``run.logs``, by one rule (README: ``run:``): an entry that exists (a file, or a ROS 2
+    bag folder) is that path, taken literally even when its name holds glob characters; any other
+    entry holding ``*``, ``?`` or ``[`` is a glob pattern, expanded in sorted order (a literal name
+    with such characters is written as its ``glob.escape``, a pattern that matches only that name:
+    what ``tbmpc inspect --write-config`` writes); any other entry must exist. A pattern that matches
+    nothing, or a log that two entries name, is refused with the entry (relative paths are relative
+    to the current directory)."""
     found: list[Path] = []
-    for pat in patterns:
-        hits = sorted(glob.glob(pat)) if glob.has_magic(pat) else ([pat] if Path(pat).exists() else [])
+    seen: dict[str, tuple[int, str]] = {}
+    for i, pat in enumerate(patterns):
+        key = f"{where}[{i}]"
+        if Path(pat).exists():
+            hits = [pat]
+        elif glob.has_magic(pat):
+            hits = sorted(glob.glob(pat))
+        else:
+            raise ConfigError(f"key '{key}': {pat} does not exist (paths are relative to the current directory); "
+                              "give a log file, a ROS 2 bag folder or a glob pattern")
         if not hits:
-            raise ConfigError(f"key '{where}': no log matches '{pat}' (paths are relative to the current directory)")
-        found += [Path(h) for h in hits]
+            raise ConfigError(f"key '{key}': no log matches the pattern '{pat}' (relative to the current directory; "
+                              "a literal name with *, ? or [ is written glob.escape'd, e.g. flight[[]1].mcap)")
+        for h in hits:
+            real = os.path.realpath(h)
+            if real in seen:
+                j, first = seen[real]
+                raise ConfigError(f"key '{key}': '{pat}' names {h}, which '{first}' ({where}[{j}]) names already; "
+                                  "list each log once (a log counted twice looks like two flights that agree)")
+            seen[real] = (i, pat)
+            found.append(Path(h))
     return found
+
+
+def _refuse_training_validation(validation: Path, logs: Sequence[Path]) -> None:
+    """A recorded validation flight is the hull's holdout and replay's test: refuse one that is also an
+    identification log, by path or by content (sha256, compared only for logs of its size)."""
+    size = _tree_size(validation)
+    for p in logs:
+        same = os.path.realpath(p) == os.path.realpath(validation)
+        if not same and validation.is_file() and p.is_file() and _tree_size(p) == size:
+            same = sha256_file(p) == sha256_file(validation)
+        if same:
+            raise ConfigError(f"key 'run.validation.log': {validation} is the identification log {p} (run.logs); "
+                              "a validation flight must be one W was not made from: give another flight, or remove "
+                              "the key to simulate one with the controller")
+
+
+def _tree_size(p: Path) -> int:
+    return p.stat().st_size if p.is_file() else -1
 
 
 def run_pipeline(
@@ -368,6 +410,8 @@ def run_pipeline(
         raise ConfigError(f"key 'run.validation.log': {v.log} does not exist; give a recorded validation flight "
                           "or remove the key to simulate one with the controller")
     logs = resolve_logs(cfg.run.logs)
+    if v.log:
+        _refuse_training_validation(Path(v.log), logs)
     ctx = Context(cfg=cfg, build=build, logs=logs, say=say, warn=warn, progress=progress,
                   validation_log=Path(v.log) if v.log else build / f"validation{validation_format(logs)[1]}")
     stages = [s for s in STAGES if not (s.name == "simulate" and v.log)]
@@ -397,8 +441,8 @@ def run_pipeline(
     from tbmpc_cli.stages.replay import load_replay
 
     replay = load_replay(build / "replay.json", series=False)
-    failed = [k for k in SECTIONS if not replay.sections[k].ok]
-    if failed:  # also when the replay stage was skipped: the gate holds on every run
-        raise CheckFailed(f"the validation flight leaves the guarantees in: {', '.join(failed)} "
+    verdict = replay.verdict  # the guarantee and W's coverage test (docs/design.md §3, the verdict)
+    if not verdict.ok:  # also when the replay stage was skipped: the gate holds on every run
+        raise CheckFailed(f"the validation flight fails: {'; '.join(verdict.reasons())} "
                           f"(see {build / 'replay.json'} and {result.report})")
     return result

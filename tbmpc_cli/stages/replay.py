@@ -14,8 +14,12 @@ waypoints and nominal states were put on the grid (:mod:`tbmpc_cli.replay.nomina
 *Clocks*): the grid's clock (the command topic's time source, its median of log time
 minus time used, its range), per topic its time source, range, median, the shift
 applied, the rule and how many messages fell on a grid step; the waypoints' frame ids
-and ``control_yaw``. Its one writer is
-:func:`run_replay`, its one loader :func:`load_replay` (a :class:`tbmpc_cli.replay.data.ReplayRecord`).
+and ``control_yaw``. ``verdict`` (:func:`tbmpc_cli.replay.checks.judge`): the guarantee (X, U and
+the tube: any sample outside fails) and W's coverage test (the runs of residuals outside W against the
+stated coverage, one-sided binomial); ``ok`` is the verdict's, and so is the exit code of ``tbmpc
+replay``. ``flight`` (:func:`flight_record`): the validation log's format, command topic and type,
+metadata, and whether the flight was simulated, with the plant's parameters. Its one writer is
+:func:`run_replay`, its one loader :func:`load_replay` (a :class:`LoadedReplay`).
 
 A replay never passes on nothing: a log in which no sample is both valid and
 under control (every sample flagged, no nominal, ...) or that leaves a check
@@ -38,7 +42,7 @@ from typing import Any, Callable, Optional
 import numpy as np
 
 from tbmpc_cli.core.artifacts import Artifact, load_json_artifact, write_json_artifact
-from tbmpc_cli.core.config import Config
+from tbmpc_cli.core.config import Config, SimulateConfig
 from tbmpc_cli.core.design import TubeDesign
 from tbmpc_cli.stages.export import load_controller, require_config_constraints
 from tbmpc_cli.stages.hull import stated_coverage
@@ -46,7 +50,7 @@ from tbmpc_cli.logs import flags as F
 from tbmpc_cli.logs.dataset import Dataset
 from tbmpc_cli.stages.ingest import configured_topics, ingest_logs, read_hashed
 from tbmpc_cli.logs.reader import RawLog
-from tbmpc_cli.replay.checks import TOLERANCE, check_flight, disturbances
+from tbmpc_cli.replay.checks import TOLERANCE, Verdict, check_flight, disturbances, judge
 from tbmpc_cli.replay.data import FIGURES, SECTIONS, SERIES_KEYS, AxisTrace, ReplayRecord, Section
 from tbmpc_cli.replay.errors import ReplayError
 from tbmpc_cli.replay.nominal import (
@@ -79,13 +83,24 @@ class ReplayResult:
     #: how the waypoints and nominal states were put on the grid's clock and frame (replay.json ``alignment``)
     alignment: dict[str, Any] | None = None
 
+    #: the validation log: its format, command topic and type, metadata, and whether it was simulated (:func:`flight_record`)
+    flight: dict[str, Any] | None = None
+
+    @property
+    def verdict(self) -> Verdict:
+        """The guarantee and W's coverage test (:func:`tbmpc_cli.replay.checks.judge`)."""
+        return judge(self.sections, self.coverage)
+
     @property
     def ok(self) -> bool:
-        return all(s.ok for s in self.sections.values())
+        """The guarantee holds and W's coverage test does not fail (the exit code's 0)."""
+        return self.verdict.ok
 
     def summary(self) -> dict[str, Any]:
         return {
             "ok": self.ok,
+            "verdict": self.verdict.to_dict(),
+            "flight": self.flight,
             "nominal": {"source": self.nominal_source, "rebuild_max_diff": self.rebuild_max_diff},
             **{k: {"total": s.total, "inside": s.inside, "max_excess": s.max_excess, "events": len(s.events)}
                for k, s in self.sections.items()},
@@ -272,8 +287,11 @@ def run_replay(
     _require_something_checked(log, ds, nom, traces)
     sections = check_flight(traces, art.W, art.mrpi, art.X, art.U, tol)
     result = ReplayResult(sections=sections, traces=traces, nominal_source=nom.source, rebuild_max_diff=diff,
-                          coverage=coverage_summary(sections["disturbance"], controller), alignment=alignment)
+                          coverage=coverage_summary(sections["disturbance"], controller), alignment=alignment,
+                          flight=flight_record(raw, ds, cfg))
     payload = {
+        "verdict": result.verdict.to_dict(),
+        "flight": result.flight,
         "coverage": result.coverage,
         **{name: sections[name].to_dict() for name in SECTIONS},
         "tolerance": tol,
@@ -345,7 +363,83 @@ def coverage_summary(disturbance: Section, controller: str | Path) -> dict[str, 
     }
 
 
-def load_replay(path: str | Path, *, series: bool = True) -> ReplayRecord:
+#: the topic of the simulator's truth (tbmpc_cli.logs.record): a log that has it was simulated
+SIM_TRUTH_TOPIC = "/sim/truth"
+
+
+def flight_record(raw: RawLog, ds: Dataset, cfg: Config) -> dict[str, Any]:
+    """What the validation log says about itself (replay.json ``flight``): its format, the command topic
+    and its message type, its metadata as ingest kept it (bounded, docs/design.md §5), and ``simulated``:
+    tbmpc's simulator wrote it (metadata ``tbmpc.simulator``, or the truth topic ``/sim/truth`` in a format
+    without metadata). A simulated log names the config it was flown from and the sha256 of that config's
+    ``tau``, ``controller`` and ``simulate`` sections (``tbmpc.config``, ``tbmpc.config_sha256``); when the
+    digest is this config's, ``plant.parameters`` is this config's ``simulate`` section (every key) and
+    ``plant.non_default`` those keys not at the simulator's defaults; otherwise the parameters are not
+    known here (None) and ``plant.note`` says why."""
+    src = ds.meta["sources"][0]
+    meta = {str(k): str(v) for k, v in (src.get("metadata") or {}).items()}
+    cmd = (src.get("topics") or {}).get("command") or {}
+
+    def md(key: str) -> str | None:
+        return meta.get(f"tbmpc.{key}", meta.get(key))
+
+    simulator = md("simulator")
+    evidence = ("metadata tbmpc.simulator" if simulator is not None else
+                f"topic {SIM_TRUTH_TOPIC}" if SIM_TRUTH_TOPIC in raw.topics else None)
+    out: dict[str, Any] = {
+        "format": str(src.get("format", raw.format)),
+        "command": {"topic": cmd.get("topic"), "type": cmd.get("type")},
+        "metadata": meta,
+        "simulated": evidence is not None,
+        "evidence": evidence,
+    }
+    if evidence is None:
+        return out
+    out["simulator"] = simulator or "tbmpc (version not recorded)"
+    out["run"] = {k: md(k) for k in ("scenario", "seed", "duration", "yaw", "policy") if md(k) is not None}
+    digest, named = md("config_sha256"), md("config")
+    plant: dict[str, Any] = {"config": named, "config_sha256": digest, "parameters": None, "non_default": None}
+    if digest and digest == cfg.section_digest("tau", "controller", "simulate"):
+        params = _jsonable(dataclasses.asdict(cfg.simulate))
+        defaults = _jsonable(dataclasses.asdict(SimulateConfig()))
+        plant.update(parameters=params, non_default={k: v for k, v in params.items() if defaults.get(k) != v},
+                     note=f"this config's simulate section ({cfg.path or 'the config'}; the digest the log records)")
+    elif digest:
+        plant["note"] = (f"simulated from {named or 'another config'}, whose tau, controller and simulate sections "
+                         "are not this config's (sha256 differs): the plant's parameters are not known here")
+    else:
+        plant["note"] = "the log does not record the config it was simulated from: the plant's parameters are not known"
+    out["plant"] = plant
+    return out
+
+
+def _jsonable(v: Any) -> Any:
+    """Tuples as lists, recursively (a dataclass's asdict for JSON and for comparison with a loaded file)."""
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    return v
+
+
+@dataclass
+class LoadedReplay(ReplayRecord):
+    """replay.json as loaded, with ``flight`` (:func:`flight_record`; None in a file written before it).
+    Its verdict is :func:`tbmpc_cli.replay.checks.judge` of the sections and ``coverage``, so a file
+    written before the verdict was recorded reads the same."""
+
+    flight: dict[str, Any] | None = None
+
+    @property
+    def verdict(self) -> Verdict:
+        return judge(self.sections, self.coverage)
+
+    @property
+    def ok(self) -> bool:
+        return self.verdict.ok
+
+
+def load_replay(path: str | Path, *, series: bool = True) -> LoadedReplay:
     """``replay.json``'s one loader: schema and checksum, the four sections strictly (counts, the
     worst excess, every event) and, with ``series``, the per-axis traces shape-checked, X̄, Ū and the
     reference NaN again where not controlled (JSON has no NaN: the file holds 0 there). Every
@@ -357,7 +451,9 @@ def load_replay(path: str | Path, *, series: bool = True) -> ReplayRecord:
     nom = art.get("nominal") if isinstance(art.get("nominal"), dict) else {}
     diff = nom.get("rebuild_max_diff")
     cov = art.get("coverage")
-    return ReplayRecord(
+    flight = art.get("flight")
+    return LoadedReplay(
+        flight=flight if isinstance(flight, dict) else None,
         sections=sections,
         tolerance=float(tol) if _isnum(tol) else None,
         log=str(log) if log is not None else "",

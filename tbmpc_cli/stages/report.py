@@ -14,6 +14,7 @@ file                      content                                     needed
 ``heatmap.png``           the sweep's heat-map                        optional
 ``disturbance.json``      W and the residuals it was made from        optional
 ``controller.json``       N, Q, R, τ of the online law                optional
+``dataset.json``          the command topics' types (U's unit)        optional
 ``figures/*.png``         Figs. 1–4 of the replay (or ``*.svg``)      optional
 ========================  ==========================================  =========
 
@@ -26,12 +27,14 @@ but corrupt is still an error, since it would misstate the validation. With
 controller.json, which are then required. The provenance recorded in each
 artifact (``inputs``: path and sha256) is compared with the files of the build
 directory, and a stale artifact (made from another version of a file that is
-now in the directory) is stated too.
+now in the directory) is stated too. The report shows the paper's values beside
+the build's only for the paper's configuration (:func:`tbmpc_cli.report.compose.paper_configuration`,
+which needs U's unit: the command types of ``dataset.json`` and of replay.json's ``flight``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
@@ -40,6 +43,7 @@ from tbmpc_cli.core.artifacts import (
     atomic_paths,
     describe_os_error,
     guard_outputs,
+    load_json_artifact,
     out_dir,
     out_file,
     sha256_file,
@@ -52,6 +56,7 @@ from tbmpc_cli.report.document import Image, render_html, render_markdown
 from tbmpc_cli.stages.export import load_controller
 from tbmpc_cli.stages.hull import load_disturbance
 from tbmpc_cli.stages.identify import load_model
+from tbmpc_cli.stages.ingest import SCHEMA as DATASET_SCHEMA
 from tbmpc_cli.stages.replay import figure_names, load_replay
 from tbmpc_cli.stages.sets import load_sets
 from tbmpc_cli.stages.sweep import load_sweep
@@ -91,6 +96,10 @@ class ReportResult:
     ok: bool | None
     missing: dict[str, str]
     stale: list[str]
+    #: why the replay's verdict fails (:meth:`tbmpc_cli.replay.checks.Verdict.reasons`; [] when it passes)
+    reasons: list[str] = field(default_factory=list)
+    #: whether the validation flight was simulated (replay.json ``flight``); None: not recorded or no replay
+    simulated: bool | None = None
 
     @property
     def design_only(self) -> bool:
@@ -98,7 +107,8 @@ class ReportResult:
 
     def summary(self) -> dict[str, Any]:
         return {"markdown": str(self.markdown), "html": None if self.html is None else str(self.html),
-                "replay_ok": self.ok, "design_only": self.design_only, "missing": self.missing, "stale": self.stale}
+                "replay_ok": self.ok, "design_only": self.design_only, "reasons": self.reasons,
+                "simulated": self.simulated, "missing": self.missing, "stale": self.stale}
 
 
 def _required(path: Path, load: Callable[[Path], Any], what: str) -> Any:
@@ -159,7 +169,9 @@ def read_build(folder: str | Path, figures: str | Path | None = None, *, redraw:
     if not redraw:
         replay = (_required(replay_path, lambda p: load_replay(p, series=False), "tbmpc replay")
                   if replay_path.exists() or replay_path.is_symlink() else None)
-    b = Build(title=root.resolve().name, sets=sets, replay=replay, wording=WORDING)
+    b = Build(title=root.resolve().name, sets=sets, replay=replay, wording=WORDING,
+              flight=getattr(replay, "flight", None) if replay is not None else None)
+    b.command_types = command_types(root / "dataset.json", b.flight)
     if replay is None:
         b.missing["replay.json"] = "not in the build directory: design only, no validation flight (run tbmpc replay)"
     for name, read in OPTIONAL_JSON.items():
@@ -188,6 +200,28 @@ def read_build(folder: str | Path, figures: str | Path | None = None, *, redraw:
         if name in loaded:
             b.stale += _stale(root, name, _inputs(loaded[name]))
     return b
+
+
+def command_types(dataset_json: Path, flight: Any) -> list[str]:
+    """The message types of the command topics: of the identification logs (``dataset.json``'s
+    ``sources``, when it is there and loads) and of the validation log (replay.json ``flight``). They say
+    U's unit (:func:`tbmpc_cli.report.compose.input_unit`), which decides whether the paper's values are
+    shown beside the build's."""
+    types: list[str] = []
+    if dataset_json.is_file():
+        try:
+            doc = load_json_artifact(dataset_json, DATASET_SCHEMA)
+        except TbmpcError:
+            doc = None
+        sources = doc.get("sources") if doc is not None else None
+        for src in sources if isinstance(sources, list) else []:
+            cmd = (src.get("topics") or {}).get("command") if isinstance(src, dict) and isinstance(src.get("topics"), dict) else None
+            if isinstance(cmd, dict) and isinstance(cmd.get("type"), str):
+                types.append(cmd["type"])
+    cmd = flight.get("command") if isinstance(flight, dict) else None
+    if isinstance(cmd, dict) and isinstance(cmd.get("type"), str):
+        types.append(cmd["type"])
+    return types
 
 
 def _find_images(b: Build, root: Path, fig_dir: Path, default: bool) -> None:
@@ -222,7 +256,7 @@ def _terminal_sets_figure(b: Build, root: Path):
 
 def report_inputs(build_dir: Path, redraw: bool) -> list[Path]:
     """What the report reads from the build directory (the figures only when they are not redrawn)."""
-    found = [build_dir / n for n in ("sets.json", "replay.json", *OPTIONAL_JSON, "heatmap.png")]
+    found = [build_dir / n for n in ("sets.json", "replay.json", *OPTIONAL_JSON, "dataset.json", "heatmap.png")]
     if not redraw and (build_dir / "figures").is_dir():
         found += sorted(q for q in (build_dir / "figures").iterdir() if q.suffix in (".png", ".svg"))
     return found
@@ -267,5 +301,8 @@ def write_report(build_dir: str | Path, out: str | Path | None = None, html_out:
                 tmp.write_text(texts[path], encoding="utf-8")
             except OSError as err:
                 raise ReportError(f"{path}: cannot write the report ({describe_os_error(err)})") from err
-    return ReportResult(markdown=md_path, html=html_path, ok=None if b.replay is None else b.replay.ok,
-                        missing=b.missing, stale=b.stale)
+    v = b.verdict
+    simulated = b.flight.get("simulated") if isinstance(b.flight, dict) else None
+    return ReportResult(markdown=md_path, html=html_path, ok=None if v is None else v.ok,
+                        missing=b.missing, stale=b.stale, reasons=[] if v is None else v.reasons(),
+                        simulated=simulated if isinstance(simulated, bool) else None)

@@ -15,7 +15,9 @@
  *   ref with that of tbmpc_set_reference ("ref 0 NS"), and at the end of the input one line
  *   "bench STEPS median_ns p99_ns max_ns max_iter" over the steps (p99 by nearest rank).
  *
- *   An unreadable line: a message on stderr and exit 2.
+ *   An unreadable line (one that is not a command above, longer than 510 characters (LINE_MAX_CHARS) or
+ *   holding a NUL byte): a message on stderr naming the line and exit 2. Every exit frees what the
+ *   controller and the timings allocated.
  */
 #define _POSIX_C_SOURCE 200809L
 #include <stdio.h>
@@ -35,6 +37,27 @@ static double now_ns(void) {
 static int cmp_double(const void *a, const void *b) {
     double x = *(const double *)a, y = *(const double *)b;
     return (x > y) - (x < y);
+}
+
+/* the longest command line read (characters before the newline) */
+#define LINE_MAX_CHARS 510
+
+enum { LINE_OK, LINE_EOF, LINE_TOO_LONG, LINE_NUL };
+
+/* One line of ``in`` into ``buf`` (size > LINE_MAX_CHARS), NUL-terminated, without its newline: read
+ * character by character, so that a NUL byte inside a line is seen (fgets would end the string there)
+ * and a line is never longer than the buffer. The last line may lack its newline. */
+static int read_line(FILE *in, char *buf, size_t size) {
+    size_t n = 0;
+    int ch, nul = 0;
+    while ((ch = getc(in)) != EOF && ch != '\n') {
+        if (ch == '\0') nul = 1;
+        if (n + 1 >= size) return LINE_TOO_LONG;
+        buf[n++] = (char)ch;
+    }
+    buf[n] = '\0';
+    if (ch == EOF && n == 0 && !nul) return LINE_EOF;
+    return nul ? LINE_NUL : LINE_OK;
 }
 
 static void answer_code(const char *cmd, int code) {
@@ -59,14 +82,22 @@ int main(int argc, char **argv) {
     double *times = NULL;
     size_t n_times = 0, cap = 0;
     int max_iter = 0;
-    char line[512], cmd[16], extra[2];
+    char line[LINE_MAX_CHARS + 1], cmd[16], extra[2];
     double a, b, d, r;
     long lineno = 0;
-    while (fgets(line, sizeof(line), stdin) != NULL) {
+    int status = 0, got;
+    while ((got = read_line(stdin, line, sizeof(line))) != LINE_EOF) {
         lineno++;
-        if (strchr(line, '\n') == NULL && !feof(stdin)) {
-            fprintf(stderr, "line %ld: too long\n", lineno);
-            return 2;
+        if (got == LINE_TOO_LONG) {
+            fprintf(stderr, "line %ld: longer than %d characters; a command line is a few numbers\n", lineno,
+                    LINE_MAX_CHARS);
+            status = 2;
+            goto done;
+        }
+        if (got == LINE_NUL) {
+            fprintf(stderr, "line %ld: holds a NUL byte; send text lines (reset, ref, step, range, body)\n", lineno);
+            status = 2;
+            goto done;
         }
         if (sscanf(line, "%15s", cmd) != 1) continue;  /* blank line */
         if (strcmp(cmd, "reset") == 0 && sscanf(line, "%*s %lf %lf %lf %lf %1s", &a, &b, &d, &r, extra) == 4) {
@@ -90,9 +121,9 @@ int main(int argc, char **argv) {
         } else if (strcmp(cmd, "body") == 0) {
             double ux, uy, yaw, yaw_c, fwd, left;
             if (sscanf(line, "%*s %lf %lf %lf %lf %1s", &ux, &uy, &yaw, &yaw_c, extra) != 4) {
-                line[strcspn(line, "\n")] = '\0';
                 fprintf(stderr, "line %ld: cannot read '%s' (expected: body UX UY YAW YAWC)\n", lineno, line);
-                return 2;
+                status = 2;
+                goto done;
             }
             int code = tbmpc_to_body(ux, uy, yaw, yaw_c, &fwd, &left);
             if (code != TBMPC_OK) {
@@ -122,7 +153,8 @@ int main(int argc, char **argv) {
                     double *grown = realloc(times, cap * sizeof(double));
                     if (grown == NULL) {
                         fprintf(stderr, "out of memory\n");
-                        return 2;
+                        status = 2;
+                        goto done;
                     }
                     times = grown;
                 }
@@ -132,10 +164,10 @@ int main(int argc, char **argv) {
             printf("\n");
             fflush(stdout);
         } else {
-            line[strcspn(line, "\n")] = '\0';
             fprintf(stderr, "line %ld: cannot read '%s' (expected: reset X0 X1 X2 R | ref R | step X0 X1 X2 | range | body UX UY YAW YAWC)\n",
                     lineno, line);
-            return 2;
+            status = 2;
+            goto done;
         }
     }
     if (bench && n_times > 0) {
@@ -144,7 +176,8 @@ int main(int argc, char **argv) {
         printf("bench %zu %.0f %.0f %.0f %d\n", n_times, times[n_times / 2], times[k99 - 1], times[n_times - 1], max_iter);
         fflush(stdout);
     }
+done:
     free(times);
     tbmpc_free(&c);
-    return 0;
+    return status;
 }
