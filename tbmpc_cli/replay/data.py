@@ -89,7 +89,18 @@ class ReplayRecord:
     alignment: dict[str, Any] | None = None
     #: the per-axis traces of ``series``; None when the loader was not asked for them
     traces: dict[str, AxisTrace] | None = None
+    #: replay.json ``flight``: the validation log's format, command type, metadata, simulated or not
+    flight: dict[str, Any] | None = None
+
+    @property
+    def verdict(self) -> Any:
+        """The guarantee and W's coverage test of the sections and ``coverage``
+        (:func:`tbmpc_cli.replay.checks.judge`), so a file written before the verdict was recorded reads the same."""
+        from tbmpc_cli.replay.checks import judge  # checks builds on these types
+
+        return judge(self.sections, self.coverage)
 
     @property
     def ok(self) -> bool:
-        return all(s.ok for s in self.sections.values())
+        """The verdict: the guarantee holds and W's coverage test does not fail (the exit code's 0)."""
+        return bool(self.verdict.ok)

@@ -19,7 +19,7 @@ the tube: any sample outside fails) and W's coverage test (the runs of residuals
 stated coverage, one-sided binomial); ``ok`` is the verdict's, and so is the exit code of ``tbmpc
 replay``. ``flight`` (:func:`flight_record`): the validation log's format, command topic and type,
 metadata, and whether the flight was simulated, with the plant's parameters. Its one writer is
-:func:`run_replay`, its one loader :func:`load_replay` (a :class:`LoadedReplay`).
+:func:`run_replay`, its one loader :func:`load_replay` (a :class:`~tbmpc_cli.replay.data.ReplayRecord`).
 
 A replay never passes on nothing: a log in which no sample is both valid and
 under control (every sample flagged, no nominal, ...) or that leaves a check
@@ -422,24 +422,7 @@ def _jsonable(v: Any) -> Any:
     return v
 
 
-@dataclass
-class LoadedReplay(ReplayRecord):
-    """replay.json as loaded, with ``flight`` (:func:`flight_record`; None in a file written before it).
-    Its verdict is :func:`tbmpc_cli.replay.checks.judge` of the sections and ``coverage``, so a file
-    written before the verdict was recorded reads the same."""
-
-    flight: dict[str, Any] | None = None
-
-    @property
-    def verdict(self) -> Verdict:
-        return judge(self.sections, self.coverage)
-
-    @property
-    def ok(self) -> bool:
-        return self.verdict.ok
-
-
-def load_replay(path: str | Path, *, series: bool = True) -> LoadedReplay:
+def load_replay(path: str | Path, *, series: bool = True) -> ReplayRecord:
     """``replay.json``'s one loader: schema and checksum, the four sections strictly (counts, the
     worst excess, every event) and, with ``series``, the per-axis traces shape-checked, X̄, Ū and the
     reference NaN again where not controlled (JSON has no NaN: the file holds 0 there). Every
@@ -452,7 +435,7 @@ def load_replay(path: str | Path, *, series: bool = True) -> LoadedReplay:
     diff = nom.get("rebuild_max_diff")
     cov = art.get("coverage")
     flight = art.get("flight")
-    return LoadedReplay(
+    return ReplayRecord(
         flight=flight if isinstance(flight, dict) else None,
         sections=sections,
         tolerance=float(tol) if _isnum(tol) else None,
