@@ -39,7 +39,7 @@ from tbmpc_cli.cli.app import GLOBAL_FLAGS, hoist_global_options
 COMMANDS = sorted(c.name or c.callback.__name__ for c in app.registered_commands)
 ROOT = Path(__file__).resolve().parents[1]
 #: docs/design.md §1 in the order a user's logs go through the stages; run does them all
-PIPELINE_ORDER = ["inspect", "ingest", "identify", "sweep-alpha-beta", "hull", "sets", "export", "simulate",
+PIPELINE_ORDER = ["inspect", "ingest", "identify", "sweep-alpha-beta", "hull", "sets", "export", "simulate", "fly",
                   "replay", "report", "run"]
 #: options that name what a command writes (their values need not exist)
 OUTPUT_OPTIONS = {"-o", "--out", "--build", "--model-out", "--plot", "--figures", "--c-code", "--write-config", "-w",
@@ -48,7 +48,7 @@ OUTPUT_OPTIONS = {"-o", "--out", "--build", "--model-out", "--plot", "--figures"
 
 def test_the_commands_of_design_md_are_all_there() -> None:
     assert set(COMMANDS) == {"simulate", "ingest", "identify", "sweep-alpha-beta", "hull", "sets", "export",
-                             "replay", "report", "run", "inspect"}
+                             "fly", "replay", "report", "run", "inspect"}
 
 
 @pytest.mark.parametrize("command", COMMANDS)

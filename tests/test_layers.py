@@ -17,7 +17,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "tbmpc_cli"
 LAYERS = {"cli": 3, "stages": 2, "core": 0}
 DOMAIN = ("logs", "ident", "sets", "controller", "replay", "sim", "report", "plants")
 FLAG = re.compile(r"(?<![\w-])--[a-z][a-z0-9-]+")
-COMMAND = re.compile(r"\btbmpc (ingest|identify|sweep-alpha-beta|hull|sets|export|simulate|replay|report|run|inspect)\b")
+COMMAND = re.compile(r"\btbmpc (ingest|identify|sweep-alpha-beta|hull|sets|export|simulate|fly|replay|report|run|inspect)\b")
 
 
 def modules() -> dict[str, ast.Module]:

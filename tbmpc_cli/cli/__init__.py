@@ -17,6 +17,7 @@ from tbmpc_cli.cli import hull as _hull  # noqa: F401,E402
 from tbmpc_cli.cli import sets as _sets  # noqa: F401,E402
 from tbmpc_cli.cli import export as _export  # noqa: F401,E402
 from tbmpc_cli.cli import simulate as _simulate  # noqa: F401,E402
+from tbmpc_cli.cli import fly as _fly  # noqa: F401,E402
 from tbmpc_cli.cli import replay as _replay  # noqa: F401,E402
 from tbmpc_cli.cli import report as _report  # noqa: F401,E402
 from tbmpc_cli.cli import run as _run  # noqa: F401,E402
@@ -32,6 +33,7 @@ PIPELINE: dict[str, str] = {
     "sets": "Tube Z, X̄, Ū, P, terminal sets (sets.json).",
     "export": "The deployable controller (controller.json, C code).",
     "simulate": "A simulated flight log (identification, validation).",
+    "fly": "Fly the controller against a plant (sim, RotorPy, MAVLink).",
     "replay": "Check a validation flight against the guarantees.",
     "report": "The report of a build folder (report.md, .html).",
     "run": "Every stage above into one build folder.",

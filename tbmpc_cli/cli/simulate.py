@@ -31,6 +31,9 @@ def simulate_cmd(
     controller: Optional[Path] = typer.Option(
         None, "--controller", help="controller.json (from tbmpc export): fly the Tube-Based MPC (needed by --scenario validation)."
     ),
+    plant: str = typer.Option("sim", "--plant", help="sim (the built-in simulator) or rotorpy (pip install -e '.[rotorpy]')."),
+    vehicle: str = typer.Option("hummingbird", "--vehicle", help="RotorPy vehicle: hummingbird, crazyflie, px4_sih."),
+    wind: str = typer.Option("none", "--wind", help="RotorPy wind, as tbmpc fly --wind."),
     json_out: bool = JSON_OPTION,
 ) -> None:
     """Simulate a flight and write it as a log (MCAP, bag).
@@ -50,13 +53,21 @@ def simulate_cmd(
         raise SimError(f"--format: unknown log format '{fmt}'; use one of {', '.join(FORMATS)}")
     if storage not in ("sqlite3", "mcap"):
         raise SimError(f"--storage: unknown ROS 2 bag storage '{storage}'; use sqlite3 or mcap")
+    if plant not in ("sim", "rotorpy"):
+        raise SimError(f"--plant: unknown plant '{plant}'; use sim or rotorpy")
+    options = None
+    if plant == "rotorpy":
+        from tbmpc_cli.stages.fly import PlantOptions, parse_wind
+
+        kind, args = parse_wind(wind)
+        options = PlantOptions(vehicle=vehicle, wind=kind, wind_args=args)
     log_out = (out_dir(out_path, "--out", "a ROS 2 bag", marker="metadata.yaml") if fmt == "rosbag2"
                else out_file(out_path, "--out", ".bag" if fmt == "bag" else ".mcap", f"a {fmt} log"))
     guard_outputs([log_out], [config, controller])
     cfg = load_config(config)
     with progress_bar("simulating", out.progress) as progress:
         s = simulate_to_log(cfg, scenario, seed, duration, out_path, fmt=fmt, storage=storage, yaw=yaw,
-                            controller=controller, progress=progress)
+                            controller=controller, progress=progress, plant=plant, plant_options=options)
     zone = "inside" if s.get("inside_flight_zone", True) else "OUTSIDE"
     out.result(
         s,

@@ -578,6 +578,11 @@ class ValidationRun:
     log: Optional[str] = None
     seed: int = 7
     duration: float = 60.0
+    #: the plant the simulated validation flight is flown on: sim (the built-in simulator) or rotorpy
+    plant: Literal["sim", "rotorpy"] = "sim"
+    #: RotorPy's vehicle and wind (plant rotorpy; as tbmpc fly --vehicle, --wind)
+    vehicle: str = "hummingbird"
+    wind: str = "none"
 
     def _check(self, where: str) -> None:
         _require(self.seed >= 0, f"{where}.seed", "must be >= 0")

@@ -176,6 +176,15 @@ def _simulate(c: Context) -> str:
     v = c.cfg.run.validation
     fmt, _ = validation_format(c.logs)
     with progress_bar("simulating", c.progress) as progress:
+        if v.plant == "rotorpy":  # a plant whose dynamics the identification did not write
+            from tbmpc_cli.stages.fly import PlantOptions, fly_controller, parse_wind
+
+            kind, args = parse_wind(v.wind)
+            r = fly_controller(c.cfg, c.p("controller.json"), "rotorpy", c.validation_log, duration=v.duration, fmt=fmt,
+                               options=PlantOptions(vehicle=v.vehicle, wind=kind, wind_args=args, seed=v.seed),
+                               progress=progress)
+            return (f"validation flight on RotorPy ({v.vehicle}, {fmt}), seed {v.seed}, {v.duration:g} s: "
+                    f"fallbacks {r.summary['fallbacks']}, worst tube excess {r.summary['worst_tube_excess']:.3g}")
         s = simulate_to_log(c.cfg, "validation", v.seed, v.duration, c.validation_log, fmt=fmt,
                             controller=c.p("controller.json"), progress=progress)
     return (f"validation flight ({fmt}), seed {v.seed}, {v.duration:g} s"

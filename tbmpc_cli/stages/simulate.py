@@ -79,12 +79,25 @@ def simulate_to_log(
     controller: str | Path | None = None,
     yaw: Optional[float] = None,
     progress: Optional[Callable[[float], None]] = None,
+    plant: str = "sim",
+    plant_options: Optional[Any] = None,
 ) -> dict[str, Any]:
     """Fly (with ``controller``: the Tube-Based MPC of that controller.json, :func:`tube_policy`), write
     the log atomically (tbmpc_cli.logs.writer) with the config's topics, message types, frame and command
-    signs (:mod:`tbmpc_cli.sim.topics`) and return :func:`flight_summary` plus the path and the topics written."""
+    signs (:mod:`tbmpc_cli.sim.topics`) and return :func:`flight_summary` plus the path and the topics written.
+    ``plant`` "rotorpy" flies RotorPy instead (:func:`tbmpc_cli.stages.fly.simulate_plant`, ``plant_options``:
+    its :class:`~tbmpc_cli.stages.fly.PlantOptions`)."""
     from tbmpc_cli.logs.writer import write_flight  # the file formats live in tbmpc_cli.logs
     from tbmpc_cli.sim.topics import config_layout
+
+    if plant != "sim":
+        from tbmpc_cli.stages.fly import PlantOptions, simulate_plant
+
+        r = simulate_plant(cfg, plant, scenario, seed, duration, out, fmt=fmt, options=plant_options or PlantOptions(),
+                           controller=controller, progress=progress)
+        summary = {"log": str(out), "format": fmt, "scenario": scenario, "seed": seed, "plant": plant, "topics": r.topics}
+        summary.update(flight_summary(r.record, cfg.constraints))
+        return summary
 
     policy = tube_policy(controller) if controller is not None else None
     record = fly(cfg, scenario, seed, duration, policy=policy, yaw=yaw, progress=progress)
