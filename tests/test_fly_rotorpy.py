@@ -78,33 +78,31 @@ def test_fly_rotorpy_with_the_demo_controller(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_rotorpy_identification_to_a_flight_that_replay_passes(tmp_path: Path) -> None:
-    """Two 60 s identification flights on the Hummingbird with gusts → ingest → sweep → hull → sets →
-    export → a 40 s validation flight on RotorPy → replay keeps X, U and the tube (about 2 min)."""
+def test_rotorpy_identification_then_tbmpc_run_validated_on_rotorpy(tmp_path: Path) -> None:
+    """Two 60 s identification flights on the Hummingbird with gusts, then ``tbmpc run`` with
+    ``run.validation.plant: rotorpy``: a controller and a report whose 40 s validation flight, flown on
+    RotorPy itself, keeps X, U and the tube on every step (about 2 min)."""
+    import yaml
+
     cfg = load_config(PX4)
     logs = []
     for seed in (1, 2):
         r = simulate_plant(cfg, "rotorpy", "identification", seed, 60.0, tmp_path / f"id{seed}.mcap", options=WIND)
         assert r.summary["stopped"] is None
         logs.append(str(tmp_path / f"id{seed}.mcap"))
-    tb = [sys.executable, "-m", "tbmpc_cli"]
-    c = ["--config", str(PX4)]
-    steps = [["ingest", *logs, *c, "--out", str(tmp_path / "dataset.npz")],
-             ["sweep-alpha-beta", str(tmp_path / "dataset.npz"), *c, "--out", str(tmp_path / "sweep.json"), "--jobs", "2"],
-             ["hull", str(tmp_path / "dataset.npz"), "--model", str(tmp_path / "model.json"), *c,
-              "--out", str(tmp_path / "disturbance.json")],
-             ["sets", "--model", str(tmp_path / "model.json"), "--disturbance", str(tmp_path / "disturbance.json"), *c,
-              "--out", str(tmp_path / "sets.json")],
-             ["export", "--sets", str(tmp_path / "sets.json"), *c, "--out", str(tmp_path / "controller.json")]]
-    for args in steps:
-        p = subprocess.run([*tb, *args], capture_output=True, text=True, cwd=ROOT)
-        assert p.returncode == 0, (args[0], p.stderr)
-    r = fly_controller(cfg, tmp_path / "controller.json", "rotorpy", tmp_path / "val.mcap", duration=40.0,
-                       options=PlantOptions(vehicle="hummingbird", wind="gusts", wind_args=WIND.wind_args, seed=3))
-    assert r.summary["stopped"] is None and r.summary["fallbacks"] == 0
-    p = subprocess.run([*tb, "replay", str(tmp_path / "val.mcap"), "--controller", str(tmp_path / "controller.json"), *c,
-                        "--out", str(tmp_path / "replay.json")], capture_output=True, text=True, cwd=ROOT)
+    doc = yaml.safe_load(PX4.read_text())
+    wind = "gusts:" + ",".join(f"{v:g}" for v in WIND.wind_args)
+    doc["run"] = {"logs": logs, "c_code": False, "jobs": 2,
+                  "validation": {"plant": "rotorpy", "vehicle": "hummingbird", "wind": wind, "seed": 3, "duration": 40.0}}
+    conf = tmp_path / "rotorpy.yaml"
+    conf.write_text(yaml.safe_dump(doc, sort_keys=False))
+    build = tmp_path / "build"
+    p = subprocess.run([sys.executable, "-m", "tbmpc_cli", "run", str(conf), "--build", str(build)],
+                       capture_output=True, text=True, cwd=ROOT)
     assert p.returncode == 0, p.stderr
-    doc = json.loads((tmp_path / "replay.json").read_text())
+    assert "validation flight on RotorPy (hummingbird" in p.stdout + p.stderr
+    assert (build / "controller.json").is_file() and (build / "report.md").is_file()
+    doc = json.loads((build / "replay.json").read_text())
     for key in ("tube", "state_constraints", "input_constraints"):
         assert doc[key]["inside"] == doc[key]["total"] > 1500, key
+    assert doc["verdict"]["coverage"]["consistent"]
