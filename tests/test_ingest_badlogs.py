@@ -363,7 +363,7 @@ def test_auto_hover_commands_are_flagged_invalid(tmp_path, cfg_file, rec):
     r = dataclasses.replace(rec, cmd=TimedArray(rec.cmd.stamp, rec.cmd.log_time, c))
     log = tmp_path / "f.mcap"
     write_flight(r, log)
-    ds, meta = succeeds(log, cfg_file, "auto-hover")
+    ds, meta = succeeds(log, cfg_file, "flagged auto_hover")
     assert meta["counts"]["flagged"]["auto_hover"] == 40
     flags = ds.extra["flags"]
     assert np.all(ds.valid[flags & 1 != 0] == False)  # noqa: E712

@@ -19,6 +19,9 @@ def export_cmd(
     config: Path = typer.Option(..., "--config", "-c", help="Pipeline config (controller.N, K, Q, R and the qp_* settings)."),
     out_path: Path = typer.Option(Path("controller.json"), "--out", "-o", help="Where to write controller.json."),
     c_code: Optional[Path] = typer.Option(None, "--c-code", help="Also write the embedded C controller to this folder."),
+    precision: Optional[str] = typer.Option(
+        None, "--precision", help="Arithmetic of the C law: float64 (default: controller.c_precision) or float32 "
+                                  "(the tube designed for its rounding, static memory; needs a C compiler)."),
     json_out: bool = JSON_OPTION,
 ) -> None:
     """Write the deployable controller (controller.json, C code).
@@ -35,5 +38,5 @@ def export_cmd(
 
     guard_outputs([out_file(out_path, "--out", ".json", "controller.json"),
                    out_dir(c_code, "--c-code", "the C code", marker="tbmpc_controller.h")], [sets, config])
-    result = export_controller(sets, load_config(config), out_path, c_code)
+    result = export_controller(sets, load_config(config), out_path, c_code, precision=precision)
     out.result(result.summary(), result.human())

@@ -240,6 +240,8 @@ class ControllerConfig:
     #: X̄, Ū and the terminal set are tightened by this much inside the QP so that OSQP's
     #: tolerance-level constraint residuals never leave the true sets
     qp_margin: float = 1.0e-5
+    #: arithmetic of the generated C law (docs/design.md §3, C code precision): "float64" or "float32"
+    c_precision: Literal["float64", "float32"] = "float64"
 
     def _check(self, where: str) -> None:
         # the one statement of these bounds, also applied to every sets.json and controller.json loaded

@@ -32,6 +32,8 @@ LAWS = ("tracking", "paper")
 #: the online QP solvers (:mod:`tbmpc_cli.controller.solvers`)
 SOLVERS = ("daqp", "osqp")
 STATE_NAMES = ("position", "velocity", "angle")
+#: the arithmetic of the generated C law (docs/design.md §3, C code)
+PRECISIONS = ("float64", "float32")
 
 
 @dataclass(frozen=True)
@@ -80,6 +82,34 @@ class TrackingSet:
 
 
 @dataclass
+class CCode:
+    """The arithmetic of the generated C law and, for float32, what its rounding is given in the tube
+    (docs/design.md §3, *C code*; :mod:`tbmpc_cli.controller.precision`).
+
+    The float32 law's input differs from the double law's by at most ``delta`` (``delta_measured``, the
+    largest |u₃₂ − u₆₄| over ``samples`` reachable states and waypoints, times ``delta_factor``), and its
+    nominal update X̄⁺ = A X̄ + B Ū rounds by at most ``eta`` per component (a priori, Higham's γ₄): the
+    design's ``W`` contains ``W_data`` ⊕ B [−δ, δ] ⊕ [−η, η] (``W`` is W_data ⊕ B [−δ, δ] scaled about
+    ``center`` by 1 + ``eta_scale``), so Z, X̄, Ū and both terminal sets are those of the enlarged W.
+    ``cost``: X̄ and the waypoint range of the double-precision design beside this one's."""
+
+    precision: str = "float64"
+    delta: float = 0.0
+    delta_measured: float = 0.0
+    #: the largest |u₃₂ − u₆₄| on the sample of this (enlarged) design's own C law: ≤ delta
+    delta_verified: float = 0.0
+    delta_factor: float = 2.0
+    samples: int = 0
+    eta: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    eta_scale: float = 0.0
+    center: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    #: W as identified (with vertices), before the float32 enlargement
+    W_data: Polytope | None = None
+    #: {"Xbar_float64": {"lower", "upper"}, "waypoints_float64": [lo, hi]} and the same of this design
+    cost: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
 class TubeDesign:
     """The tube design (module docstring); paper symbols, one law shared by ``axes``."""
 
@@ -120,6 +150,9 @@ class TubeDesign:
     #: offset weight of the tracking law, V_O = T (θ − r)²
     T: float = 1000.0
     solver: SolverSettings = field(default_factory=SolverSettings)
+    #: the generated C law's arithmetic and the enlargement of W it needs (controller.json key
+    #: ``c_code``; None: float64, W as identified)
+    c_code: CCode | None = None
 
     # ------------------------------------------------------------------ derived
 

@@ -48,7 +48,7 @@ import numpy as np
 from tbmpc_cli.controller.condensed import condense_design
 from tbmpc_cli.core import limits
 from tbmpc_cli.core.artifacts import Artifact, check_array
-from tbmpc_cli.core.design import LAWS, SOLVERS, SolverSettings, TrackingSet, TubeDesign
+from tbmpc_cli.core.design import LAWS, PRECISIONS, SOLVERS, CCode, SolverSettings, TrackingSet, TubeDesign
 from tbmpc_cli.core.errors import ArtifactError, SetsError, TbmpcError
 from tbmpc_cli.core.polytope import Polytope
 from tbmpc_cli.core.tube import MRPI
@@ -65,8 +65,9 @@ from tbmpc_cli.sets.verify import (
 POLYTOPES: dict[str, int] = {"X": 3, "U": 1, "W": 3, "Z": 3, "Xbar": 3, "Ubar": 1, "Xf0": 3}
 #: the polytopes written with their vertices (support values use them; :func:`verify_design` checks them)
 WITH_VERTICES = ("X", "U", "W")
-#: the keys controller.json adds to the design
-LAW_KEYS = ("axes", "law", "T", "solver")
+#: the keys controller.json adds to the design (``c_code``: optional, the C law's precision and what its
+#: float32 rounding added to W; docs/design.md §3, C code)
+LAW_KEYS = ("axes", "law", "T", "solver", "c_code")
 
 
 # --------------------------------------------------------------------------- writing
@@ -109,6 +110,21 @@ def design_payload(d: TubeDesign, with_law: bool, where: str = "the design") -> 
     }
     if with_law:
         doc.update(axes=list(d.axes), law=d.law, T=d.T, solver=asdict(d.solver))
+        if d.c_code is not None:
+            doc["c_code"] = c_code_payload(d.c_code)
+    return doc
+
+
+def c_code_payload(c: CCode) -> dict[str, Any]:
+    """The ``c_code`` mapping of controller.json (:class:`CCode`): the precision and, for float32, δ, how it
+    was measured, η̄, the enlargement (center, scale), the W as identified (with vertices) and the cost."""
+    doc: dict[str, Any] = {"precision": c.precision}
+    if c.precision == "float32":
+        assert c.W_data is not None
+        doc.update(delta=c.delta, delta_measured=c.delta_measured, delta_verified=c.delta_verified,
+                   delta_factor=c.delta_factor, samples=c.samples, eta=np.asarray(c.eta).tolist(),
+                   eta_scale=c.eta_scale, center=np.asarray(c.center).tolist(),
+                   W_data=c.W_data.to_dict(with_vertices=True), cost=c.cost)
     return doc
 
 
@@ -243,6 +259,8 @@ def design_from(art: Artifact, with_law: bool, error: Callable[[str], TbmpcError
             raise art.error("axes", "expected a list of axis names")
         law = dict(axes=tuple(axes), law=art["law"] if isinstance(art["law"], str) else "",
                    T=art.number("T", positive=True), solver=_solver(art))
+        if "c_code" in art:
+            law["c_code"] = _c_code(art)
     moas = art.mapping("moas")
     d = TubeDesign(
         tau=art.number("tau", positive=True), A=A, B=B, K=K, AK=AK, Q=Q, R=R, N=art.integer("N", minimum=1), P=P,
@@ -263,7 +281,89 @@ def design_from(art: Artifact, with_law: bool, error: Callable[[str], TbmpcError
         raise art.error("condition8_margin", "must be >= 0")
     verify_design(d, str(art.path), error)
     verify_summaries(art, d, error)
+    verify_c_code(d, str(art.path), error)
     return d
+
+
+def _c_code(art: Artifact) -> CCode:
+    """Parse ``c_code`` (types, shapes, sizes; :func:`verify_c_code` checks it against the design)."""
+    raw = art.mapping("c_code")
+    prec = raw.get("precision")
+    if prec not in PRECISIONS:
+        raise art.error("c_code", f"'precision' must be one of {', '.join(PRECISIONS)}, got {prec!r}")
+    if prec == "float64":
+        return CCode(precision="float64")
+    nums: dict[str, float] = {}
+    for k in ("delta", "delta_measured", "delta_verified", "delta_factor", "eta_scale"):
+        v = raw.get(k)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
+            raise art.error("c_code", f"'{k}' must be a finite number >= 0")
+        nums[k] = float(v)
+    n = raw.get("samples")
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise art.error("c_code", "'samples' must be an integer >= 1")
+    eta = art.array("c_code", (3,), value=raw.get("eta"))
+    center = art.array("c_code", (3,), value=raw.get("center"))
+    W_data = _polytope(raw.get("W_data"), f"{art.path}: key 'c_code' 'W_data'", 3, trusted_vertices=True, key="W")
+    if W_data.vertices is None:
+        raise art.error("c_code", "'W_data' needs 'vertices'")
+    cost = raw.get("cost")
+    if not isinstance(cost, dict):
+        raise art.error("c_code", "'cost' must be a mapping (float64, float32: Xbar, Ubar, waypoints)")
+    return CCode(precision="float32", delta=nums["delta"], delta_measured=nums["delta_measured"],
+                 delta_verified=nums["delta_verified"], delta_factor=nums["delta_factor"], samples=n,
+                 eta=eta, eta_scale=nums["eta_scale"], center=center, W_data=W_data, cost=cost)
+
+
+def verify_c_code(d: TubeDesign, where: str, error: Callable[[str], TbmpcError] = ArtifactError) -> None:
+    """A float32 ``c_code`` (docs/design.md §3, C code) is the design's: δ ≥ its factor × the measured δ, and
+    ≥ the verified one and the a-priori input rounding ρ̄; η̄ ≥ the a-priori nominal rounding of this
+    design; W ⊇ W_data ⊕ B [−δ, δ] ⊕ [−η̄, η̄] (every sum of a vertex, ±B δ and a corner of the box in W);
+    W_data one polytope in H and vertices; the QP's margin at least 3 × the float32 plan check's
+    rounding bound; and the cost's float32 X̄, Ū and waypoint range those of this design."""
+    c = d.c_code
+    if c is None or c.precision != "float32":
+        return
+    from tbmpc_cli.controller.codegen import plan_check_error
+    from tbmpc_cli.controller.precision import contains_enlargement, input_rounding, nominal_rounding
+
+    def fail(msg: str) -> TbmpcError:
+        return error(f"{where}: key 'c_code': {msg}; export the controller again")
+
+    if not (c.delta > 0 and c.delta >= c.delta_factor * c.delta_measured * (1 - 1e-12) and c.delta_factor >= 1
+            and c.delta_verified <= c.delta):
+        raise fail(f"delta {c.delta:.3g} must be > 0, >= delta_factor (>= 1) × delta_measured and >= delta_verified")
+    rho = input_rounding(d)
+    if not c.delta >= rho:
+        raise fail(f"delta {c.delta:.3g} is below the a-priori rounding of the float32 input ({rho:.3g})")
+    eta = nominal_rounding(d)
+    if not np.all(c.eta >= eta * (1 - 1e-9)):
+        raise fail(f"eta {np.asarray(c.eta).tolist()} is below the a-priori rounding of the nominal update "
+                   f"{eta.tolist()} of this design")
+    try:
+        verify_vertices(c.W_data, where, "c_code")
+    except SetsError as err:
+        raise error(str(err)) from err
+    excess = contains_enlargement(d.W, c.W_data, d.B, c.delta, c.eta)
+    if excess > 1e-12:
+        raise fail(f"W does not contain W_data ⊕ B·[−δ, δ] ⊕ [−η, η] (by {excess:.3g}): the tube is not designed "
+                   "for the float32 rounding")
+    qp = condense_design(d)
+    err = plan_check_error(d, qp)
+    if not d.solver.margin >= 3.0 * err:
+        raise fail(f"the solver's margin {d.solver.margin:g} is below 3 × the float32 plan check's rounding "
+                   f"bound {err:.3g}")
+    own = c.cost.get("float32") if isinstance(c.cost, dict) else None
+    try:
+        got = np.r_[own["Xbar"]["lower"], own["Xbar"]["upper"], own["Ubar"], own["waypoints"]].astype(float)
+        other = c.cost["float64"]
+        base = np.r_[other["Xbar"]["lower"], other["Xbar"]["upper"], other["Ubar"], other["waypoints"]].astype(float)
+    except (KeyError, TypeError, ValueError) as e:
+        raise fail(f"'cost' needs float64 and float32 with Xbar (lower, upper), Ubar and waypoints ({e})") from e
+    want = np.r_[d.x_lo, d.x_hi, d.u_lo, d.u_hi, *d.waypoint_range]
+    if got.shape != want.shape or base.shape != want.shape or not np.all(np.isfinite(base)) \
+            or not np.allclose(got, want, rtol=1e-9, atol=1e-12):
+        raise fail("'cost' float32 is not this design's X̄, Ū and waypoint range")
 
 
 def _timings(art: Artifact) -> dict[str, float]:

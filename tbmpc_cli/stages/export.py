@@ -1,7 +1,11 @@
 """``tbmpc export``: sets.json + config -> ``controller.json`` (schema ``tbmpc.controller/3``) and the C code.
 
 ``controller.json`` holds the tube design of ``sets.json`` and the online
-law's settings (axes, law, T, solver; keys in :mod:`.design_file`). Its one
+law's settings (axes, law, T, solver; keys in :mod:`.design_file`). With the
+precision ``float32`` (``--precision`` or the config's ``controller.c_precision``)
+the design is that of W enlarged for the float32 C law's rounding
+(:func:`tbmpc_cli.controller.precision.float32_design`, docs/design.md §3, C code)
+and the key ``c_code`` states δ, the W it used and what it cost. Its one
 writer is :func:`save_controller`, its one loader :func:`load_controller`,
 which refuses a file without its checksum or of an older schema (naming the
 change) and re-verifies the design's math.
@@ -20,7 +24,7 @@ from tbmpc_cli.controller.settings import controller_design
 from tbmpc_cli.controller.codegen import c_sources
 from tbmpc_cli.core.artifacts import atomic_path, load_json_artifact, write_json_artifact
 from tbmpc_cli.core.config import Config
-from tbmpc_cli.core.design import TubeDesign
+from tbmpc_cli.core.design import PRECISIONS, TubeDesign
 from tbmpc_cli.core.errors import DesignError, TbmpcError
 from tbmpc_cli.sets.design import constraint_sets
 from tbmpc_cli.stages.design_file import check_design, design_from, design_payload
@@ -135,6 +139,11 @@ class ExportResult:
 
     def summary(self) -> dict[str, Any]:
         a = self.art
+        cc = a.c_code
+        prec = {"precision": cc.precision if cc else "float64"}
+        if cc is not None and cc.precision == "float32":
+            prec.update(delta=cc.delta, delta_measured=cc.delta_measured, delta_verified=cc.delta_verified,
+                        samples=cc.samples, eta=np.asarray(cc.eta).tolist(), cost=cc.cost, margin=a.solver.margin)
         return {
             "out": str(self.out),
             "axes": list(a.axes),
@@ -147,6 +156,7 @@ class ExportResult:
             "solver": asdict(a.solver),
             "c_code": str(self.c_code) if self.c_code else None,
             "c_files": len(self.c_files),
+            "c_precision": prec,
         }
 
     def human(self) -> str:
@@ -157,6 +167,16 @@ class ExportResult:
             f"Ū: {a.u_lo:.4f} <= u <= {a.u_hi:.4f}; terminal set X̄f(0): {len(a.Xf0.h)} rows",
             _solver_line(a),
         ]
+        cc = a.c_code
+        if cc is not None and cc.precision == "float32":
+            c64, c32 = cc.cost["float64"], cc.cost["float32"]
+            lines.append(
+                f"float32 C law: |u32 − u64| <= delta {cc.delta:.3g} ({cc.delta_factor:g} × {cc.delta_measured:.3g}, the "
+                f"largest of {cc.samples} sampled states and waypoints; {cc.delta_verified:.3g} on this design); W "
+                f"enlarged by B·[−delta, delta] and the nominal rounding; cost: X̄ position "
+                f"[{c64['Xbar']['lower'][0]:.4f}, {c64['Xbar']['upper'][0]:.4f}] -> [{c32['Xbar']['lower'][0]:.4f}, "
+                f"{c32['Xbar']['upper'][0]:.4f}], waypoints [{c64['waypoints'][0]:.4f}, {c64['waypoints'][1]:.4f}] -> "
+                f"[{c32['waypoints'][0]:.4f}, {c32['waypoints'][1]:.4f}], QP margin {a.solver.margin:g}")
         if self.c_code:
             lines.append(f"C code: {self.c_code} ({len(self.c_files)} files; build with `make -C {self.c_code}`)")
         return "\n".join(lines)
@@ -170,11 +190,24 @@ def _solver_line(a: TubeDesign) -> str:
     return f"law {a.law}; QP solver OSQP (ADMM): eps {s.eps:g}, max_iter {s.max_iter}, {limit}; no C code (DAQP only)"
 
 
+def export_precision(cfg: Config, precision: str | None) -> str:
+    """The C law's precision: ``precision`` (the command line) or the config's ``controller.c_precision``
+    (``float64`` without it); refused (``ControllerError``, exit 2) when it is not one of PRECISIONS."""
+    prec = precision if precision is not None else getattr(cfg.controller, "c_precision", "float64")
+    if prec not in PRECISIONS:
+        raise ControllerError(f"precision {prec!r}: expected one of {', '.join(PRECISIONS)} "
+                              "(--precision or controller.c_precision)")
+    return prec
+
+
 def export_controller(
-    sets_path: str | Path, cfg: Config, out: str | Path, c_code: str | Path | None = None
+    sets_path: str | Path, cfg: Config, out: str | Path, c_code: str | Path | None = None,
+    precision: str | None = None, progress: Any = None,
 ) -> ExportResult:
     """Assemble the controller from ``sets.json`` and the config and write it (and the C code).
-    Nothing is written when any input is refused."""
+    ``precision`` (:func:`export_precision`): with ``float32`` the design is recomputed from W enlarged
+    for the float32 law's rounding (module docstring; needs a C compiler to measure δ). Nothing is written
+    when any input is refused."""
     try:
         design = load_sets(sets_path)
     except DesignError:
@@ -182,6 +215,14 @@ def export_controller(
     except TbmpcError as err:
         raise ControllerError(f"{err}; rerun tbmpc sets") from err
     art = design_for_config(design, cfg, where=str(sets_path))
+    prec = export_precision(cfg, precision)
+    if prec == "float32":
+        from tbmpc_cli.controller.precision import float32_design
+
+        if art.solver.name != "daqp":
+            raise ControllerError(f"{cfg.path or 'config'}: key 'controller.solver' is {art.solver.name}: the float32 "
+                                  "C law is DAQP's; set it to daqp or export in float64")
+        art, _ = float32_design(art, cfg.controller, cfg.constraints, cfg.sets, tuple(cfg.axes), progress=progress)
     files: list[str] = []
     if c_code is not None:
         from tbmpc_cli.controller.codegen import REFUSE_SOLVER

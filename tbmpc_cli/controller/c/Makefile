@@ -2,29 +2,45 @@
 CC ?= cc
 # host build tuned for this CPU; cross-compiling for a flight computer: make CC=... CFLAGS="-O3 -mcpu=..."
 CFLAGS ?= -O3 -march=native
+# the precision of this controller (generated: TBMPC_DEFS is -DDAQP_SINGLE_PRECISION for float32)
+include tbmpc_config.mk
 # always added: no fused multiply-add contraction, so that the law's arithmetic rounds as the
-# Python runtime's does; DAQP is built with the flags of its own build (setup.py, CMakeLists.txt)
-TBMPC_FLAGS = -std=c99 -ffp-contract=off
-DAQP_FLAGS = -ffp-contract=off -fassociative-math -fno-signed-zeros -fno-trapping-math
+# Python runtime's does; DAQP is built with the flags of its own build (setup.py, CMakeLists.txt);
+# one section per function, so that a link with --gc-sections keeps only what the law calls
+# (with TBMPC_STATIC, nothing that allocates: `make nm-check`)
+SECTIONS = -ffunction-sections -fdata-sections
+TBMPC_FLAGS = -std=c99 -ffp-contract=off $(SECTIONS) $(TBMPC_DEFS)
+DAQP_FLAGS = -ffp-contract=off -fassociative-math -fno-signed-zeros -fno-trapping-math $(SECTIONS) $(TBMPC_DEFS)
+LDFLAGS ?= -Wl,--gc-sections
 INCLUDES = -I. -Idaqp/include
 DAQP_SRC = $(wildcard daqp/src/*.c)
 DAQP_OBJS = $(DAQP_SRC:.c=.o)
 OBJS = $(DAQP_OBJS) tbmpc_controller.o
+NM ?= nm
 
-.PHONY: all clean
+.PHONY: all clean nm-check
 all: libtbmpc.a tbmpc_driver
 
-daqp/src/%.o: daqp/src/%.c $(wildcard daqp/include/*.h)
+daqp/src/%.o: daqp/src/%.c $(wildcard daqp/include/*.h) tbmpc_config.mk
 	$(CC) $(CFLAGS) $(DAQP_FLAGS) -Idaqp/include -c $< -o $@
 
-tbmpc_controller.o: tbmpc_controller.c tbmpc_controller.h tbmpc_data.h
+tbmpc_controller.o: tbmpc_controller.c tbmpc_controller.h tbmpc_data.h tbmpc_config.mk
 	$(CC) $(CFLAGS) $(TBMPC_FLAGS) $(INCLUDES) -c $< -o $@
 
 libtbmpc.a: $(OBJS)
 	ar rcs $@ $^
 
 tbmpc_driver: tbmpc_driver.c tbmpc_controller.h tbmpc_data.h libtbmpc.a
-	$(CC) $(CFLAGS) $(TBMPC_FLAGS) $(INCLUDES) -o $@ tbmpc_driver.c libtbmpc.a -lm
+	$(CC) $(CFLAGS) $(TBMPC_FLAGS) $(INCLUDES) $(LDFLAGS) -o $@ tbmpc_driver.c libtbmpc.a -lm
+
+# the law alone (no stdio), linked with --gc-sections: with TBMPC_STATIC it must not reference the heap
+tbmpc_static_check: tbmpc_static_check.c tbmpc_controller.h tbmpc_data.h libtbmpc.a
+	$(CC) $(CFLAGS) $(TBMPC_FLAGS) $(INCLUDES) $(LDFLAGS) -o $@ tbmpc_static_check.c libtbmpc.a -lm
+
+nm-check: tbmpc_static_check
+	@if $(NM) tbmpc_static_check | grep -E ' U (malloc|calloc|realloc|free)(@|$$)'; then \
+		echo "nm-check: the law references the heap (build with -DTBMPC_STATIC=1)"; exit 1; \
+	else echo "nm-check: no malloc, calloc, realloc or free referenced"; fi
 
 clean:
-	rm -f $(OBJS) libtbmpc.a tbmpc_driver
+	rm -f $(OBJS) libtbmpc.a tbmpc_driver tbmpc_static_check

@@ -13,35 +13,153 @@
 #define TBMPC_DATA_ARRAYS
 #include "tbmpc_controller.h"
 
-#ifdef DAQP_SINGLE_PRECISION
-#error "tbmpc needs DAQP in double precision"
+#include "daqp.h" /* daqp_ldp, ldp2qp_solution, reset_daqp_workspace */
+#include "auxiliary.h" /* daqp_refine_primal, daqp_reactivate_constraints */
+
+/* the arithmetic of the law (tbmpc_real: double, or float in a float32 export) */
+#if TBMPC_FLOAT32
+#define RMIN fminf
+#define RMAX fmaxf
+#else
+#define RMIN fmin
+#define RMAX fmax
 #endif
+#define RL(v) ((tbmpc_real)(v))
+
+const char *tbmpc_precision(void) { return TBMPC_PRECISION; }
 
 /* ------------------------------------------------------------------ DAQP workspaces */
 
 static void qp_free(tbmpc_qp_t *s);
 
+/* DAQP's settings (daqp_default_settings of daqp/src/api.c, written here so that a static build does
+   not link api.c's allocating setup), then the law's: iter_limit, primal_tol, dual_tol (tbmpc_data.h;
+   a float32 export also sets the tolerances that DAQP's defaults state for double precision) */
+static void qp_settings(DAQPSettings *st) {
+    st->primal_tol = DAQP_DEFAULT_PRIM_TOL;
+    st->dual_tol = DAQP_DEFAULT_DUAL_TOL;
+    st->zero_tol = DAQP_DEFAULT_ZERO_TOL;
+    st->pivot_tol = DAQP_DEFAULT_PIVOT_TOL;
+    st->progress_tol = DAQP_DEFAULT_PROG_TOL;
+    st->cycle_tol = DAQP_DEFAULT_CYCLE_TOL;
+    st->iter_limit = DAQP_DEFAULT_ITER_LIMIT;
+    st->fval_bound = DAQP_INF;
+    st->eps_prox = DAQP_DEFAULT_EPS_PROX;
+    st->eta_prox = DAQP_DEFAULT_ETA;
+    st->rho_soft = DAQP_DEFAULT_RHO_SOFT;
+    st->w_soft = DAQP_DEFAULT_W_SOFT;
+    st->rel_subopt = DAQP_DEFAULT_REL_SUBOPT;
+    st->abs_subopt = DAQP_DEFAULT_ABS_SUBOPT;
+    st->sing_tol = DAQP_DEFAULT_SING_TOL;
+    st->refactor_tol = DAQP_DEFAULT_REFACTOR_TOL;
+    st->time_limit = 0;
+    st->eq_reduction = DAQP_EQ_REDUCTION_AUTO;
+    st->presolve = 1;
+    st->iter_limit = TBMPC_MAX_ITER;
+    st->primal_tol = TBMPC_PRIMAL_TOL;
+    st->dual_tol = TBMPC_DUAL_TOL;
+#ifdef TBMPC_ZERO_TOL
+    st->zero_tol = TBMPC_ZERO_TOL;
+    st->pivot_tol = TBMPC_PIVOT_TOL;
+    st->progress_tol = TBMPC_PROGRESS_TOL;
+    st->sing_tol = TBMPC_SING_TOL;
+    st->refactor_tol = TBMPC_REFACTOR_TOL;
+#endif
+}
+
+#if TBMPC_STATIC
+/* setup_daqp of daqp/src/api.c for this plain QP (no soft, binary or equality constraints, no
+   hierarchy) on the arrays of s->mem: allocate_daqp_workspace and allocate_daqp_ldp with those arrays,
+   then the steps of daqp_update_ldp (utils.c) that a plain QP takes, in its order: the sense, the
+   bounds' check, R from H and its inverse, v, M, Rinv's normalisation, d, and the working set. No
+   function that allocates is called, so none is linked (-Wl,--gc-sections). */
+static int static_setup(tbmpc_qp_t *s) {
+    DAQPWorkspace *w = &s->work;
+    tbmpc_daqp_arrays_t *a = &s->mem;
+    DAQPProblem *qp = &s->qp;
+    w->n = TBMPC_NZ;
+    w->lam = a->lam;
+    w->lam_star = a->lam_star;
+    w->WS = a->WS;
+    w->D = a->D;
+    w->xldl = a->xldl;
+    w->zldl = a->zldl;
+    w->L = a->L;
+    for (int i = 0; i < TBMPC_NZ; i++) { a->u[i] = 0; a->prox_mask[i] = 0; }
+    w->u = a->u;
+    w->x = w->u;
+    w->xold = a->xold;
+    w->prox_mask = a->prox_mask;
+    w->n_prox = 0;
+    w->state = 0;
+    w->soft_slack = 0;
+    w->rho_ls = w->rho_us = w->w_ls = w->w_us = NULL;
+    w->bnb = NULL;
+    w->outer_iter = 1;
+    w->hierarchy = NULL;
+    w->avi = NULL;
+    w->eq = NULL;
+    w->timer = NULL;
+    w->RinvD = NULL;
+    reset_daqp_workspace(w);
+    for (int i = 0; i < TBMPC_MS; i++) a->scaling[i] = 1;
+    w->scaling = a->scaling;
+    w->M = a->M;
+    w->Mu = TBMPC_M > TBMPC_MS ? a->Mu : NULL;
+    w->dupper = a->dupper;
+    w->dlower = a->dlower;
+    w->sense = a->sense;
+    w->Rinv = a->Rinv;
+    w->v = a->v;
+    /* daqp_update_ldp_core with mask Rinv | M | v | d | sense */
+    w->qp = qp;
+    w->m = qp->m;
+    w->ms = qp->ms;
+    for (int i = 0; i < w->m; i++) w->sense[i] = qp->sense[i];
+    for (int i = w->ms; i < w->m; i++) w->sense[i] = DAQP_ZERO_ROW_SENSE(w->sense[i]);
+    if (daqp_check_bounds(w, qp->bupper, qp->blower) < 0) return 0;
+    if (daqp_update_Rinv(w, qp->H, 0) < 0) return 0;
+    daqp_update_v(qp->f, w);
+    if (daqp_update_M(w, qp->A) < 0) return 0;
+    daqp_normalize_Rinv(w);
+    if (daqp_update_d(w, qp->bupper, qp->blower) < 0) return 0;
+    if (daqp_reactivate_constraints(w) < 0) return 0;
+    w->state &= ~DAQP_STATE_PENDING;
+    return 1;
+}
+#endif
+
 /* as DaqpSolver's first reset: the workspace, set up once with f = 0 and the bounds b_lo,0, b_hi,0
-   (clipped to +-1e30), settings iter_limit, primal_tol, dual_tol; the only allocation of the law.
+   (clipped to +-1e30), settings iter_limit, primal_tol, dual_tol (qp_settings); the only allocation of
+   the law (none with TBMPC_STATIC: static_setup).
    Then the parts of DAQP's LDP that are affine in (X0, r), formed by DAQP's own routines: v = v_F X0
    + v_r r (daqp_update_v of F's columns and F_r) and M v (daqp_update_d with zero bounds), so that
    each solve forms v and d = s b + M v in 4 multiply-adds per entry (solve) instead of O(m n). */
-static int qp_setup(tbmpc_qp_t *s, double *f, double *lo, double *hi) {
+static int qp_setup(tbmpc_qp_t *s, tbmpc_real *f, tbmpc_real *lo, tbmpc_real *hi) {
     memset(s, 0, sizeof(*s));
-    daqp_default_settings(&s->settings);
-    s->settings.iter_limit = TBMPC_MAX_ITER;
-    s->settings.primal_tol = TBMPC_PRIMAL_TOL;
-    s->settings.dual_tol = TBMPC_DUAL_TOL;
+    qp_settings(&s->settings);
     s->work.settings = &s->settings;
-    for (int i = 0; i < TBMPC_NZ; i++) f[i] = 0.0;
+    for (int i = 0; i < TBMPC_NZ; i++) f[i] = 0;
     for (int i = 0; i < TBMPC_M; i++) {
-        lo[i] = fmin(fmax(TBMPC_BLO0[i], -TBMPC_INF), TBMPC_INF);
-        hi[i] = fmin(fmax(TBMPC_BHI0[i], -TBMPC_INF), TBMPC_INF);
+        lo[i] = RMIN(RMAX(TBMPC_BLO0[i], -TBMPC_INF), TBMPC_INF);
+        hi[i] = RMIN(RMAX(TBMPC_BHI0[i], -TBMPC_INF), TBMPC_INF);
     }
     /* DAQP reads H and A, never writes them */
     DAQPProblem qp = {TBMPC_NZ, TBMPC_M, TBMPC_MS, (c_float *)TBMPC_H, f, (c_float *)TBMPC_G_DAQP, hi, lo,
                       s->sense, NULL, 0, 0};
     s->qp = qp;
+#if TBMPC_STATIC
+    s->ready = 1;
+    if (!static_setup(s)) {
+        s->ready = 0;
+        return 0;
+    }
+    DAQPWorkspace *w = &s->work;
+    if (w->n_prox != 0 || (w->state & (DAQP_STATE_PENDING | DAQP_STATE_UNCONSTRAINED))) {
+        qp_free(s);
+        return 0;
+    }
+#else
     int flag = setup_daqp(&s->qp, &s->work, NULL);
     if (flag < 0) {
         s->work.settings = NULL;  /* ours, not DAQP's */
@@ -55,23 +173,24 @@ static int qp_setup(tbmpc_qp_t *s, double *f, double *lo, double *hi) {
         qp_free(s);
         return 0;
     }
-    static const double zero[TBMPC_M];
-    double col[TBMPC_NZ];
+#endif
+    static const tbmpc_real zero[TBMPC_M];
+    tbmpc_real col[TBMPC_NZ];
     for (int c = 0; c < 4; c++) {
         for (int i = 0; i < TBMPC_NZ; i++) col[i] = c < 3 ? TBMPC_F[3 * i + c] : TBMPC_FR[i];
         daqp_update_v(col, w);
-        daqp_update_d(w, (double *)zero, (double *)zero);
+        daqp_update_d(w, (tbmpc_real *)zero, (tbmpc_real *)zero);
         memcpy(s->v_aff[c], w->v, sizeof(s->v_aff[c]));
         memcpy(s->d_aff[c], w->dupper, sizeof(s->d_aff[c]));
     }
-    for (int i = 0; i < TBMPC_M; i++) s->scale[i] = w->scaling != NULL ? w->scaling[i] : 1.0;
+    for (int i = 0; i < TBMPC_M; i++) s->scale[i] = w->scaling != NULL ? w->scaling[i] : 1;
     s->cold = 1;
     return 1;
 }
 
 /* DaqpSolver.reset: the next solve is a cold start (the working set emptied through an all-zero
    sense; H's factorisation is kept); the workspace is set up the first time only */
-static int qp_reset(tbmpc_qp_t *s, double *f, double *lo, double *hi) {
+static int qp_reset(tbmpc_qp_t *s, tbmpc_real *f, tbmpc_real *lo, tbmpc_real *hi) {
     if (!s->ready) return qp_setup(s, f, lo, hi);
     s->cold = 1;
     return 1;
@@ -80,16 +199,48 @@ static int qp_reset(tbmpc_qp_t *s, double *f, double *lo, double *hi) {
 static void qp_free(tbmpc_qp_t *s) {
     if (!s->ready) return;
     s->work.settings = NULL;  /* ours, not DAQP's */
+#if !TBMPC_STATIC
     free_daqp_workspace(&s->work);
     free_daqp_ldp(&s->work);
+#endif
     s->ready = 0;
+}
+
+/* daqp_solve of daqp/src/api.c on this plain QP's workspace (no elimination, soft weights, BnB,
+   hierarchy or proximal term: qp_setup refuses them): DAQP's LDP solve, the QP's solution, one step of
+   DAQP's primal refinement and its noise-floor check; the same calls in the same order, so that a
+   static build (which must not link api.c's allocating functions) and the heap build solve alike */
+static void ldp_solve(DAQPResult *res, DAQPWorkspace *w) {
+    w->outer_iter = 1;
+    if (!(w->state & DAQP_STATE_UNCONSTRAINED)) {
+        res->exitflag = daqp_ldp(w);
+        if (res->exitflag > 0) {
+            ldp2qp_solution(w);
+            daqp_refine_primal(w);
+            if ((w->state & DAQP_STATE_NOISE_FLOOR) && daqp_violates_hard(w)) res->exitflag = DAQP_EXIT_OPTIMAL_INEXACT;
+        }
+    } else {
+        w->iterations = 1;
+        w->fval = 0;
+        w->soft_slack = 0;
+        res->exitflag = DAQP_EXIT_OPTIMAL;
+    }
+    for (int i = 0; i < w->n; i++) res->x[i] = w->x[i];
+    res->iter = w->iterations;
 }
 
 /* ------------------------------------------------------------------ small helpers */
 
-static double dot3(const double *a, const double *b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+static tbmpc_real dot3(const tbmpc_real *a, const tbmpc_real *b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
 
 static int finite3(const double *x) { return isfinite(x[0]) && isfinite(x[1]) && isfinite(x[2]); }
+
+/* the state at the interface (double) in the law's arithmetic */
+static void to_real3(const double *x, tbmpc_real *y) {
+    y[0] = RL(x[0]);
+    y[1] = RL(x[1]);
+    y[2] = RL(x[2]);
+}
 
 void tbmpc_waypoint_range(double *lo, double *hi) {
     *lo = TBMPC_R_LO;
@@ -104,31 +255,33 @@ int tbmpc_to_body(double ux, double uy, double yaw, double yaw_c, double *u_fwd,
         *u_left = 0.0;
         return TBMPC_E_STATE;
     }
-    const double c = cos(a), s = sin(a);
+    const double c = cos(a), s = sin(a);  /* outside the law: double in both precisions */
     *u_fwd = c * ux - s * uy;
     *u_left = s * ux + c * uy;
     return TBMPC_OK;
 }
 
-double tbmpc_lambda(double r) {
-    /* TubeDesign.terminal_lambda (tbmpc_cli/core/design.py) with U_r = 0 */
-    const double xr[3] = {r, 0.0, 0.0};
-    double num[8], den[8];
+/* TubeDesign.terminal_lambda (tbmpc_cli/core/design.py) with U_r = 0, in the law's arithmetic */
+static tbmpc_real lambda_of(tbmpc_real r) {
+    const tbmpc_real xr[3] = {r, 0, 0};
+    tbmpc_real num[8], den[8];
     for (int i = 0; i < 6; i++) {
         num[i] = TBMPC_XBAR_HV[i] - dot3(TBMPC_XBAR_H + 3 * i, xr);
         den[i] = TBMPC_SUP_X[i];
     }
     for (int j = 0; j < 2; j++) {
-        num[6 + j] = TBMPC_UBAR_HV[j] - TBMPC_UBAR_H[j] * 0.0;
+        num[6 + j] = TBMPC_UBAR_HV[j] - TBMPC_UBAR_H[j] * 0;
         den[6 + j] = TBMPC_SUP_U[j];
     }
-    double worst = INFINITY, lam = INFINITY;
+    tbmpc_real worst = INFINITY, lam = INFINITY;
     for (int i = 0; i < 8; i++) if (num[i] < worst) worst = num[i];
     if (worst < 0) return worst;  /* outside Xbar */
     for (int i = 0; i < 8; i++)
-        if (den[i] > 1e-12 && num[i] / den[i] < lam) lam = num[i] / den[i];
+        if (den[i] > RL(1e-12) && num[i] / den[i] < lam) lam = num[i] / den[i];
     return lam;
 }
+
+double tbmpc_lambda(double r) { return lambda_of(RL(r)); }
 
 const char *tbmpc_strerror(int code) {
     switch (code) {
@@ -148,18 +301,18 @@ const char *tbmpc_strerror(int code) {
 
 /* ------------------------------------------------------------------ the law (TubeMPC internals) */
 
-/* _admissible */
+/* _admissible (on the double waypoint of the interface, in both precisions) */
 static int admissible(double r) {
     if (!isfinite(r)) return 0;
     return TBMPC_R_LO <= r && r <= TBMPC_R_HI;
 }
 
 /* _set_terms: CondensedQP.reference_terms(r, lam) (lo_r clipped to +-INF) */
-static void set_terms(tbmpc_t *c, double r, double lam) {
-    double l = isnan(lam) ? 0.0 : lam;
+static void set_terms(tbmpc_t *c, tbmpc_real r, tbmpc_real lam) {
+    tbmpc_real l = isnan(lam) ? 0 : lam;
     for (int i = 0; i < TBMPC_M; i++) {
-        double lo = TBMPC_BLO0[i] + TBMPC_SR[i] * r;
-        c->lo_r[i] = fmin(fmax(lo, -TBMPC_INF), TBMPC_INF);
+        tbmpc_real lo = TBMPC_BLO0[i] + TBMPC_SR[i] * r;
+        c->lo_r[i] = RMIN(RMAX(lo, -TBMPC_INF), TBMPC_INF);
         c->hi_r[i] = (TBMPC_BHI0[i] + TBMPC_SR[i] * r) + TBMPC_LLAM[i] * l;
     }
     c->r = r;
@@ -170,15 +323,15 @@ static void set_terms(tbmpc_t *c, double r, double lam) {
    H_theta]): xi_0 = 0, xi_{i+1} = A xi_i + B u_i gives Gamma_i U = xi_i, and the terminal rows are
    H_term xi_N (+ H_theta theta): 12 N + 4 n_term flops instead of the (m - N) nz of the product, equal
    up to rounding (far below the margin by which the QP is tightened inside the checked sets) */
-static void plan_rows(const double *z, double *gz) {
-    double xi[3] = {0.0, 0.0, 0.0}, nx[3];
+static void plan_rows(const tbmpc_real *z, tbmpc_real *gz) {
+    tbmpc_real xi[3] = {0, 0, 0}, nx[3];
     for (int k = 0; k < TBMPC_N; k++) {
         for (int j = 0; j < 3; j++) nx[j] = dot3(TBMPC_A + 3 * j, xi) + TBMPC_B[j] * z[k];
         memcpy(xi, nx, sizeof(xi));
         if (k < TBMPC_N - 1) memcpy(gz + 3 * k, xi, sizeof(xi));
     }
     for (int r = 0; r < TBMPC_NTERM; r++) {
-        double v = dot3(TBMPC_HTERM + 3 * r, xi);
+        tbmpc_real v = dot3(TBMPC_HTERM + 3 * r, xi);
 #if TBMPC_LAW_TRACKING
         v += TBMPC_HTHETA[r] * z[TBMPC_N];
 #endif
@@ -190,11 +343,11 @@ static void plan_rows(const double *z, double *gz) {
    (rows c->gz) by more than half DAQP's primal tolerance (DAQP, given that row, would add it); -1
    when there is none */
 static int deferred_violated(const tbmpc_t *c, const tbmpc_qp_t *s, int from) {
-    const double tol = 0.5 * TBMPC_PRIMAL_TOL;
+    const tbmpc_real tol = RL(0.5) * TBMPC_PRIMAL_TOL;
     int last = -1;
     for (int i = from; i < TBMPC_M; i++) {
         if (s->work.sense[i] & DAQP_ACTIVE) continue;
-        double v = c->gz[TBMPC_ROWS[i - TBMPC_MS]];
+        tbmpc_real v = c->gz[TBMPC_ROWS[i - TBMPC_MS]];
         if (v > c->hi[i] + tol || v < c->lo[i] - tol) last = i;
     }
     return last;
@@ -221,14 +374,14 @@ static void deferred_sense(tbmpc_qp_t *s) {
    on, hot from its working set, with the rows up to the tier of the last violated one. Either way
    the result is an optimum of the whole QP (an optimum of a relaxation that satisfies every row is
    one of the QP). The iterations of all solves count against TBMPC_MAX_ITER. */
-static int solve(tbmpc_t *c, tbmpc_qp_t *s, const double x0[3], int *exitflag, int *iterations, int *resolves) {
+static int solve(tbmpc_t *c, tbmpc_qp_t *s, const tbmpc_real x0[3], int *exitflag, int *iterations, int *resolves) {
     DAQPWorkspace *w = &s->work;
-    const double r = c->r;
+    const tbmpc_real r = c->r;
     for (int j = 0; j < TBMPC_NZ; j++)
         w->v[j] = s->v_aff[0][j] * x0[0] + s->v_aff[1][j] * x0[1] + s->v_aff[2][j] * x0[2] + s->v_aff[3][j] * r;
     for (int i = 0; i < TBMPC_M; i++) {  /* CondensedQP.bounds, then d = s b + M v */
-        double off = dot3(TBMPC_S + 3 * i, x0);
-        double mv = s->d_aff[0][i] * x0[0] + s->d_aff[1][i] * x0[1] + s->d_aff[2][i] * x0[2] + s->d_aff[3][i] * r;
+        tbmpc_real off = dot3(TBMPC_S + 3 * i, x0);
+        tbmpc_real mv = s->d_aff[0][i] * x0[0] + s->d_aff[1][i] * x0[1] + s->d_aff[2][i] * x0[2] + s->d_aff[3][i] * r;
         c->lo[i] = c->lo_r[i] + off;
         c->hi[i] = c->hi_r[i] + off;
         w->dupper[i] = c->hi[i] * s->scale[i] + mv;
@@ -247,7 +400,7 @@ static int solve(tbmpc_t *c, tbmpc_qp_t *s, const double x0[3], int *exitflag, i
     res.x = c->z;
     int t = 0, last;
     w->m = TBMPC_TIER_END[0];
-    daqp_solve(&res, w);
+    ldp_solve(&res, w);
     int iters = res.iter, ok = res.exitflag == 1 || res.exitflag == 2;
     deferred_sense(s);
     if (ok) plan_rows(c->z, c->gz);
@@ -257,7 +410,7 @@ static int solve(tbmpc_t *c, tbmpc_qp_t *s, const double x0[3], int *exitflag, i
         (*resolves)++;
         w->m = TBMPC_TIER_END[t];
         s->settings.iter_limit = TBMPC_MAX_ITER - iters;
-        daqp_solve(&res, w);
+        ldp_solve(&res, w);
         s->settings.iter_limit = TBMPC_MAX_ITER;
         iters += res.iter;
         ok = res.exitflag == 1 || res.exitflag == 2;
@@ -274,11 +427,11 @@ static int solve(tbmpc_t *c, tbmpc_qp_t *s, const double x0[3], int *exitflag, i
    row of [z_s; G z] within margin + tol of [b_lo, b_hi] (-INF rows pass every finite value; NaN
    fails); the rows of G z formed by the propagation (plan_rows) */
 static int check(const tbmpc_t *c) {
-    const double slack = TBMPC_MARGIN + TBMPC_CHECK_TOL;
+    const tbmpc_real slack = TBMPC_CHECK_SLACK;
     for (int i = 0; i < TBMPC_MS; i++)
         if (!(c->z[i] >= c->lo[i] - slack && c->z[i] <= c->hi[i] + slack)) return 0;
     for (int i = TBMPC_MS; i < TBMPC_M; i++) {
-        double v = c->gz[TBMPC_ROWS[i - TBMPC_MS]];
+        tbmpc_real v = c->gz[TBMPC_ROWS[i - TBMPC_MS]];
         if (!(v >= c->lo[i] - slack && v <= c->hi[i] + slack)) return 0;
     }
     return 1;
@@ -286,11 +439,11 @@ static int check(const tbmpc_t *c) {
 
 /* _paper_reference / the tracking reset's solve: the trial on the probe (paper) */
 #if !TBMPC_LAW_TRACKING
-static int paper_reference(tbmpc_t *c, double r) {
-    double lam = tbmpc_lambda(r);
+static int paper_reference(tbmpc_t *c, tbmpc_real r) {
+    tbmpc_real lam = lambda_of(r);
     if (!(lam > TBMPC_LAMBDA_MIN)) return TBMPC_REF_NO_TERMINAL;
-    double lo_r[TBMPC_M], hi_r[TBMPC_M];
-    double saved_r = c->r, saved_lam = c->lam;
+    tbmpc_real lo_r[TBMPC_M], hi_r[TBMPC_M];
+    tbmpc_real saved_r = c->r, saved_lam = c->lam;
     memcpy(lo_r, c->lo_r, sizeof(lo_r));
     memcpy(hi_r, c->hi_r, sizeof(hi_r));
     if (!qp_reset(&c->probe, c->f, c->lo, c->hi)) return TBMPC_E_SETUP;  /* the trial is a cold start */
@@ -311,14 +464,14 @@ static int paper_reference(tbmpc_t *c, double r) {
 #endif
 
 /* CondensedQP.terminal_input at Xbar_N with the old plan's theta (tracking) or X_r (paper) */
-static double terminal_input(const double *plan, const double xN[3], double r) {
+static tbmpc_real terminal_input(const tbmpc_real *plan, const tbmpc_real xN[3], tbmpc_real r) {
 #if TBMPC_LAW_TRACKING
-    double th = plan[TBMPC_N];
-    double d[3] = {xN[0] - TBMPC_MTHETA[0] * th, xN[1] - TBMPC_MTHETA[1] * th, xN[2] - TBMPC_MTHETA[2] * th};
+    tbmpc_real th = plan[TBMPC_N];
+    tbmpc_real d[3] = {xN[0] - TBMPC_MTHETA[0] * th, xN[1] - TBMPC_MTHETA[1] * th, xN[2] - TBMPC_MTHETA[2] * th};
     return dot3(TBMPC_K, d) + TBMPC_MTHETA[3] * th;
 #else
     (void)plan;
-    double d[3] = {xN[0] - r, xN[1] - 0.0, xN[2] - 0.0};
+    tbmpc_real d[3] = {xN[0] - r, xN[1] - 0, xN[2] - 0};
     return dot3(TBMPC_K, d);
 #endif
 }
@@ -329,9 +482,9 @@ static void fallback_plan(tbmpc_t *c) {
     memcpy(c->z, c->plan, sizeof(c->plan));
     if (c->plan_k == c->steps) return;
     const int n = TBMPC_N;
-    double xN[3];
+    tbmpc_real xN[3];
     for (int i = 0; i < 3; i++) {
-        double g = 0.0;
+        tbmpc_real g = 0;
         for (int j = 0; j < n - 1; j++) g += TBMPC_GAMN[(n - 1) * i + j] * c->plan[1 + j];
         xN[i] = dot3(TBMPC_PHIN + 3 * i, c->xbar) + g;
     }
@@ -368,16 +521,18 @@ int tbmpc_reset(tbmpc_t *c, const double x0[3], double r) {
     c->steps = 0;
     memset(&c->last, 0, sizeof(c->last));
     if (!qp_reset(&c->solver, c->f, c->lo, c->hi)) return TBMPC_E_SETUP;
+    tbmpc_real x0r[3];
+    to_real3(x0, x0r);
 #if TBMPC_LAW_TRACKING
-    set_terms(c, r, NAN);
+    set_terms(c, RL(r), NAN);
     int flag, iters, resolves;
-    if (!(solve(c, &c->solver, x0, &flag, &iters, &resolves) && check(c))) return TBMPC_UNREACHABLE;
-    memcpy(c->xbar, x0, sizeof(c->xbar));
+    if (!(solve(c, &c->solver, x0r, &flag, &iters, &resolves) && check(c))) return TBMPC_UNREACHABLE;
+    memcpy(c->xbar, x0r, sizeof(c->xbar));
     memcpy(c->plan, c->z, sizeof(c->plan));
     c->plan_k = 0;
 #else
-    memcpy(c->xbar, x0, sizeof(c->xbar));
-    int code = paper_reference(c, r);
+    memcpy(c->xbar, x0r, sizeof(c->xbar));
+    int code = paper_reference(c, RL(r));
     if (code != TBMPC_OK) return code;
 #endif
     c->status = TBMPC_OK;
@@ -388,10 +543,10 @@ int tbmpc_set_reference(tbmpc_t *c, double r) {
     if (c->status != TBMPC_OK) return c->status;
     if (!admissible(r)) return TBMPC_REF_OUTSIDE;
 #if TBMPC_LAW_TRACKING
-    set_terms(c, r, NAN);
+    set_terms(c, RL(r), NAN);
     return TBMPC_OK;
 #else
-    return paper_reference(c, r);
+    return paper_reference(c, RL(r));
 #endif
 }
 
@@ -399,7 +554,8 @@ int tbmpc_step(tbmpc_t *c, const double x[3], double *u) {
     *u = 0.0;
     if (c->status != TBMPC_OK) return c->status;
     if (!finite3(x)) return TBMPC_E_STATE;
-    double xb[3] = {c->xbar[0], c->xbar[1], c->xbar[2]};
+    tbmpc_real xb[3] = {c->xbar[0], c->xbar[1], c->xbar[2]}, xr[3];
+    to_real3(x, xr);
     int flag, iters, resolves;
     int fallback = !(solve(c, &c->solver, xb, &flag, &iters, &resolves) && check(c));
     if (fallback) {
@@ -408,14 +564,14 @@ int tbmpc_step(tbmpc_t *c, const double x[3], double *u) {
     }
     memcpy(c->plan, c->z, sizeof(c->plan));
     c->plan_k = c->steps;
-    double ubar = c->z[0];
-    double e[3] = {x[0] - xb[0], x[1] - xb[1], x[2] - xb[2]};
-    double U = ubar + dot3(TBMPC_K, e);
+    tbmpc_real ubar = c->z[0];
+    tbmpc_real e[3] = {xr[0] - xb[0], xr[1] - xb[1], xr[2] - xb[2]};
+    tbmpc_real U = ubar + dot3(TBMPC_K, e);
     int clipped = !(TBMPC_U_LO <= U && U <= TBMPC_U_HI);
-    if (clipped) U = (U > TBMPC_U_LO) ? fmin(U, TBMPC_U_HI) : TBMPC_U_LO;  /* NaN -> the lower bound */
-    double excess = -INFINITY;
+    if (clipped) U = (U > TBMPC_U_LO) ? RMIN(U, TBMPC_U_HI) : TBMPC_U_LO;  /* NaN -> the lower bound */
+    tbmpc_real excess = -INFINITY;
     for (int i = 0; i < TBMPC_NZH; i++) {
-        double v = dot3(TBMPC_ZH + 3 * i, e) - TBMPC_ZHV[i];
+        tbmpc_real v = dot3(TBMPC_ZH + 3 * i, e) - TBMPC_ZHV[i];
         if (v > excess) excess = v;
     }
     for (int i = 0; i < 3; i++) c->xbar[i] = dot3(TBMPC_A + 3 * i, xb) + TBMPC_B[i] * ubar;
@@ -426,7 +582,7 @@ int tbmpc_step(tbmpc_t *c, const double x[3], double *u) {
     c->last.resolves = resolves;
     c->last.fallback = fallback;
     c->last.clipped = clipped;
-    c->last.tube_excess = excess > 0.0 ? excess : 0.0;
+    c->last.tube_excess = excess > 0 ? excess : 0;
     c->last.lam = c->lam;
 #if TBMPC_LAW_TRACKING
     c->last.theta = c->z[TBMPC_N];

@@ -22,13 +22,25 @@
  *   int s = tbmpc_step(&c, x, &u);               // every tau seconds; s != TBMPC_OK: u = 0, do not apply
  *   tbmpc_set_reference(&c, r2);                 // new waypoint; non-zero: refused, the old one is kept
  *   tbmpc_to_body(ux, uy, yaw, yaw_c, &fwd, &left); // both axes' U (control frame) -> body set-points
- *   tbmpc_free(&c);                              // releases DAQP's workspaces
+ *   tbmpc_free(&c);                              // releases DAQP's workspaces (static: marks them unused)
  *
- * Memory. DAQP's setup allocates (malloc) its workspace once: at the first tbmpc_reset (and, with
- * the paper law, at the first trial solve of tbmpc_set_reference, for the probe). Later resets and
- * trials only empty the working set (a cold start, as the Python runtime's DaqpSolver.reset does):
- * H's factorisation is kept. tbmpc_init, tbmpc_step and every later reset or set_reference do not
- * allocate: they update the QP's vectors in place and solve in the workspace.
+ * Precision (tbmpc_data.h: TBMPC_FLOAT32, chosen at export: tbmpc export --precision float32). The law
+ * and DAQP compute in tbmpc_real: double, or float with DAQP's DAQP_SINGLE_PRECISION build (the
+ * generated Makefile sets it from tbmpc_config.mk; a mismatch is a compile error). The interface is
+ * double in both (the state, the waypoint and the input cross it once per call, as the driver reads
+ * and prints them); the admissible-range test is made on the double waypoint, so both precisions
+ * refuse the same waypoints. The float32 law differs from the double law by at most the delta that
+ * controller.json states (key 'c_code'), and its tube is designed for it (docs/design.md §3, C code).
+ *
+ * Memory. With TBMPC_STATIC (the default of a float32 export; -DTBMPC_STATIC=0/1 overrides it) every
+ * DAQP array lives in the tbmpc_t itself, sized at export (TBMPC_NZ, TBMPC_M): declare the tbmpc_t
+ * static or global (sizeof(tbmpc_t) bytes, tbmpc_data.h: TBMPC_STATE_BYTES), and nothing of the law or
+ * of DAQP that it links references malloc or free (link with -Wl,--gc-sections; the Makefile's
+ * `make nm-check` tests it). Without it, DAQP's setup allocates (malloc) its workspace once: at the first
+ * tbmpc_reset (and, with the paper law, at the first trial solve of tbmpc_set_reference, for the probe).
+ * Either way later resets and trials only empty the working set (a cold start, as the Python runtime's
+ * DaqpSolver.reset does): H's factorisation is kept. tbmpc_init, tbmpc_step and every later reset or
+ * set_reference do not allocate: they update the QP's vectors in place and solve in the workspace.
  *
  * Guards (as the Python runtime's exceptions): a step or a new waypoint before a successful
  * reset, or after a refused one, returns TBMPC_E_NOT_RESET / TBMPC_E_RESET_FAILED; a state with a
@@ -40,8 +52,20 @@
 #ifndef TBMPC_CONTROLLER_H
 #define TBMPC_CONTROLLER_H
 
-#include "types.h"
 #include "tbmpc_data.h"
+#if TBMPC_FLOAT32 && !defined(DAQP_SINGLE_PRECISION)
+#error "this controller was exported in float32: build DAQP and the law with -DDAQP_SINGLE_PRECISION (make)"
+#endif
+#if !TBMPC_FLOAT32 && defined(DAQP_SINGLE_PRECISION)
+#error "this controller was exported in double precision: build without -DDAQP_SINGLE_PRECISION"
+#endif
+#ifndef TBMPC_STATIC
+#define TBMPC_STATIC TBMPC_STATIC_DEFAULT
+#endif
+#include "types.h"
+
+/* the arithmetic of the law: DAQP's c_float (double, or float in a float32 export) */
+typedef c_float tbmpc_real;
 
 /* status codes */
 #define TBMPC_OK 0
@@ -61,10 +85,26 @@ typedef struct {
     int resolves;        /* rounds after the first: a deferred row was violated, DAQP went on with more rows */
     int fallback;        /* the step used the fallback plan */
     int clipped;         /* U_k was outside U and clipped to it */
-    double tube_excess;  /* max_i (H_Z,i (X_k - Xbar_k) - h_Z,i)^+ over Z's outer polytope */
-    double theta;        /* the plan's steady-state position theta (tracking; NaN for the paper law) */
-    double lam;          /* lambda of the terminal set (paper; NaN for the tracking law) */
+    tbmpc_real tube_excess;  /* max_i (H_Z,i (X_k - Xbar_k) - h_Z,i)^+ over Z's outer polytope */
+    tbmpc_real theta;        /* the plan's steady-state position theta (tracking; NaN for the paper law) */
+    tbmpc_real lam;          /* lambda of the terminal set (paper; NaN for the tracking law) */
 } tbmpc_info_t;
+
+#if TBMPC_STATIC
+/* DAQP's arrays for this QP (allocate_daqp_workspace and allocate_daqp_ldp of daqp/src/api.c, with
+   n = TBMPC_NZ, m = TBMPC_M, ms = TBMPC_MS and no soft constraints), sized at export */
+typedef struct {
+    c_float lam[TBMPC_NZ + 1], lam_star[TBMPC_NZ + 1], D[TBMPC_NZ + 1], xldl[TBMPC_NZ + 1], zldl[TBMPC_NZ + 1];
+    c_float L[(TBMPC_NZ + 1) * (TBMPC_NZ + 2) / 2];
+    int WS[TBMPC_NZ + 1];
+    c_float u[TBMPC_NZ], xold[TBMPC_NZ], v[TBMPC_NZ];
+    int prox_mask[TBMPC_NZ];
+    c_float Rinv[(TBMPC_NZ + 1) * TBMPC_NZ / 2];
+    c_float M[TBMPC_NZ * (TBMPC_M - TBMPC_MS)], Mu[TBMPC_M - TBMPC_MS];
+    c_float scaling[TBMPC_M], dupper[TBMPC_M], dlower[TBMPC_M];
+    int sense[TBMPC_M];
+} tbmpc_daqp_arrays_t;
+#endif
 
 /* one DAQP workspace with the problem it was set up for */
 typedef struct {
@@ -72,9 +112,12 @@ typedef struct {
     DAQPSettings settings;
     DAQPProblem qp;
     int sense[TBMPC_M];
-    double v_aff[4][TBMPC_NZ];  /* DAQP's v per unit of X0[0], X0[1], X0[2] and r */
-    double d_aff[4][TBMPC_M];   /* M v per unit of the same */
-    double scale[TBMPC_M];      /* DAQP's row scaling */
+    tbmpc_real v_aff[4][TBMPC_NZ];  /* DAQP's v per unit of X0[0], X0[1], X0[2] and r */
+    tbmpc_real d_aff[4][TBMPC_M];   /* M v per unit of the same */
+    tbmpc_real scale[TBMPC_M];      /* DAQP's row scaling */
+#if TBMPC_STATIC
+    tbmpc_daqp_arrays_t mem;        /* the workspace's arrays (no heap) */
+#endif
     int ready;
     int cold;            /* the next solve starts from the empty working set (DaqpSolver.reset) */
 } tbmpc_qp_t;
@@ -84,19 +127,19 @@ typedef struct {
 #if !TBMPC_LAW_TRACKING
     tbmpc_qp_t probe;         /* a second workspace for the trial solves of tbmpc_set_reference */
 #endif
-    double f[TBMPC_NZ];       /* f = 0 of DAQP's setup (each solve writes DAQP's v from X0 and r) */
-    double lo[TBMPC_M];       /* b_lo, b_hi of the solve (the vectors DAQP's problem points to) */
-    double hi[TBMPC_M];
-    double lo_r[TBMPC_M];     /* the waypoint's parts: b_lo,0 + S_r r, b_hi,0 + S_r r + L_lam lam */
-    double hi_r[TBMPC_M];
-    double z[TBMPC_NZ];       /* the solver's solution */
-    double gz[TBMPC_M - TBMPC_MS];  /* its rows G z (in G's order), by the propagation */
-    double plan[TBMPC_NZ];    /* the last checked plan, made at the nominal state of step plan_k */
+    tbmpc_real f[TBMPC_NZ];       /* f = 0 of DAQP's setup (each solve writes DAQP's v from X0 and r) */
+    tbmpc_real lo[TBMPC_M];       /* b_lo, b_hi of the solve (the vectors DAQP's problem points to) */
+    tbmpc_real hi[TBMPC_M];
+    tbmpc_real lo_r[TBMPC_M];     /* the waypoint's parts: b_lo,0 + S_r r, b_hi,0 + S_r r + L_lam lam */
+    tbmpc_real hi_r[TBMPC_M];
+    tbmpc_real z[TBMPC_NZ];       /* the solver's solution */
+    tbmpc_real gz[TBMPC_M - TBMPC_MS];  /* its rows G z (in G's order), by the propagation */
+    tbmpc_real plan[TBMPC_NZ];    /* the last checked plan, made at the nominal state of step plan_k */
     long plan_k;
-    double xbar[3];           /* Xbar_k before tbmpc_step, Xbar_{k+1} after it */
-    double ubar;              /* Ubar_k of the last step (NaN before the first step) */
-    double r;                 /* the waypoint */
-    double lam;               /* lambda (paper; NaN for the tracking law) */
+    tbmpc_real xbar[3];           /* Xbar_k before tbmpc_step, Xbar_{k+1} after it */
+    tbmpc_real ubar;              /* Ubar_k of the last step (NaN before the first step) */
+    tbmpc_real r;                 /* the waypoint */
+    tbmpc_real lam;               /* lambda (paper; NaN for the tracking law) */
     long steps;
     long fallbacks;
     int status;               /* TBMPC_OK after a successful reset, else TBMPC_E_NOT_RESET / _RESET_FAILED */
@@ -118,6 +161,8 @@ void tbmpc_waypoint_range(double *lo, double *hi);
 int tbmpc_to_body(double ux, double uy, double yaw, double yaw_c, double *u_fwd, double *u_left);
 /* lambda(X_r) of the paper law in closed form (negative when X_r is outside Xbar) */
 double tbmpc_lambda(double r);
+/* the arithmetic the law was exported in: "float64" or "float32" (TBMPC_PRECISION) */
+const char *tbmpc_precision(void);
 const char *tbmpc_strerror(int code);
 
 #endif
