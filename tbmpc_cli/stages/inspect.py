@@ -627,8 +627,9 @@ def fit_starter(ds: Optional[Dataset], cfg: Config, unit: str) -> Starter:
 def size_for_tube(ds: Dataset, axes: list[str], cfg: Config, values: dict[str, Any], env: Envelope,
                   sweep: dict[str, tuple[float, float, int]], bounds: dict[str, float],
                   unit: str) -> Optional[tuple[dict[str, Any], dict[str, str]]]:
-    """The starter's constraints, widened where the tube needs it: the sweep of the starter's grid runs
-    under ``values``; when no cell is feasible, the closest cell (the smallest violation of condition (8))
+    """The starter's constraints, widened where the tube needs it: the cells of the starter's grid at its
+    ends and middle (3 × 3) are evaluated under ``values``; when none is feasible, the closest (the smallest
+    violation of condition (8))
     gets constraints that hold its tube Z and leave the nominal state the flight's envelope
     (:func:`tbmpc_cli.ident.sweep.constraints_with_room`: h_i ≥ h_Z(H_i) + margin + the flight's extent or
     99th percentile), so that ``tbmpc run`` finds a controller. Returns (values, constraint -> what it
@@ -639,7 +640,10 @@ def size_for_tube(ds: Dataset, axes: list[str], cfg: Config, values: dict[str, A
     tube = TubeSettings(K=tuple(cfg.controller.K), constraints=cons, sets=cfg.sets)
     try:
         hull = hull_options(cfg).with_folds(ds, axes)
-        grid = {k: [lo + (hi - lo) * i / (n - 1) if n > 1 else lo for i in range(n)] for k, (lo, hi, n) in sweep.items()}
+        # the grid's ends and middle per axis (at most 3 × 3 cells: a check of the constraints, not the
+        # sweep itself, which tbmpc run makes on the whole grid)
+        grid = {k: sorted({lo + (hi - lo) * i / (n - 1) if n > 1 else lo for i in (0, (n - 1) // 2, n - 1)})
+                for k, (lo, hi, n) in sweep.items()}
         result = sweep_alpha_beta(ds, tube, axes=axes, alphas=grid["alpha"], betas=grid["beta"], hull=hull,
                                   trim=ic.hover_trim, velocity_input=ic.velocity_input)
         if result.best is not None:
