@@ -77,28 +77,36 @@ def test_fly_rotorpy_with_the_demo_controller(tmp_path: Path) -> None:
     assert (tmp_path / "r.mcap").stat().st_size > 10_000
 
 
-@pytest.mark.slow
-def test_rotorpy_identification_then_tbmpc_run_validated_on_rotorpy(tmp_path: Path) -> None:
+@pytest.fixture(scope="module")
+def rotorpy_run(tmp_path_factory):
     """Two 60 s identification flights on the Hummingbird with gusts, then ``tbmpc run`` with
-    ``run.validation.plant: rotorpy``: a controller and a report whose 40 s validation flight, flown on
-    RotorPy itself, keeps X, U and the tube on every step (about 2 min)."""
+    ``run.validation.plant: rotorpy`` (a 40 s validation flight flown on RotorPy itself)."""
     import yaml
 
+    tmp = tmp_path_factory.mktemp("rotorpy")
     cfg = load_config(PX4)
     logs = []
     for seed in (1, 2):
-        r = simulate_plant(cfg, "rotorpy", "identification", seed, 60.0, tmp_path / f"id{seed}.mcap", options=WIND)
+        r = simulate_plant(cfg, "rotorpy", "identification", seed, 60.0, tmp / f"id{seed}.mcap", options=WIND)
         assert r.summary["stopped"] is None
-        logs.append(str(tmp_path / f"id{seed}.mcap"))
+        logs.append(str(tmp / f"id{seed}.mcap"))
     doc = yaml.safe_load(PX4.read_text())
     wind = "gusts:" + ",".join(f"{v:g}" for v in WIND.wind_args)
     doc["run"] = {"logs": logs, "c_code": False, "jobs": 2,
                   "validation": {"plant": "rotorpy", "vehicle": "hummingbird", "wind": wind, "seed": 3, "duration": 40.0}}
-    conf = tmp_path / "rotorpy.yaml"
+    conf = tmp / "rotorpy.yaml"
     conf.write_text(yaml.safe_dump(doc, sort_keys=False))
-    build = tmp_path / "build"
+    build = tmp / "build"
     p = subprocess.run([sys.executable, "-m", "tbmpc_cli", "run", str(conf), "--build", str(build)],
                        capture_output=True, text=True, cwd=ROOT)
+    return {"tmp": tmp, "conf": conf, "build": build, "wind": wind, "run": p}
+
+
+@pytest.mark.slow
+def test_rotorpy_identification_then_tbmpc_run_validated_on_rotorpy(rotorpy_run) -> None:
+    """The run writes a controller and a report, and its validation flight on RotorPy keeps X, U and the
+    tube on every step, with W's coverage consistent (about 2 min)."""
+    p, build = rotorpy_run["run"], rotorpy_run["build"]
     assert p.returncode == 0, p.stderr
     assert "validation flight on RotorPy (hummingbird" in p.stdout + p.stderr
     assert (build / "controller.json").is_file() and (build / "report.md").is_file()
@@ -106,3 +114,33 @@ def test_rotorpy_identification_then_tbmpc_run_validated_on_rotorpy(tmp_path: Pa
     for key in ("tube", "state_constraints", "input_constraints"):
         assert doc[key]["inside"] == doc[key]["total"] > 1500, key
     assert doc["verdict"]["coverage"]["consistent"]
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="known gap: on RotorPy the residuals of far jumps lie outside the W of "
+                                       "identification flights of small steps, and the tube is left (measured: 20 runs "
+                                       "outside W in 40 s); W needs flights that excite the range flown")
+def test_far_jumps_across_the_admissible_range_on_rotorpy_keep_the_tube(rotorpy_run) -> None:
+    """Far waypoint jumps (10 % to 90 % of the admissible range, both axes) in gusts, flown on RotorPy with
+    tbmpc fly: replay must find X, U and the tube held on every step."""
+    import yaml
+    from tbmpc_cli.stages.export import load_controller
+
+    tmp, conf, build = rotorpy_run["tmp"], rotorpy_run["conf"], rotorpy_run["build"]
+    assert rotorpy_run["run"].returncode == 0
+    lo, hi = load_controller(build / "controller.json").waypoint_range
+    a, b = lo + 0.1 * (hi - lo), lo + 0.9 * (hi - lo)
+    assert b - a > 0.5  # the jumps span most of the admissible range
+    wp = tmp / "jumps.yaml"
+    wp.write_text(yaml.safe_dump({"waypoints": [[a, a], [b, b], [a, b], [b, a], [a, a]], "hold": 8.0}))
+    tb = [sys.executable, "-m", "tbmpc_cli"]
+    p = subprocess.run([*tb, "fly", "--controller", str(build / "controller.json"), "-c", str(conf), "--plant", "rotorpy",
+                        "--vehicle", "hummingbird", "--wind", rotorpy_run["wind"], "--seed", "5", "--waypoints", str(wp),
+                        "--duration", "40", "-o", str(tmp / "jumps.mcap")], capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode == 0, p.stderr
+    p = subprocess.run([*tb, "replay", str(tmp / "jumps.mcap"), "--controller", str(build / "controller.json"),
+                        "-c", str(conf), "-o", str(tmp / "jumps.json")], capture_output=True, text=True, cwd=ROOT)
+    jumps = json.loads((tmp / "jumps.json").read_text())
+    for key in ("tube", "state_constraints", "input_constraints"):
+        assert jumps[key]["inside"] == jumps[key]["total"] > 700, key
+    assert p.returncode == 0, p.stderr
