@@ -368,3 +368,50 @@ def test_progress_bar_is_full_when_the_fraction_done_reaches_one(monkeypatch: py
         for done in (1 / 3, 2 / 3, 1.0):
             progress(done)
     assert seen[-1] == [100.0]
+
+
+def test_a_warning_is_printed_above_a_live_bar(capsys) -> None:
+    """While a bar is on screen a warning goes through its console (above it), never glued to it."""
+    from tbmpc_cli.stages.progress import echo_above, progress_bar
+
+    assert not echo_above("no bar")
+    with progress_bar("bar", True) as p:
+        assert p is not None
+        p(0.5)
+        assert echo_above("warning: above the bar")
+    assert not echo_above("no bar again")
+    assert "warning: above the bar" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_tmux_capture_of_run_shows_no_warning_glued_to_a_bar(tmp_path) -> None:
+    """``tbmpc run`` on a terminal (tmux) with logs that warn: every warning starts its own line."""
+    import shutil
+    import subprocess
+    import time
+
+    if shutil.which("tmux") is None:
+        pytest.skip("tmux is not installed (apt-get install tmux)")
+    root = Path(__file__).resolve().parents[1]
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text((root / "pipelines" / "ardrone2.yaml").read_text()
+                   + f"\nrun:\n  logs: ['{root / 'data' / 'ident-seed2.mcap'}']\n  c_code: false\n"
+                     "  validation: {seed: 7, duration: 10.0}\n")
+    done = tmp_path / "done"
+    session = f"tbmpc{int(time.time() * 1000) % 10**9}"
+    cmd = f"{root / '.venv' / 'bin' / 'tbmpc'} run {cfg} --build {tmp_path / 'b'}; touch {done}; sleep 60"
+    subprocess.run(["tmux", "new-session", "-d", "-s", session, "-x", "200", "-y", "60", cmd], check=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not done.exists() and time.monotonic() < deadline:
+            time.sleep(0.5)
+        assert done.exists(), "tbmpc run did not finish within 120 s"
+        pane = subprocess.run(["tmux", "capture-pane", "-p", "-t", session, "-S", "-500"], capture_output=True,
+                              text=True, check=True).stdout
+    finally:
+        subprocess.run(["tmux", "kill-session", "-t", session], capture_output=True)
+    lines = pane.splitlines()
+    warnings = [ln for ln in lines if "warning:" in ln]
+    assert warnings, pane  # the log's auto-hover samples warn
+    assert all(ln.startswith("warning:") for ln in warnings), pane
+    assert "run" in pane and "stage(s) ran" in pane

@@ -36,6 +36,7 @@ from tbmpc_cli import __version__
 from tbmpc_cli.core.artifacts import describe_os_error, is_disk_error
 from tbmpc_cli.core.errors import Interrupted, TbmpcError
 from tbmpc_cli.stages.remedies import describe
+from tbmpc_cli.stages.progress import echo_above
 
 #: the options of :func:`_global`, accepted before or after the command (``tbmpc run CONFIG -q``)
 GLOBAL_FLAGS = frozenset({"-q", "--quiet", "-v", "--verbose", "--debug"})
@@ -113,8 +114,9 @@ class Output:
             typer.echo(text, err=True)
 
     def warn(self, text: str) -> None:
-        """Warnings always reach stderr, one line each."""
-        typer.echo(f"warning: {text}", err=True)
+        """Warnings always reach stderr, one line each (above a live progress bar, never glued to it)."""
+        if not echo_above(f"warning: {text}"):
+            typer.echo(f"warning: {text}", err=True)
 
     def result(self, summary: dict[str, Any], human: str) -> None:
         """The command's result: JSON summary on stdout with --json, else the human text."""

@@ -14,6 +14,18 @@ from typing import Iterator, Optional
 
 from tbmpc_cli.core.progress import Progress
 
+#: the bars on screen (innermost last): a line printed while one is live goes above it (:func:`echo_above`)
+_LIVE: list = []
+
+
+def echo_above(text: str) -> bool:
+    """Print ``text`` on stderr above the live bar, so a warning never lands glued to a bar; False when
+    no bar is on screen (the caller prints it itself)."""
+    if not _LIVE:
+        return False
+    _LIVE[-1].console.print(text, markup=False, highlight=False, soft_wrap=True)
+    return True
+
 
 @contextlib.contextmanager
 def progress_bar(label: str, enabled: bool) -> Iterator[Optional[Progress]]:
@@ -26,4 +38,8 @@ def progress_bar(label: str, enabled: bool) -> Iterator[Optional[Progress]]:
 
     with Bars(TextColumn(label), BarColumn(), TimeRemainingColumn(), console=Console(stderr=True), transient=True) as p:
         task = p.add_task(label, total=1.0)
-        yield lambda done: p.update(task, completed=done)
+        _LIVE.append(p)
+        try:
+            yield lambda done: p.update(task, completed=done)
+        finally:
+            _LIVE.remove(p)
