@@ -41,6 +41,18 @@ def rms_errors(ds, truth_fn=truth_at):
     return {a: np.sqrt(np.mean((ds.X[a][v] - tr[v, o:o + 3]) ** 2, axis=0)) for a, o in (("x", 0), ("y", 3))}
 
 
+def one_error(res, *must: str) -> str:
+    """A CLI result refused as the log tests expect: exit 2 with one ``error:`` line holding every text of
+    ``must``, no traceback; returns that line."""
+    assert res.exit_code == 2, res.output
+    assert "Traceback" not in res.output
+    errors = [line for line in res.output.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1, res.output
+    for m in must:
+        assert m in errors[0], (m, errors[0])
+    return errors[0]
+
+
 def assert_recovers(ds, pos=2e-3, vel=2e-2, tilt=5e-3, truth_fn=truth_at):
     """The round-trip contract: every axis within the tolerances, more than 90 % of the grid valid."""
     for a, e in rms_errors(ds, truth_fn).items():

@@ -36,6 +36,7 @@ import pytest
 from typer.testing import CliRunner
 
 from logs_field import Motion, px4_log_yaml, px4_topics, record
+from logs_helpers import one_error
 from tbmpc_cli.cli import app
 from tbmpc_cli.logs.errors import LogError
 from tbmpc_cli.logs.reader import (MAX_METADATA_ENTRIES, MAX_METADATA_VALUE, RawLog, bounded_metadata, read_log,
@@ -74,15 +75,7 @@ def inspect(log: Path, *extra: str):
     return CliRunner().invoke(app, ["inspect", str(log), *extra])
 
 
-def refused(res, *must: str) -> str:
-    """Exit 2 with one ``error:`` line holding every text of ``must``; no traceback."""
-    assert res.exit_code == 2, res.output
-    assert "Traceback" not in res.output
-    errors = [line for line in res.output.splitlines() if line.startswith("error:")]
-    assert len(errors) == 1, res.output
-    for m in must:
-        assert m in errors[0], (m, errors[0])
-    return errors[0]
+refused = one_error
 
 
 def both_refuse(log: Path, cfg: Path, *must: str, recover: bool = False) -> None:

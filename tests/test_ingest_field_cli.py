@@ -13,6 +13,7 @@ import numpy as np
 from typer.testing import CliRunner
 
 from logs_field import Motion, px4_log_yaml, px4_topics, record
+from logs_helpers import one_error
 from logs_synth import synth_record
 from tbmpc_cli.core.artifacts import sha256_file
 from tbmpc_cli.cli import app
@@ -24,14 +25,7 @@ def run(*args: str):
     return CliRunner().invoke(app, ["ingest", *map(str, args)])
 
 
-def fails(res, *must: str) -> str:
-    assert res.exit_code == 2, res.output
-    assert "Traceback" not in res.output
-    errors = [line for line in res.output.splitlines() if line.startswith("error:")]
-    assert len(errors) == 1, res.output
-    for m in must:
-        assert m in errors[0], (m, errors[0])
-    return errors[0]
+fails = one_error
 
 
 def test_ulog_ingest_and_truncated_ulog(tmp_path):

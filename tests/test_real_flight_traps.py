@@ -103,15 +103,12 @@ def trap_run(tmp_path_factory):
         assert res.exit_code == 0, res.output
         logs.append(log)
     my = tmp / "my.yaml"
-    ins = CliRunner().invoke(app, ["inspect", *map(str, logs), "--write-config", str(my), "--json"])
+    ins = CliRunner().invoke(app, ["inspect", *map(str, logs), "--write-config", str(my)])
     assert ins.exit_code == 0, ins.output
-    # the validation flight of tbmpc run flies the same vehicle: the template's simulate section is the
-    # AR.Drone-neutral PX4 one, so carry the traps over (the one edit a user would make to simulate)
-    written = yaml.safe_load(my.read_text())
+    written = yaml.safe_load(my.read_text())  # used as written: tbmpc run flies its validation on the template's plant
     build = tmp / "build"
     run = CliRunner().invoke(app, ["run", str(my), "--build", str(build)])
-    return {"tmp": tmp, "logs": logs, "my": my, "written": written, "build": build, "run": run,
-            "inspect": json.loads(ins.stdout[ins.stdout.index("{"):]), "sim_doc": doc}
+    return {"tmp": tmp, "logs": logs, "my": my, "written": written, "build": build, "run": run, "sim_doc": doc}
 
 
 def test_inspect_then_run_on_a_px4_flight_with_every_trap_gives_a_controller(trap_run):

@@ -239,9 +239,11 @@ class Regression:
         A, B, W, _ = self.fit_with_trim(alpha, beta)
         return A, B, W
 
-    def fit_with_trim(self, alpha: float, beta: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(A, B, W, c) with c (n_axes × 3) the trim intercepts per axis and row (zeros without trim)."""
-        theta = [self.solve(r, alpha, beta) for r in range(3)]
+    def fit_with_trim(self, alpha: float, beta: float,
+                      theta: Sequence[np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(A, B, W, c) with c (n_axes × 3) the trim intercepts per axis and row (zeros without trim);
+        ``theta``: the rows' solutions for (α, β) when already solved."""
+        theta = [self.solve(r, alpha, beta) for r in range(3)] if theta is None else theta
         A, B = assemble(theta)
         W = np.column_stack([self.rows[r].residual(theta[r]) for r in range(3)])
         c = np.column_stack([self.rows[r].trim(theta[r]) for r in range(3)]) if self.rows[0].n_trim else np.zeros((0, 3))
@@ -431,7 +433,7 @@ def identify(
     where = str(ds.path or "dataset")
     reg = Regression.from_dataset(ds, axes, trim=trim, velocity_input=velocity_input, where=where)
     theta = [reg.solve(r, alpha, beta) for r in range(3)]
-    A, B, W, c = reg.fit_with_trim(alpha, beta)
+    A, B, W, c = reg.fit_with_trim(alpha, beta, theta)
     notes: list[str] = []
     validation = _validate(ds, axes, alpha, beta, horizon, notes, trim=trim, velocity_input=velocity_input)
     active = active_bounds(theta, alpha, beta)

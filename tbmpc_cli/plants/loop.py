@@ -88,6 +88,27 @@ class Plant(Protocol):
     def close(self) -> None: ...
 
 
+class IntegratedPlant:
+    """What the plants integrated here (the simulator, RotorPy) share: ``advance`` integrates to the next
+    control instant (``per_cmd`` steps of ``dt``) or for ``seconds``, and ``poses`` hands over the mocap
+    samples made meanwhile. A subclass sets ``per_cmd``, ``dt`` and ``_poses`` and defines ``_integrate(steps)``."""
+
+    per_cmd: int
+    dt: float
+    _poses: list[PoseSample]
+
+    def _integrate(self, steps: int) -> None:
+        raise NotImplementedError
+
+    def advance(self, seconds: Optional[float] = None) -> None:
+        """Integrate to the next control instant (or for ``seconds``, rounded to whole steps)."""
+        self._integrate(self.per_cmd if seconds is None else max(0, int(round(seconds / self.dt))))
+
+    def poses(self) -> list[PoseSample]:
+        out, self._poses = self._poses, []
+        return out
+
+
 @dataclass
 class StopReason:
     """Why a flight ended before its duration."""

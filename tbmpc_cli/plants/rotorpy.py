@@ -45,7 +45,7 @@ import numpy as np
 from tbmpc_cli.core.frames import control_to_world
 from tbmpc_cli.plants.attitude import AltitudeHold, matrix_xyzw, quat_xyzw, rot_zyx, tilt_attitude, yaw_of
 from tbmpc_cli.plants.errors import PlantError
-from tbmpc_cli.plants.loop import Observation, PoseSample
+from tbmpc_cli.plants.loop import IntegratedPlant, Observation, PoseSample
 from tbmpc_cli.sim.estimator import MocapEstimator
 
 VEHICLES = {
@@ -142,7 +142,7 @@ def _wind(kind: str, args: tuple[float, ...], dt: float, altitude: float, n: int
     return dryden_winds.DrydenGust(dt=dt, avg_wind=np.array(a[:3]), sig_wind=np.full(3, a[3]), altitude=max(altitude, 1.0))
 
 
-class RotorpyPlant:
+class RotorpyPlant(IntegratedPlant):
     """A RotorPy multirotor flown by tilt set-points (module docstring)."""
 
     name = "rotorpy"
@@ -215,13 +215,6 @@ class RotorpyPlant:
 
     def hover(self) -> None:
         self._tilts = (0.0, 0.0)
-
-    def advance(self, seconds: Optional[float] = None) -> None:
-        self._integrate(self.per_cmd if seconds is None else max(0, int(round(seconds / self.dt))))
-
-    def poses(self) -> list[PoseSample]:
-        out, self._poses = self._poses, []
-        return out
 
     def truth(self) -> np.ndarray:
         R = matrix_xyzw(self.state["q"])

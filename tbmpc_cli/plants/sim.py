@@ -32,7 +32,7 @@ import numpy as np
 from tbmpc_cli.core.config import SimulateConfig
 from tbmpc_cli.core.frames import control_to_world, rotate_planar, world_to_control
 from tbmpc_cli.plants.errors import PlantError
-from tbmpc_cli.plants.loop import Observation, PoseSample
+from tbmpc_cli.plants.loop import IntegratedPlant, Observation, PoseSample
 from tbmpc_cli.sim.disturbance import command_delays, gust_series
 from tbmpc_cli.sim.estimator import MocapEstimator
 from tbmpc_cli.sim.mocap import MocapSchedule
@@ -47,7 +47,7 @@ def _ratio(value: float, what: str) -> int:
     return r
 
 
-class SimPlant:
+class SimPlant(IntegratedPlant):
     """The simulated AR.Drone (module docstring), started at ``start`` (control-frame x, y) plus the
     simulator's random start offset, for flights of up to ``duration`` seconds."""
 
@@ -125,14 +125,6 @@ class SimPlant:
     def hover(self) -> None:
         """The neutral set-point: the all-zero command (the AR.Drone's auto-hover)."""
         self._queue(0.0, 0.0, True)
-
-    def advance(self, seconds: Optional[float] = None) -> None:
-        """Integrate to the next control instant (or for ``seconds``, rounded to whole steps)."""
-        self._integrate(self.per_cmd if seconds is None else max(0, int(round(seconds / self.dt))))
-
-    def poses(self) -> list[PoseSample]:
-        out, self._poses = self._poses, []
-        return out
 
     def truth(self) -> np.ndarray:
         """(6,) the true control-frame [x, v_x, tilt_x, y, v_y, tilt_y] now."""

@@ -62,7 +62,7 @@ import yaml
 from tbmpc_cli.core import paper
 from tbmpc_cli.core.config import MAX_CONFIG_BYTES, Config, ConstraintsConfig
 from tbmpc_cli.ident.identify import Regression
-from tbmpc_cli.ident.sweep import TubeSettings, constraints_with_room, evaluate_cell, sweep_alpha_beta
+from tbmpc_cli.ident.sweep import TubeSettings, constraints_with_room, sweep_alpha_beta
 from tbmpc_cli.stages.inputs import hull_options
 from tbmpc_cli.core.artifacts import atomic_path, guard_outputs, out_file
 from tbmpc_cli.core.errors import ConfigError, TbmpcError
@@ -651,15 +651,15 @@ def size_for_tube(ds: Dataset, axes: list[str], cfg: Config, values: dict[str, A
         closest = result.closest
         if closest is None:
             return None
+        # the closest cell's model and residuals: what its re-evaluations under widened constraints need
         reg = Regression.from_dataset(ds, axes, trim=ic.hover_trim, velocity_input=ic.velocity_input)
         A, B, W, _ = reg.fit_with_trim(closest.alpha, closest.beta)
-        cell = evaluate_cell(closest.alpha, closest.beta, A, B, W, tube, hull)
     except TbmpcError:
         return None
     room = [env.position[1], env.percentile("velocity"), env.percentile("angle"), -env.position[0],
             env.percentile("velocity"), env.percentile("angle"), env.percentile("input"), env.percentile("input")]
     caps = {"angle": MAX_TILT_BOUND, **({"input": MAX_INPUT_BOUND} if UNITS[unit][1] else {})}
-    new, _ = constraints_with_room(cell, A, B, W, tube, hull, room, caps)
+    new, _ = constraints_with_room(closest, A, B, W, tube, hull, room, caps)
     out = dict(values, position=tuple(new.position), velocity=new.velocity, angle=new.angle, input=new.input)
     why = {q: (f"[{out[q][0]:g}, {out[q][1]:g}]" if q == "position" else f"{out[q]:g}")
            for q in ("position", "velocity", "angle", "input") if out[q] != values[q]}
