@@ -276,22 +276,30 @@ def _round_step(r: float) -> float:
     return 10.0 ** (math.floor(math.log10(r)) - 2)
 
 
-def widen(c: ConstraintsConfig, cell: SweepCell, margin: float, steps: np.ndarray) -> tuple[ConstraintsConfig, list[int]]:
-    """``c`` with every row of condition (8) that ``cell`` fails moved out to h_Z(H_i) + margin, rounded
-    outward to ``steps`` (per row, order :data:`ROW_KEYS`); and the indices of those rows."""
+def widen(c: ConstraintsConfig, cell: SweepCell, margin: float, steps: np.ndarray,
+          room: np.ndarray | None = None, caps: Mapping[str, float] | None = None) -> tuple[ConstraintsConfig, list[int]]:
+    """``c`` with every row i of condition (8) (order :data:`ROW_KEYS`) that falls short for ``cell``,
+    h_Z(H_i) + margin + room_i > h_i, moved out to that value rounded outward to ``steps``; and the indices
+    of those rows. ``room`` (default 0: the rows that fail) leaves the nominal state room to fly;
+    ``caps`` bounds velocity, angle or input."""
+    sup = cell.support
+    if sup is None:
+        return c, []
+    room_v = np.zeros(len(ROW_KEYS)) if room is None else np.asarray(room, dtype=float)
+    caps = dict(caps or {})
     lo, hi = c.position
     vals = {"velocity": c.velocity, "angle": c.angle, "input": c.input}
-    rows = failing_rows(cell, c, margin)
-    for r in rows:
-        i = r["row"]
-        need = _ceil_to(r["support"] + margin, float(steps[i]))
+    rows = [i for i, (z, r, b) in enumerate(zip(sup, room_v, _bounds(c))) if z + margin + r > b]
+    for i in rows:
+        need = _ceil_to(sup[i] + margin + room_v[i], float(steps[i]))
         if i == 0:
             hi = max(hi, need)
         elif i == 3:
             lo = min(lo, -need)
         else:
-            vals[ROW_KEYS[i]] = max(vals[ROW_KEYS[i]], need)
-    return replace(c, position=(lo, hi), **vals), [r["row"] for r in rows]
+            key = ROW_KEYS[i]
+            vals[key] = min(max(vals[key], need), caps.get(key, math.inf))
+    return replace(c, position=(float(lo), float(hi)), **vals), rows
 
 
 def widening_remedy(cell: SweepCell, A: np.ndarray, B: np.ndarray, cloud: np.ndarray, tube: TubeSettings,
@@ -340,29 +348,14 @@ def constraints_with_room(cell: SweepCell, A: np.ndarray, B: np.ndarray, cloud: 
     ``caps`` bounds velocity, angle or input (a small-angle model, a fraction of a tilt limit): a need
     above a cap is capped and the returned cell then says whether it holds. Returns (constraints, the cell
     evaluated under them)."""
-    room_v = np.asarray(room, dtype=float)
-    caps = dict(caps or {})
     cons, now = tube.constraints, cell
     steps = np.array([_round_step(r) for r in row_ranges(cons)])
-    margin = tube.sets.margin
     for _ in range(REMEDY_ROUNDS):
-        sup = now.support
-        if sup is None:
-            break
-        need = [_ceil_to(z + margin + r, float(st)) for z, r, st in zip(sup, room_v, steps)]
-        lo, hi = cons.position
-        vals = {k: getattr(cons, k) for k in ("velocity", "angle", "input")}
-        hi, lo = max(hi, need[0]), min(lo, -need[3])
-        for i, key in ((1, "velocity"), (2, "angle"), (4, "velocity"), (5, "angle"), (6, "input"), (7, "input")):
-            vals[key] = min(max(vals[key], need[i]), caps.get(key, math.inf))
-        new = replace(cons, position=(float(lo), float(hi)), **vals)
-        if new == cons and now is not cell:
+        new, rows = widen(cons, now, tube.sets.margin, steps, np.asarray(room, dtype=float), caps)
+        if not rows or new == cons:
             break
         cons = new
         now = evaluate_cell(cell.alpha, cell.beta, A, B, cloud, replace(tube, constraints=cons), hull)
-        if now.support is not None and all(
-                z + margin + r <= b + 1e-12 for z, r, b in zip(now.support, room_v, _bounds(cons))):
-            break
     return cons, now
 
 
