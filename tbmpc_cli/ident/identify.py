@@ -441,7 +441,8 @@ def identify(
     extra: dict[str, Any] = {"axes": axes, "coefficients": coeffs, "active_bounds": active,
                              "frame": "control (a fixed yaw, log.control_yaw)"}
     extra["trim"] = trim_report(A, c, W, axes) if trim else {"enabled": False}
-    extra["velocity_input"] = _velocity_input_report(ds, axes, A, B, alpha, beta, horizon, trim, velocity_input)
+    extra["velocity_input"] = _velocity_input_report(ds, axes, A, B, alpha, beta, horizon, trim, velocity_input,
+                                                     validation)
     if validation is not None:
         extra["validation"] = validation.summary()
     model = LinearModel(
@@ -479,14 +480,20 @@ def trim_report(A: np.ndarray, c: np.ndarray, W: np.ndarray, axes: Sequence[str]
 
 
 def _velocity_input_report(ds: Dataset, axes: list[str], A: np.ndarray, B: np.ndarray, alpha: float, beta: float,
-                           horizon: int, trim: bool, velocity_input: bool) -> dict[str, Any]:
+                           horizon: int, trim: bool, velocity_input: bool,
+                           validation: Validation | None = None) -> dict[str, Any]:
     """How the tilt's credit splits between a_vφ and b_v (both over gτ), and the held-out n-step error
-    with b_v free and with b_v = 0 (the split of :func:`split_by_segment`), so the user can choose."""
+    with b_v free and with b_v = 0 (the split of :func:`split_by_segment`), so the user can choose; the
+    model's own case is ``validation``'s error when it has one (the same fit, not made again)."""
     gt = GRAVITY * ds.tau
     out: dict[str, Any] = {"b_v_free": velocity_input, "a_vphi_over_g_tau": float(A[1, 2] / gt),
                            "b_v_over_g_tau": float(B[1, 0] / gt), "horizon": horizon}
     train, val, _ = split_by_segment(ds)
     for label, free in (("b_v_free", True), ("b_v_zero", False)):
+        if free == velocity_input and validation is not None and validation.horizon == horizon:
+            multi = validation.multi_step_rms
+            out[f"multi_step_rms_{label}"] = None if multi is None else multi.tolist()
+            continue
         try:
             reg = Regression.from_dataset(train, axes, trim=trim, velocity_input=free, where="training part")
         except IdentError:
