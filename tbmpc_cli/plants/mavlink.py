@@ -51,6 +51,8 @@ from tbmpc_cli.plants.attitude import AltitudeHold, control_state, enu_ned, matr
 from tbmpc_cli.plants.errors import PlantError
 from tbmpc_cli.plants.loop import Observation, PoseSample
 
+#: how long a stale state waits for the receiver to parse what is queued before it is told from a garbled link [s]
+RECEIVER_GRACE = 0.05
 MAV_TYPE_ONBOARD_CONTROLLER = 18
 MAV_AUTOPILOT_INVALID = 8
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
@@ -340,8 +342,14 @@ class MavlinkBridge:
                 raise PlantError(f"the autopilot left the commanded mode (heartbeat mode {self.mode})")
             st = self._st
             t = min(st.t_pos, st.t_att)
-            now = self._clock()
-            age = now - self._offset - t
+            age = self._clock() - self._offset - t
+            if age > self.s.max_age and self.bad_packets == getattr(self, "_bad_at_use", 0):
+                # before telling a stale link from a garbled one, let the receiver parse what is queued
+                # (on a loaded machine its thread may not have run since the last valid state)
+                self._lock.wait(timeout=RECEIVER_GRACE)
+                st = self._st
+                t = min(st.t_pos, st.t_att)
+                age = self._clock() - self._offset - t
             garbled = self.bad_packets - getattr(self, "_bad_at_use", 0)
             if age > self.s.max_age and garbled > 0:
                 raise PlantError(f"the link is garbled: {garbled} corrupt packet(s) and no valid state for {age:.3f} s")
